@@ -1,0 +1,634 @@
+"""Numba kernels of the information map (paper eq. 8-15, 19).
+
+Everything here works on plain arrays. The public, documented entry point is
+:class:`fisherview.information.InformationMap`; the slow, obvious reference these
+kernels are tested against lives in ``tests/reference.py``.
+
+Shared definitions (the reference implements exactly these):
+
+* A cell (landmark at its centre ``L``) is *observed* by a view at ``P`` with rotation
+  ``R = world_from_camera`` when, with ``c = Rᵀ (L - P)``: ``c_z > 0``,
+  ``|c_x| <= c_z tan(hfov/2)``, ``|c_y| <= c_z tan(vfov/2)``; the angle α between the
+  cell normal and ``P - L`` is below 90°; ``|L - P| <= max_range``; and, with occlusion
+  on, the line of sight is clear.
+* Line of sight: points on the segment L→P at horizontal distances ``s = k · res/2``,
+  ``k = 2, 3, ...`` while ``s`` is below the horizontal length of the segment; it is
+  blocked when any such point is strictly below the bilinear terrain (between cell
+  centres; patches touching a NaN cell, and points off the grid, never block). A
+  segment exactly vertical is clear.
+* Observation information: ``w / (σ² d²) (I - u uᵀ)`` with ``u = (L - P)/d``,
+  ``w = exp(-α² / (2 σ_k²))``.
+* Bounds from the 6 unique entries (xx, xy, xz, yy, yz, zz) of the accumulated matrix:
+  criterion 0 "E" = 1/sqrt(λ_min), 1 "diag" = sqrt(max diag F⁻¹), 2 "A" =
+  sqrt(trace F⁻¹), 3 "D" = det(F)^(-1/6); clamped to ``sigma_max`` (non-positive or
+  non-finite values count as ``sigma_max``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+# indices into the float parameter vector
+P_X0, P_Y0, P_RES, P_ZMAX, P_ZLO, P_ZHI, P_TANH, P_TANV, P_INVS2, P_TWOSK2, P_OCCL, P_RANGE, \
+    P_UNUSED, P_SMAX, P_CRIT = range(15)
+N_PARAMS = 15
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+def build_occlusion_tables(elevation: np.ndarray):
+    """Max-mip pyramid of the bilinear terrain for exact line-of-sight skipping.
+
+    Level ``l`` holds, per block of 2^l x 2^l patches (a patch is the square between four
+    cell centres), the maximum height of the patches in the block **and the ring of one
+    patch around it**, so a point anywhere in the closed block (even after rounding) is
+    covered. Patches touching a NaN cell never block (-inf). Returns
+    ``(mip, mip_offsets, mip_shapes)``: levels packed in one 1D array.
+    """
+    from scipy.ndimage import maximum_filter
+
+    h = np.where(np.isfinite(elevation), elevation, np.nan)
+    quad = np.stack([h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]])
+    pm = quad.max(axis=0)  # NaN if any corner is NaN
+    pm = np.where(np.isfinite(pm), pm, -np.inf)
+    dil = maximum_filter(pm, size=3, mode="constant", cval=-np.inf)
+    levels = [dil]
+    while max(levels[-1].shape) > 1:
+        a = levels[-1]
+        py, px = a.shape
+        if py % 2:
+            a = np.vstack([a, np.full((1, a.shape[1]), -np.inf)])
+        if px % 2:
+            a = np.hstack([a, np.full((a.shape[0], 1), -np.inf)])
+        levels.append(a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2).max(axis=(1, 3)))
+    offsets = np.cumsum([0] + [lv.size for lv in levels[:-1]]).astype(np.int64)
+    shapes = np.array([lv.shape for lv in levels], dtype=np.int64)
+    mip = np.concatenate([lv.ravel() for lv in levels])
+    return mip, offsets, shapes
+
+
+#: radius (patches) of the local-horizon quick accept
+HORIZON_RADIUS = 4
+
+
+@nb.njit(parallel=True, **_JIT)
+def local_horizon(elev, roi, radius):
+    """Per cell: H = max(0, max over patches p within ``radius`` patches of
+    (max height of p - h_cell) / max(1, dist(cell, p))), distances in cell units.
+
+    Any line-of-sight sample at horizontal distance s (cells, s >= 1, s <= radius)
+    from the cell lies in such a patch, so terrain there is <= h_cell + H s: a ray
+    rising faster than H per cell is clear out to ``radius``. NaN where not in ROI."""
+    ny, nx = elev.shape
+    out = np.full((ny, nx), np.nan)
+    for j in prange(ny):
+        for i in range(nx):
+            if not roi[j, i]:
+                continue
+            hc = elev[j, i]
+            H = 0.0
+            for pj in range(max(0, j - radius), min(ny - 1, j + radius)):
+                dyp = 0.0
+                if pj + 1 < j:
+                    dyp = j - (pj + 1.0)
+                elif pj > j:
+                    dyp = pj - j
+                for pi in range(max(0, i - radius), min(nx - 1, i + radius)):
+                    dxp = 0.0
+                    if pi + 1 < i:
+                        dxp = i - (pi + 1.0)
+                    elif pi > i:
+                        dxp = pi - i
+                    dmin = math.sqrt(dxp * dxp + dyp * dyp)
+                    if dmin > radius:
+                        continue
+                    m = max(max(elev[pj, pi], elev[pj, pi + 1]), max(elev[pj + 1, pi], elev[pj + 1, pi + 1]))
+                    if not (m > -np.inf):  # NaN corner: never blocks
+                        continue
+                    v = (m - hc) / max(1.0, dmin)
+                    if v > H:
+                        H = v
+            out[j, i] = H
+    return out
+
+
+@nb.njit(inline="always", **_JIT)
+def _bilinear(elev, fx, fy):
+    """Bilinear height at node coordinates (fx, fy); NaN off the patch grid."""
+    ny, nx = elev.shape
+    pi = math.floor(fx)
+    pj = math.floor(fy)
+    if pi < 0 or pj < 0 or pi >= nx - 1 or pj >= ny - 1:
+        return np.nan
+    i = int(pi)
+    j = int(pj)
+    tx = fx - pi
+    ty = fy - pj
+    return ((1.0 - tx) * (1.0 - ty) * elev[j, i] + tx * (1.0 - ty) * elev[j, i + 1]
+            + (1.0 - tx) * ty * elev[j + 1, i] + tx * ty * elev[j + 1, i + 1])
+
+
+@nb.njit(**_JIT)
+def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc, zclear):
+    """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
+
+    Returns exactly what testing every sample would: runs of samples are skipped only
+    when they provably lie above the terrain (local horizon ``hloc`` of the start cell,
+    in height per cell; then a max-mip pyramid walk). ``zclear`` is an upper bound of
+    the terrain under the whole segment: a rising ray above it is clear.
+    """
+    res = prm[P_RES]
+    dxh = px - lx
+    dyh = py - ly
+    dist = math.sqrt(dxh * dxh + dyh * dyh)
+    if dist < 1e-9:
+        return True
+    step = 0.5 * res
+    dz = pz - lz
+    zmax = zclear
+    fx0 = (lx - prm[P_X0]) / res - 0.5
+    fy0 = (ly - prm[P_Y0]) / res - 0.5
+    ux = dxh / dist
+    uy = dyh / dist
+    k = 2
+    # quick accept near the cell: the ray rises faster than the local horizon
+    if dz * res > hloc * dist:
+        k = 2 * HORIZON_RADIUS + 1
+    nlev = mip_shape.shape[0]
+    lev = 0
+    while True:
+        s = k * step
+        if s >= dist:
+            return True
+        z = lz + dz * s / dist
+        if dz >= 0.0 and z >= zmax:
+            return True
+        fx = fx0 + ux * s / res
+        fy = fy0 + uy * s / res
+        pi = int(math.floor(fx))
+        pj = int(math.floor(fy))
+        if pi < 0 or pj < 0 or pi >= mip_shape[0, 1] or pj >= mip_shape[0, 0]:
+            k += 1  # off the grid: nothing blocks here
+            continue
+        if lev < 0:
+            h = _bilinear(elev, fx, fy)
+            if z < h:
+                return False
+            k += 1
+            lev = 0
+            continue
+        size = 1 << lev
+        bi = pi >> lev
+        bj = pj >> lev
+        s_exit = dist
+        if ux > 0:
+            s_exit = min(s_exit, s + ((bi + 1) * size - fx) * res / ux)
+        elif ux < 0:
+            s_exit = min(s_exit, s + (bi * size - fx) * res / ux)
+        if uy > 0:
+            s_exit = min(s_exit, s + ((bj + 1) * size - fy) * res / uy)
+        elif uy < 0:
+            s_exit = min(s_exit, s + (bj * size - fy) * res / uy)
+        z_exit = lz + dz * s_exit / dist
+        if min(z, z_exit) >= mip[mip_off[lev] + bj * mip_shape[lev, 1] + bi]:
+            k = max(k + 1, int(math.floor(s_exit / step)) + 1)
+            if lev + 1 < nlev:
+                lev += 1
+        else:
+            lev -= 1
+
+
+@nb.njit(inline="always", **_JIT)
+def bound_from_info(a, b, c, d, e, f, crit, smax):
+    """Cramér-Rao bound (metres) of the symmetric matrix [[a b c][b d e][c e f]]."""
+    if crit == 0:
+        q = (a + d + f) / 3.0
+        p1 = b * b + c * c + e * e
+        aq = a - q
+        dq = d - q
+        fq = f - q
+        p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
+        if p2 <= 0.0:
+            lam = q
+        else:
+            p = math.sqrt(p2 / 6.0)
+            ip = 1.0 / p
+            # det((A - qI)/p) / 2
+            r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
+            if r <= -1.0:
+                phi = math.pi / 3.0
+            elif r >= 1.0:
+                phi = 0.0
+            else:
+                phi = math.acos(r) / 3.0
+            lam = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+        if not (lam > 0.0):
+            return smax
+        val = 1.0 / math.sqrt(lam)
+    else:
+        c00 = d * f - e * e
+        c11 = a * f - c * c
+        c22 = a * d - b * b
+        det = a * c00 + b * (c * e - b * f) + c * (b * e - c * d)
+        if not (det > 0.0):
+            return smax
+        if crit == 1:
+            val = math.sqrt(max(c00, max(c11, c22)) / det)
+        elif crit == 2:
+            val = math.sqrt((c00 + c11 + c22) / det)
+        else:
+            val = det ** (-1.0 / 6.0)
+    if not (val < smax):
+        return smax
+    return val
+
+
+@nb.njit(inline="always", **_JIT)
+def observe_cell(elev, normals, occ, prm, j, i, px, py, pz, R, zclear):
+    """Visibility and information of grid cell (j, i) seen from P with rotation R.
+
+    Returns (seen, w, f_xx, f_xy, f_xz, f_yy, f_yz, f_zz); f = 0 when not seen.
+    """
+    res = prm[P_RES]
+    lx = prm[P_X0] + (i + 0.5) * res
+    ly = prm[P_Y0] + (j + 0.5) * res
+    lz = elev[j, i]
+    dx = lx - px
+    dy = ly - py
+    dz = lz - pz
+    cz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    if not (cz > 0.0):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    if abs(cx) > cz * prm[P_TANH]:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    if abs(cy) > cz * prm[P_TANV]:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    d2 = dx * dx + dy * dy + dz * dz
+    dist = math.sqrt(d2)
+    if dist > prm[P_RANGE]:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    cosa = -(normals[j, i, 0] * dx + normals[j, i, 1] * dy + normals[j, i, 2] * dz) / dist
+    if not (cosa > 0.0):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if prm[P_OCCL] != 0.0:
+        mip, mip_off, mip_shape, hloc = occ
+        if not line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc[j, i], zclear):
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    alpha = math.acos(min(cosa, 1.0))
+    w = math.exp(-alpha * alpha / prm[P_TWOSK2])
+    s = w * prm[P_INVS2] / d2
+    ux = dx / dist
+    uy = dy / dist
+    uz = dz / dist
+    return (True, w, s * (1.0 - ux * ux), -s * ux * uy, -s * ux * uz,
+            s * (1.0 - uy * uy), -s * uy * uz, s * (1.0 - uz * uz))
+
+
+ZBLOCK = 8  # window cells per block of the ROI elevation range table
+
+
+def build_roi_elevation_blocks(elev_w: np.ndarray, roi_w: np.ndarray):
+    """Min and max ROI elevation per block of ZBLOCK x ZBLOCK window cells (+inf/-inf
+    for blocks without ROI cells)."""
+    wny, wnx = roi_w.shape
+    nby, nbx = -(-wny // ZBLOCK), -(-wnx // ZBLOCK)
+    lo = np.full((nby * ZBLOCK, nbx * ZBLOCK), np.inf)
+    hi = np.full((nby * ZBLOCK, nbx * ZBLOCK), -np.inf)
+    lo[:wny, :wnx] = np.where(roi_w, elev_w, np.inf)
+    hi[:wny, :wnx] = np.where(roi_w, elev_w, -np.inf)
+    lo = lo.reshape(nby, ZBLOCK, nbx, ZBLOCK).min(axis=(1, 3))
+    hi = hi.reshape(nby, ZBLOCK, nbx, ZBLOCK).max(axis=(1, 3))
+    return np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+
+
+@nb.njit(**_JIT)
+def _index_range(vmin, vmax, origin, res, offset, n):
+    """Half-open index range [a, b) of cells (window offset ``offset``, n cells) whose
+    centre coordinate lies in [vmin, vmax] (a little tolerance outwards)."""
+    tol = 1e-7
+    f0 = (vmin - origin) / res - 0.5 - offset - tol
+    f1 = (vmax - origin) / res - 0.5 - offset + tol
+    if not (f1 >= 0.0) or not (f0 <= n - 1.0):
+        return 0, 0
+    a = 0 if f0 <= 0.0 else int(math.ceil(f0))
+    b = n if f1 >= n - 1.0 else int(math.floor(f1)) + 1
+    return a, b
+
+
+@nb.njit(**_JIT)
+def footprint(prm, win, zblo, zbhi, px, py, pz, R, pts):
+    """Region of the window that may hold cells the view observes.
+
+    Fills ``pts`` (9, 2) with points whose convex hull contains the xy of every point of
+    the frustum between the lowest and highest ROI elevation there (the slab is
+    narrowed iteratively with the block table), and returns ``(npts, j0, j1, i0, i1)``:
+    the hull's index box in window coordinates; ``npts == 0`` when the frustum is
+    unbounded (use the box alone); an empty box when nothing can be seen.
+    """
+    wj0, wi0, wny, wnx = win[0], win[1], win[2], win[3]
+    res = prm[P_RES]
+    zlo = prm[P_ZLO]
+    zhi = prm[P_ZHI]
+    rng = prm[P_RANGE]
+    npts = 0
+    j0 = 0
+    j1 = wny
+    i0 = 0
+    i1 = wnx
+    for it in range(4):
+        unbounded = pz < zlo
+        ztop = min(zhi, pz)
+        npts = 0
+        xmin = np.inf
+        xmax = -np.inf
+        ymin = np.inf
+        ymax = -np.inf
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                vx = sx * prm[P_TANH]
+                vy = sy * prm[P_TANV]
+                dx = R[0, 0] * vx + R[0, 1] * vy + R[0, 2]
+                dy = R[1, 0] * vx + R[1, 1] * vy + R[1, 2]
+                dz = R[2, 0] * vx + R[2, 1] * vy + R[2, 2]
+                if dz >= -1e-12:
+                    unbounded = True
+                    continue
+                for zz in (zlo, ztop):
+                    t = max((zz - pz) / dz, 0.0)
+                    x = px + t * dx
+                    y = py + t * dy
+                    pts[npts, 0] = x
+                    pts[npts, 1] = y
+                    npts += 1
+                    xmin = min(xmin, x)
+                    xmax = max(xmax, x)
+                    ymin = min(ymin, y)
+                    ymax = max(ymax, y)
+        if unbounded:
+            npts = 0
+            xmin = -np.inf
+            xmax = np.inf
+            ymin = -np.inf
+            ymax = np.inf
+        if rng < np.inf:
+            xmin = max(xmin, px - rng)
+            xmax = min(xmax, px + rng)
+            ymin = max(ymin, py - rng)
+            ymax = min(ymax, py + rng)
+        i0, i1 = _index_range(xmin, xmax, prm[P_X0], res, wi0, wnx)
+        j0, j1 = _index_range(ymin, ymax, prm[P_Y0], res, wj0, wny)
+        if i1 <= i0 or j1 <= j0:
+            return 0, 0, 0, 0, 0
+        if unbounded:
+            break
+        # narrow the slab to the ROI elevations inside the box
+        nlo = np.inf
+        nhi = -np.inf
+        for bj in range(j0 // ZBLOCK, (j1 - 1) // ZBLOCK + 1):
+            for bi in range(i0 // ZBLOCK, (i1 - 1) // ZBLOCK + 1):
+                nlo = min(nlo, zblo[bj, bi])
+                nhi = max(nhi, zbhi[bj, bi])
+        if nlo > nhi:
+            return 0, 0, 0, 0, 0
+        if nlo <= zlo and nhi >= zhi:
+            break
+        zlo = max(zlo, nlo)
+        zhi = min(zhi, nhi)
+    return npts, j0, j1, i0, i1
+
+
+@nb.njit(inline="always", **_JIT)
+def row_span(pts, npts, y, prm, win, i0, i1):
+    """Index range [a, b) of window row cells (centre ordinate ``y``) inside the convex
+    hull of ``pts[:npts]``, clipped to [i0, i1)."""
+    if npts == 0:
+        return i0, i1
+    xl = np.inf
+    xr = -np.inf
+    for a in range(npts):
+        ya = pts[a, 1]
+        xa = pts[a, 0]
+        for b in range(a, npts):
+            yb = pts[b, 1]
+            if (ya - y) * (yb - y) > 0.0:
+                continue
+            xb = pts[b, 0]
+            if ya == yb:
+                xl = min(xl, min(xa, xb))
+                xr = max(xr, max(xa, xb))
+            else:
+                x = xa + (y - ya) * (xb - xa) / (yb - ya)
+                xl = min(xl, x)
+                xr = max(xr, x)
+    if xl > xr:
+        return 0, 0
+    slack = 1e-6 * prm[P_RES] + 1e-9 * (abs(xl) + abs(xr))
+    a, b = _index_range(xl - slack, xr + slack, prm[P_X0], prm[P_RES], win[1], win[3])
+    return max(a, i0), min(b, i1)
+
+
+# Each kernel below walks the same way over the cells a view may observe:
+#   npts, j0, j1, i0, i1 = footprint(...); for each row: row_span(...); observe_cell(...)
+# (written out in every kernel: Numba generators and callbacks cost 30 % here).
+
+
+@nb.njit(**_JIT)
+def view_zclear(occ, prm, win, px, py, j0, j1, i0, i1):
+    """Upper bound (m) of the terrain under every line of sight from the window box
+    [j0, j1) x [i0, i1) to the camera at (px, py): max-mip query over their xy box."""
+    mip, mip_off, mip_shape, hloc = occ
+    res = prm[P_RES]
+    fpx = (px - prm[P_X0]) / res - 0.5
+    fpy = (py - prm[P_Y0]) / res - 0.5
+    a0 = min(float(i0 + win[1]), fpx) - 1.0
+    a1 = max(float(i1 - 1 + win[1]), fpx) + 1.0
+    b0 = min(float(j0 + win[0]), fpy) - 1.0
+    b1 = max(float(j1 - 1 + win[0]), fpy) + 1.0
+    npy, npx = mip_shape[0, 0], mip_shape[0, 1]
+    pa0 = max(int(math.floor(a0)), 0)
+    pa1 = min(int(math.floor(a1)), npx - 1)
+    pb0 = max(int(math.floor(b0)), 0)
+    pb1 = min(int(math.floor(b1)), npy - 1)
+    if pa1 < pa0 or pb1 < pb0:
+        return -np.inf
+    lev = 0
+    while lev + 1 < mip_shape.shape[0] and ((pa1 >> lev) - (pa0 >> lev) > 1 or (pb1 >> lev) - (pb0 >> lev) > 1):
+        lev += 1
+    z = -np.inf
+    for bj in range(pb0 >> lev, (pb1 >> lev) + 1):
+        for bi in range(pa0 >> lev, (pa1 >> lev) + 1):
+            z = max(z, mip[mip_off[lev] + bj * mip_shape[lev, 1] + bi])
+    return z
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_single(elev, normals, occ, roi_w, zblk, area_w, bcache, info, prm, win, P, R, total_area):
+    """Eq. 15 for each single view ``P[k], R[k]`` against the current map, area-weighted
+    (eq. 19 units, metres). Returns array (n,)."""
+    n = P.shape[0]
+    out = np.zeros(n)
+    crit = int(prm[P_CRIT])
+    smax = prm[P_SMAX]
+    wj0, wi0 = win[0], win[1]
+    for k in prange(n):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        Rk = R[k]
+        pts = np.empty((9, 2))
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        g = 0.0
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            for ii in range(a, b):
+                if not roi_w[jj, ii]:
+                    continue
+                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                             px, py, pz, Rk, zc)
+                if not ok:
+                    continue
+                F = info[jj, ii]
+                b_new = bound_from_info(F[0] + f0, F[1] + f1, F[2] + f2, F[3] + f3, F[4] + f4, F[5] + f5,
+                                        crit, smax)
+                b_old = bcache[jj, ii]
+                if b_new < b_old:
+                    g += (b_old - b_new) * area_w[jj, ii]
+        out[k] = g / total_area
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_sets(elev, normals, occ, roi_w, zblk, area_w, bcache, info, prm, win, P, R, offsets, total_area,
+               n_chunks):
+    """Eq. 15 for view sets: set s holds views ``offsets[s]:offsets[s+1]``, applied together."""
+    n_sets = offsets.shape[0] - 1
+    out = np.zeros(n_sets)
+    crit = int(prm[P_CRIT])
+    smax = prm[P_SMAX]
+    wj0, wi0, wny, wnx = win[0], win[1], win[2], win[3]
+    per = (n_sets + n_chunks - 1) // n_chunks
+    for t in prange(n_chunks):
+        scratch = np.zeros((wny, wnx, 6))
+        stamp = np.full((wny, wnx), -1, dtype=np.int64)
+        touched = np.empty(wny * wnx, dtype=np.int64)
+        pts = np.empty((9, 2))
+        for s in range(t * per, min((t + 1) * per, n_sets)):
+            nt = 0
+            for k in range(offsets[s], offsets[s + 1]):
+                px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+                Rk = R[k]
+                npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+                zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+                for jj in range(j0, j1):
+                    a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+                    for ii in range(a, b):
+                        if not roi_w[jj, ii]:
+                            continue
+                        ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                                     px, py, pz, Rk, zc)
+                        if not ok:
+                            continue
+                        S = scratch[jj, ii]
+                        if stamp[jj, ii] != s:
+                            stamp[jj, ii] = s
+                            for q in range(6):
+                                S[q] = info[jj, ii, q]
+                            touched[nt] = jj * wnx + ii
+                            nt += 1
+                        S[0] += f0
+                        S[1] += f1
+                        S[2] += f2
+                        S[3] += f3
+                        S[4] += f4
+                        S[5] += f5
+            g = 0.0
+            for m in range(nt):
+                jj = touched[m] // wnx
+                ii = touched[m] % wnx
+                S = scratch[jj, ii]
+                b_new = bound_from_info(S[0], S[1], S[2], S[3], S[4], S[5], crit, smax)
+                b_old = bcache[jj, ii]
+                if b_new < b_old:
+                    g += (b_old - b_new) * area_w[jj, ii]
+            out[s] = g / total_area
+    return out
+
+
+@nb.njit(**_JIT)
+def add_views(elev, normals, occ, roi_w, zblk, bcache, info, counts, prm, win, P, R):
+    """Commit views: accumulate their information, update counts and cached bounds."""
+    crit = int(prm[P_CRIT])
+    smax = prm[P_SMAX]
+    wj0, wi0, wny, wnx = win[0], win[1], win[2], win[3]
+    touched = np.zeros((wny, wnx), dtype=np.bool_)
+    pts = np.empty((9, 2))
+    for k in range(P.shape[0]):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        Rk = R[k]
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            for ii in range(a, b):
+                if not roi_w[jj, ii]:
+                    continue
+                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                             px, py, pz, Rk, zc)
+                if not ok:
+                    continue
+                F = info[jj, ii]
+                F[0] += f0
+                F[1] += f1
+                F[2] += f2
+                F[3] += f3
+                F[4] += f4
+                F[5] += f5
+                counts[jj, ii] += 1
+                touched[jj, ii] = True
+    for jj in range(wny):
+        for ii in range(wnx):
+            if touched[jj, ii]:
+                F = info[jj, ii]
+                bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)
+
+
+@nb.njit(parallel=True, **_JIT)
+def bounds_of(info, roi_w, crit, smax):
+    """Bound of every window cell (NaN outside the ROI)."""
+    wny, wnx = roi_w.shape
+    out = np.full((wny, wnx), np.nan)
+    for jj in prange(wny):
+        for ii in range(wnx):
+            if roi_w[jj, ii]:
+                F = info[jj, ii]
+                out[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def observation_weights(elev, normals, occ, roi_w, zblk, prm, win, P, R):
+    """(n_views, wny, wnx) incidence weight w of each ROI window cell in each view
+    (0 where not observed)."""
+    n = P.shape[0]
+    wj0, wi0, wny, wnx = win[0], win[1], win[2], win[3]
+    out = np.zeros((n, wny, wnx))
+    for k in prange(n):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        Rk = R[k]
+        pts = np.empty((9, 2))
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            for ii in range(a, b):
+                if roi_w[jj, ii]:
+                    ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                                 px, py, pz, Rk, zc)
+                    if ok:
+                        out[k, jj, ii] = w
+    return out

@@ -1,0 +1,250 @@
+"""The Fisher-information map (paper eq. 5, 11-15, 19).
+
+Every ROI cell of a :class:`~fisherview.terrain.Terrain` holds a landmark at its centre
+and the 3 x 3 Fisher information of the bearing observations committed so far. Its
+Cramér-Rao bound (metres) says how precisely photogrammetry can triangulate it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+import numba
+import numpy as np
+
+from . import _kernels as K
+from .camera import Camera, Viewpoint
+from .errors import InputError
+from .terrain import Terrain
+
+__all__ = ["InformationMap", "CRITERIA", "as_view_arrays"]
+
+#: Bound criteria: name -> kernel code. All are lengths in metres.
+CRITERIA = {"E": 0, "diag": 1, "A": 2, "D": 3}
+
+
+def as_view_arrays(views) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (n, 3) and rotations (n, 3, 3) from Viewpoints or an (P, R) tuple."""
+    if isinstance(views, Viewpoint):
+        views = [views]
+    if isinstance(views, tuple) and len(views) == 2 and isinstance(views[0], np.ndarray):
+        P = np.ascontiguousarray(views[0], dtype=np.float64).reshape(-1, 3)
+        R = np.ascontiguousarray(views[1], dtype=np.float64).reshape(-1, 3, 3)
+        if P.shape[0] != R.shape[0]:
+            raise InputError("positions and rotations differ in number")
+        return P, R
+    views = list(views)
+    for v in views:
+        if not isinstance(v, Viewpoint):
+            raise InputError(f"expected Viewpoint objects, got {type(v).__name__}")
+    if not views:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3))
+    P = np.ascontiguousarray(np.stack([v.position for v in views]))
+    R = np.ascontiguousarray(np.stack([v.world_from_camera for v in views]))
+    return P, R
+
+
+class InformationMap:
+    """Per-cell accumulated Fisher information and Cramér-Rao bounds over a terrain's ROI.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    camera : Camera
+    criterion : ``"E"`` (paper eq. 13: sqrt of the largest eigenvalue of F⁻¹),
+        ``"diag"`` (the authors' code: sqrt of the largest diagonal entry of F⁻¹),
+        ``"A"`` (sqrt of trace F⁻¹, the RMS 3D error) or ``"D"`` (det(F)^(-1/6)).
+    sigma_max : clamp of the bound, metres (eq. 14); cells seen by fewer than two
+        independent views have this bound.
+    sigma_k_deg : width of the incidence prior exp(-α²/(2σ_k²)), degrees; cells at
+        α >= 90° are not seen.
+    occlusion : test the line of sight over the terrain (the paper did not).
+    max_range : metres, or None for no range limit.
+
+    The map holds information for the ROI's bounding window only; cells outside the
+    ROI have NaN bounds. Units: metres throughout, gains in eq.-19 units (metres of
+    area-weighted mean bound).
+    """
+
+    def __init__(self, terrain: Terrain, camera: Camera, criterion: str = "E", sigma_max: float = 1.0,
+                 sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None):
+        if not isinstance(terrain, Terrain):
+            raise InputError("terrain must be a fisherview.Terrain")
+        if not isinstance(camera, Camera):
+            raise InputError("camera must be a fisherview.Camera")
+        if criterion not in CRITERIA:
+            raise InputError(f"unknown criterion {criterion!r}; choose from {list(CRITERIA)}")
+        if not (sigma_max > 0) or not math.isfinite(sigma_max):
+            raise InputError(f"sigma_max must be a positive number of metres, got {sigma_max}")
+        if not (0 < sigma_k_deg) or not math.isfinite(sigma_k_deg):
+            raise InputError(f"sigma_k_deg must be positive, got {sigma_k_deg}")
+        if max_range is not None and not (max_range > 0):
+            raise InputError(f"max_range must be positive or None, got {max_range}")
+        self.terrain = terrain
+        self.camera = camera
+        self.criterion = criterion
+        self.sigma_max = float(sigma_max)
+        self.sigma_k_deg = float(sigma_k_deg)
+        self.occlusion = bool(occlusion)
+        self.max_range = None if max_range is None else float(max_range)
+
+        jj, ii = np.nonzero(terrain.roi_mask)
+        j0, j1, i0, i1 = jj.min(), jj.max() + 1, ii.min(), ii.max() + 1
+        self._win = np.array([j0, i0, j1 - j0, i1 - i0], dtype=np.int64)
+        self._roi_w = np.ascontiguousarray(terrain.roi_mask[j0:j1, i0:i1])
+        self._area_w = np.ascontiguousarray(np.where(self._roi_w, terrain.area[j0:j1, i0:i1], 0.0))
+        self._total_area = float(self._area_w.sum())
+        elev = terrain.elevation
+        roi_z = elev[terrain.roi_mask]
+        self._elev = np.ascontiguousarray(elev)
+        self._normals = np.ascontiguousarray(np.nan_to_num(terrain.normals, nan=0.0))
+        mip, mip_off, mip_shape = K.build_occlusion_tables(elev)
+        hloc = K.local_horizon(self._elev, np.ascontiguousarray(terrain.roi_mask), K.HORIZON_RADIUS)
+        self._occ = (mip, mip_off, mip_shape, hloc)
+        self._zblk = K.build_roi_elevation_blocks(elev[j0:j1, i0:i1], self._roi_w)
+        prm = np.zeros(K.N_PARAMS)
+        prm[K.P_X0] = terrain.x0
+        prm[K.P_Y0] = terrain.y0
+        prm[K.P_RES] = terrain.resolution
+        prm[K.P_ZMAX] = float(np.nanmax(elev))
+        prm[K.P_ZLO] = float(roi_z.min())
+        prm[K.P_ZHI] = float(roi_z.max())
+        prm[K.P_TANH] = camera.tan_half_h
+        prm[K.P_TANV] = camera.tan_half_v
+        prm[K.P_INVS2] = 1.0 / camera.sigma_bearing_rad ** 2
+        prm[K.P_TWOSK2] = 2.0 * math.radians(sigma_k_deg) ** 2
+        prm[K.P_OCCL] = 1.0 if occlusion else 0.0
+        prm[K.P_RANGE] = np.inf if max_range is None else float(max_range)
+        prm[K.P_SMAX] = self.sigma_max
+        prm[K.P_CRIT] = CRITERIA[criterion]
+        self._prm = prm
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget every committed view."""
+        wny, wnx = int(self._win[2]), int(self._win[3])
+        self._info = np.zeros((wny, wnx, 6))
+        self._counts = np.zeros((wny, wnx), dtype=np.int64)
+        self._bcache = np.where(self._roi_w, self.sigma_max, np.nan)
+        self.n_views = 0
+
+    def copy(self) -> "InformationMap":
+        """An independent copy sharing the (read-only) terrain tables."""
+        new = object.__new__(InformationMap)
+        new.__dict__.update(self.__dict__)
+        new._info = self._info.copy()
+        new._counts = self._counts.copy()
+        new._bcache = self._bcache.copy()
+        return new
+
+    def _scene(self):
+        return self._elev, self._normals, self._occ
+
+    # ---------------------------------------------------------------- commits
+    def add(self, views) -> None:
+        """Commit views (a Viewpoint, a sequence of them, or a (positions, rotations) pair)."""
+        P, R = as_view_arrays(views)
+        if len(P) == 0:
+            return
+        _check_finite(P, R)
+        K.add_views(*self._scene(), self._roi_w, self._zblk, self._bcache, self._info, self._counts, self._prm, self._win, P, R)
+        self.n_views += len(P)
+
+    # ----------------------------------------------------------------- gains
+    def gain(self, views) -> float:
+        """Eq. 15: decrease of :meth:`uncertainty` if ``views`` were added together (m)."""
+        P, R = as_view_arrays(views)
+        if len(P) == 0:
+            return 0.0
+        return float(self.gains_arrays(P, R, np.array([0, len(P)]))[0])
+
+    def gains(self, view_sets: Sequence) -> np.ndarray:
+        """:meth:`gain` of many candidate sets in one call; each item a Viewpoint or a
+        sequence of Viewpoints. Returns array (n_sets,)."""
+        Ps, Rs, offsets = [], [], [0]
+        for item in view_sets:
+            P, R = as_view_arrays(item)
+            Ps.append(P)
+            Rs.append(R)
+            offsets.append(offsets[-1] + len(P))
+        if not Ps:
+            return np.zeros(0)
+        return self.gains_arrays(np.concatenate(Ps), np.concatenate(Rs), np.array(offsets, dtype=np.int64))
+
+    def gains_arrays(self, P: np.ndarray, R: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+        """Array form of :meth:`gains`: positions (n, 3), rotations (n, 3, 3), and set
+        boundaries ``offsets`` (n_sets + 1,); None means every view is its own set."""
+        P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 3, 3)
+        _check_finite(P, R)
+        if offsets is None or (len(offsets) == len(P) + 1 and np.all(np.diff(offsets) == 1)):
+            return K.gains_single(*self._scene(), self._roi_w, self._zblk, self._area_w, self._bcache, self._info, self._prm,
+                                  self._win, P, R, self._total_area)
+        offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+        n_sets = len(offsets) - 1
+        n_chunks = max(1, min(n_sets, numba.get_num_threads() * 4))
+        return K.gains_sets(*self._scene(), self._roi_w, self._zblk, self._area_w, self._bcache, self._info, self._prm,
+                            self._win, P, R, offsets, self._total_area, n_chunks)
+
+    # -------------------------------------------------------------- read-out
+    def _full(self, window_values: np.ndarray, fill=np.nan) -> np.ndarray:
+        out = np.full(self.terrain.shape, fill, dtype=window_values.dtype)
+        j0, i0, wny, wnx = (int(v) for v in self._win)
+        out[j0:j0 + wny, i0:i0 + wnx] = window_values
+        if np.issubdtype(out.dtype, np.floating):
+            out[~self.terrain.roi_mask] = np.nan
+        return out
+
+    def bounds(self) -> np.ndarray:
+        """Bound per cell, shape (ny, nx), metres, clamped at sigma_max; NaN outside the ROI."""
+        return self._full(self._bcache.copy())
+
+    def information(self) -> np.ndarray:
+        """Accumulated information, shape (ny, nx, 3, 3), m⁻²; zero outside the ROI."""
+        F = np.zeros(self.terrain.shape + (6,))
+        j0, i0, wny, wnx = (int(v) for v in self._win)
+        F[j0:j0 + wny, i0:i0 + wnx] = self._info
+        idx = [[0, 1, 2], [1, 3, 4], [2, 4, 5]]
+        return F[..., idx]
+
+    def counts(self) -> np.ndarray:
+        """Number of committed views observing each cell, shape (ny, nx), int; 0 outside the ROI."""
+        return self._full(self._counts.copy(), fill=0)
+
+    def bound_at(self, x: float, y: float) -> float:
+        """Bound of the cell containing world point (x, y); NaN outside the ROI."""
+        j, i = self.terrain.cell_index(x, y)
+        j, i = int(j), int(i)
+        if j < 0 or not self.terrain.roi_mask[j, i]:
+            return float("nan")
+        return float(self._bcache[j - self._win[0], i - self._win[1]])
+
+    def uncertainty(self) -> float:
+        """Eq. 19: surface-area weighted mean of the clamped bound over the ROI, metres."""
+        return float(np.nansum(self._bcache * self._area_w) / self._total_area)
+
+    def fraction_below(self, threshold: float) -> float:
+        """Area fraction of the ROI whose bound is below ``threshold`` metres."""
+        good = np.where(self._roi_w, self._bcache < threshold, False)
+        return float((self._area_w * good).sum() / self._total_area)
+
+    def fraction_observed(self, min_views: int = 2) -> float:
+        """Fraction of ROI cells observed by at least ``min_views`` committed views."""
+        return float((self._counts[self._roi_w] >= min_views).mean())
+
+    def observed_mask(self, views) -> np.ndarray:
+        """Boolean (n_views, ny, nx): which ROI cells each view observes."""
+        P, R = as_view_arrays(views)
+        _check_finite(P, R)
+        m = K.observation_weights(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R) > 0
+        out = np.zeros((len(P),) + self.terrain.shape, dtype=bool)
+        j0, i0, wny, wnx = (int(v) for v in self._win)
+        out[:, j0:j0 + wny, i0:i0 + wnx] = m
+        return out
+
+
+def _check_finite(P, R):
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(R))):
+        raise InputError("view positions and rotations must be finite")

@@ -1,0 +1,1 @@
+"""File formats: everything that touches the disk lives here, not in the math core."""

@@ -1,0 +1,79 @@
+"""Pictures (matplotlib, headless). Imported lazily by the CLI; not part of the math core."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def hillshade(elevation: np.ndarray, resolution: float, azimuth_deg: float = 315.0, altitude_deg: float = 45.0):
+    """Hillshade in [0, 1] of a south-up grid."""
+    h = np.where(np.isfinite(elevation), elevation, np.nanmean(elevation))
+    gy, gx = np.gradient(h, resolution)
+    slope = np.arctan(np.hypot(gx, gy))
+    aspect = np.arctan2(-gx, -gy)
+    az = np.radians(90.0 - azimuth_deg)
+    alt = np.radians(altitude_deg)
+    shade = np.sin(alt) * np.cos(slope) + np.cos(alt) * np.sin(slope) * np.cos(az - aspect)
+    return np.clip(shade, 0, 1)
+
+
+def save_figure(fig, path) -> Path:
+    """Save atomically (temporary file, then rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        _plt().close(fig)
+    return path
+
+
+def plot_bound_map(terrain, bounds: np.ndarray, path, positions: np.ndarray | None = None,
+                   path_xy: np.ndarray | None = None, title: str = "Cramér-Rao bound", sigma_max: float = 1.0):
+    """Top view: hillshade, ROI bound map (m), optional flight path and image positions."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    xmin, ymin, xmax, ymax = terrain.bounds
+    ext = (xmin, xmax, ymin, ymax)
+    ax.imshow(hillshade(terrain.elevation, terrain.resolution), origin="lower", extent=ext, cmap="gray",
+              vmin=0, vmax=1)
+    im = ax.imshow(np.ma.masked_invalid(bounds), origin="lower", extent=ext, cmap="turbo", vmin=0,
+                   vmax=sigma_max, alpha=0.85)
+    fig.colorbar(im, ax=ax, label="bound σ (m), clamped at σ_max", shrink=0.8)
+    if path_xy is not None and len(path_xy):
+        ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color="white", lw=1.2, label="flight path")
+    if positions is not None and len(positions):
+        ax.plot(positions[:, 0], positions[:, 1], "o", ms=3.5, mfc="black", mec="white", mew=0.6, label="images")
+    rx0, ry0, rx1, ry1 = terrain.roi_bounds
+    pad = 0.35 * max(rx1 - rx0, ry1 - ry0)
+    if path_xy is not None and len(path_xy):
+        lo = np.minimum(path_xy.min(axis=0), [rx0, ry0]) - 30
+        hi = np.maximum(path_xy.max(axis=0), [rx1, ry1]) + 30
+        ax.set_xlim(max(lo[0], xmin), min(hi[0], xmax))
+        ax.set_ylim(max(lo[1], ymin), min(hi[1], ymax))
+    else:
+        ax.set_xlim(max(rx0 - pad, xmin), min(rx1 + pad, xmax))
+        ax.set_ylim(max(ry0 - pad, ymin), min(ry1 + pad, ymax))
+    ax.set_xlabel(f"easting (m, {terrain.crs or 'local'})")
+    ax.set_ylabel("northing (m)")
+    ax.set_title(title)
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.tick_params(axis="x", labelrotation=30)
+    if (positions is not None and len(positions)) or (path_xy is not None and len(path_xy)):
+        ax.legend(loc="upper right", fontsize=8)
+    return save_figure(fig, path)

@@ -1,0 +1,119 @@
+"""Slow, obvious reference implementation of the information map: the oracle.
+
+Written straight from the paper (eq. 2, 8-13) and the definitions in
+``fisherview._kernels``' module docstring, one cell and one view at a time, with no
+footprint pruning and no skipping in the line-of-sight test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def bilinear(elev, fx, fy):
+    ny, nx = elev.shape
+    pi, pj = math.floor(fx), math.floor(fy)
+    if pi < 0 or pj < 0 or pi >= nx - 1 or pj >= ny - 1:
+        return math.nan
+    tx, ty = fx - pi, fy - pj
+    return ((1 - tx) * (1 - ty) * elev[pj, pi] + tx * (1 - ty) * elev[pj, pi + 1]
+            + (1 - tx) * ty * elev[pj + 1, pi] + tx * ty * elev[pj + 1, pi + 1])
+
+
+def line_of_sight_clear(terrain, L, P):
+    res = terrain.resolution
+    dxh, dyh = P[0] - L[0], P[1] - L[1]
+    dist = math.sqrt(dxh * dxh + dyh * dyh)
+    if dist < 1e-9:
+        return True
+    step = 0.5 * res
+    fx0 = (L[0] - terrain.x0) / res - 0.5
+    fy0 = (L[1] - terrain.y0) / res - 0.5
+    ux, uy = dxh / dist, dyh / dist
+    k = 2
+    while k * step < dist:
+        s = k * step
+        z = L[2] + (P[2] - L[2]) * s / dist
+        h = bilinear(terrain.elevation, fx0 + ux * s / res, fy0 + uy * s / res)
+        if z < h:
+            return False
+        k += 1
+    return True
+
+
+def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, max_range=None):
+    """(w, F) of cell (j, i) in ``view``, or None when not observed."""
+    L = np.array([terrain.centers_x[i], terrain.centers_y[j], terrain.elevation[j, i]])
+    P = view.position
+    R = view.world_from_camera
+    d = L - P
+    c = R.T @ d
+    if not c[2] > 0:
+        return None
+    if abs(c[0]) > c[2] * camera.tan_half_h or abs(c[1]) > c[2] * camera.tan_half_v:
+        return None
+    n = np.linalg.norm(d)
+    if max_range is not None and n > max_range:
+        return None
+    normal = terrain.normals[j, i]
+    cosa = -(normal @ d) / n
+    if not cosa > 0:
+        return None
+    if occlusion and not line_of_sight_clear(terrain, L, P):
+        return None
+    alpha = math.acos(min(cosa, 1.0))
+    w = math.exp(-alpha ** 2 / (2 * math.radians(sigma_k_deg) ** 2))
+    J = np.eye(3) / n - np.outer(d, d) / n ** 3          # eq. 11
+    Sigma_inv = np.eye(3) / camera.sigma_bearing_rad ** 2
+    return w, J.T @ Sigma_inv @ J                        # eq. 2
+
+
+def bound(F, criterion="E", sigma_max=1.0):
+    try:
+        if criterion == "E":
+            lam = np.linalg.eigvalsh(F)[0]
+            v = 1 / math.sqrt(lam) if lam > 0 else math.inf
+        else:
+            if not np.linalg.det(F) > 0:
+                return sigma_max
+            Finv = np.linalg.inv(F)
+            if criterion == "diag":
+                v = math.sqrt(np.max(np.diag(Finv)))
+            elif criterion == "A":
+                v = math.sqrt(np.trace(Finv))
+            else:
+                v = np.linalg.det(F) ** (-1 / 6)
+    except (np.linalg.LinAlgError, ValueError):
+        return sigma_max
+    return min(v, sigma_max) if np.isfinite(v) else sigma_max
+
+
+def information(terrain, camera, views, **kw):
+    """Accumulated F (ny, nx, 3, 3) and counts (ny, nx) over ROI cells (eq. 12)."""
+    ny, nx = terrain.shape
+    F = np.zeros((ny, nx, 3, 3))
+    counts = np.zeros((ny, nx), dtype=int)
+    for v in views:
+        for j in range(ny):
+            for i in range(nx):
+                if not terrain.roi_mask[j, i]:
+                    continue
+                o = observation(terrain, camera, v, j, i, **kw)
+                if o is not None:
+                    F[j, i] += o[0] * o[1]
+                    counts[j, i] += 1
+    return F, counts
+
+
+def bounds(terrain, F, criterion="E", sigma_max=1.0):
+    out = np.full(terrain.shape, np.nan)
+    for j, i in zip(*np.nonzero(terrain.roi_mask)):
+        out[j, i] = bound(F[j, i], criterion, sigma_max)
+    return out
+
+
+def uncertainty(terrain, b):
+    a = np.where(terrain.roi_mask, terrain.area, 0.0)
+    return float(np.nansum(b * a) / a.sum())

@@ -1,0 +1,266 @@
+"""The information map: fast kernels against the oracle, invariants, paper analytics."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fisherview as fv
+import reference as ref
+from conftest import hills_terrain, random_views
+
+FAST = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+# ---------------------------------------------------------------- oracle agreement
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("criterion", ["E", "diag", "A", "D"])
+def test_kernels_match_reference(seed, criterion, small_camera):
+    terrain = hills_terrain(seed, nan_cells=4 if seed == 2 else 0)
+    views = random_views(terrain, 7, seed=seed)
+    imap = fv.InformationMap(terrain, small_camera, criterion=criterion)
+    imap.add(views)
+    F, counts = ref.information(terrain, small_camera, views)
+    np.testing.assert_array_equal(imap.counts(), counts)
+    roi = terrain.roi_mask
+    np.testing.assert_allclose(imap.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
+    b_ref = ref.bounds(terrain, F, criterion)
+    np.testing.assert_allclose(imap.bounds()[roi], b_ref[roi], rtol=1e-9)
+    assert np.isnan(imap.bounds()[~roi]).all()
+    assert imap.uncertainty() == pytest.approx(ref.uncertainty(terrain, b_ref), rel=1e-9)
+    assert (counts >= 2).sum() > 10, "test geometry should give real overlap"
+
+
+@pytest.mark.parametrize("occlusion", [True, False])
+def test_visibility_matches_reference_with_range(occlusion, small_camera):
+    terrain = hills_terrain(5)
+    views = random_views(terrain, 6, seed=5, agl=(10, 60), tilt_deg=60)
+    imap = fv.InformationMap(terrain, small_camera, occlusion=occlusion, max_range=90.0)
+    mask = imap.observed_mask(views)
+    for k, v in enumerate(views):
+        for j, i in zip(*np.nonzero(terrain.roi_mask)):
+            o = ref.observation(terrain, small_camera, v, j, i, occlusion=occlusion, max_range=90.0)
+            assert mask[k, j, i] == (o is not None), (k, j, i)
+
+
+def test_occlusion_matters_on_hills(small_camera):
+    terrain = hills_terrain(3)
+    views = random_views(terrain, 8, seed=3, agl=(5, 30), tilt_deg=70)
+    on = fv.InformationMap(terrain, small_camera, occlusion=True).observed_mask(views).sum()
+    off = fv.InformationMap(terrain, small_camera, occlusion=False).observed_mask(views).sum()
+    assert on < off
+
+
+def test_gains_single_and_sets_match_reference(small_camera):
+    terrain = hills_terrain(4)
+    base = random_views(terrain, 4, seed=40)
+    cands = random_views(terrain, 6, seed=41)
+    imap = fv.InformationMap(terrain, small_camera)
+    imap.add(base)
+    F0, _ = ref.information(terrain, small_camera, base)
+    u0 = ref.uncertainty(terrain, ref.bounds(terrain, F0))
+    sets = [[cands[0]], [cands[1], cands[2]], cands[3:6], [cands[4]]]
+    got = imap.gains(sets)
+    for s, g in zip(sets, got):
+        F1, _ = ref.information(terrain, small_camera, base + list(s))
+        want = u0 - ref.uncertainty(terrain, ref.bounds(terrain, F1))
+        assert g == pytest.approx(want, rel=1e-9, abs=1e-13)
+    single = imap.gains(cands)
+    assert np.allclose(single, [imap.gain(c) for c in cands], rtol=1e-12, atol=0)
+
+
+# ---------------------------------------------------------------- properties
+@FAST
+@given(seed=st.integers(0, 10_000))
+def test_information_is_symmetric_psd_and_monotone(seed):
+    cam = fv.Camera(160, 120, 80.0)
+    terrain = hills_terrain(seed % 7)
+    views = random_views(terrain, 6, seed=seed)
+    imap = fv.InformationMap(terrain, cam)
+    prev = imap.bounds()
+    for v in views:
+        g = imap.gain(v)
+        u_before = imap.uncertainty()
+        imap.add(v)
+        now = imap.bounds()
+        assert np.all(now[terrain.roi_mask] <= prev[terrain.roi_mask] + 1e-12), "a bound rose"
+        assert g >= 0
+        assert g == pytest.approx(u_before - imap.uncertainty(), abs=1e-12)
+        prev = now
+    F = imap.information()[terrain.roi_mask]
+    np.testing.assert_allclose(F, np.swapaxes(F, -1, -2), atol=0)
+    ev = np.linalg.eigvalsh(F)
+    assert np.all(ev >= -1e-9 * np.abs(ev).max(axis=-1, keepdims=True))
+    assert np.all(np.isfinite(imap.bounds()[terrain.roi_mask]))
+
+
+@FAST
+@given(seed=st.integers(0, 10_000), dx=st.floats(-5e4, 5e4), dy=st.floats(-5e4, 5e4), dz=st.floats(-500, 3000))
+def test_translation_invariance(seed, dx, dy, dz):
+    cam = fv.Camera(160, 120, 90.0)
+    t1 = hills_terrain(seed % 5)
+    views = random_views(t1, 5, seed=seed)
+    t2 = fv.Terrain(t1.elevation + dz, t1.resolution, t1.x0 + dx, t1.y0 + dy, t1.roi_mask)
+    v2 = [fv.Viewpoint(v.position + [dx, dy, dz], v.world_from_camera) for v in views]
+    m1, m2 = fv.InformationMap(t1, cam), fv.InformationMap(t2, cam)
+    m1.add(views)
+    m2.add(v2)
+    np.testing.assert_allclose(m2.bounds(), m1.bounds(), rtol=1e-6, equal_nan=True)
+
+
+@FAST
+@given(seed=st.integers(0, 10_000), quarter_turns=st.integers(1, 3))
+def test_rotation_about_vertical_invariance(seed, quarter_turns):
+    cam = fv.Camera(160, 120, 90.0)
+    t = hills_terrain(seed % 5)
+    views = random_views(t, 5, seed=seed)
+    m0 = fv.InformationMap(t, cam)
+    m0.add(views)
+    b0 = m0.bounds()
+    E, roi, b = t.elevation, t.roi_mask, b0
+    cx = (t.bounds[0] + t.bounds[2]) / 2
+    cy = (t.bounds[1] + t.bounds[3]) / 2
+    Rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    for _ in range(quarter_turns):
+        # rotate the grid 90° counter-clockwise about its centre: E'[i, ny-1-j] = E[j, i]
+        E, roi, b = E.T[:, ::-1], roi.T[:, ::-1], b.T[:, ::-1]
+        new_views = []
+        for v in views:
+            p = v.position - [cx, cy, 0]
+            new_views.append(fv.Viewpoint(Rz @ p + [cx, cy, 0], Rz @ v.world_from_camera))
+        views = new_views
+    ny, nx = E.shape
+    t2 = fv.Terrain(np.ascontiguousarray(E), t.resolution, cx - nx * t.resolution / 2, cy - ny * t.resolution / 2,
+                    np.ascontiguousarray(roi))
+    m2 = fv.InformationMap(t2, cam)
+    m2.add(views)
+    np.testing.assert_allclose(m2.bounds(), b, rtol=1e-7, equal_nan=True)
+
+
+@FAST
+@given(seed=st.integers(0, 10_000), half_w=st.integers(40, 400))
+def test_halving_resolution_doubles_unclamped_bounds(seed, half_w):
+    w, h = 2 * half_w, 2 * (3 * half_w // 4)
+    cam, cam_half = fv.Camera(w, h, 90.0), fv.Camera(w // 2, h // 2, 90.0)
+    assert cam_half.vfov_deg == pytest.approx(cam.vfov_deg, rel=1e-12)
+    t = hills_terrain(seed % 5)
+    views = random_views(t, 6, seed=seed)
+    m1 = fv.InformationMap(t, cam, sigma_max=1e6)
+    m2 = fv.InformationMap(t, cam_half, sigma_max=1e6)
+    m1.add(views)
+    m2.add(views)
+    b1, b2 = m1.bounds(), m2.bounds()
+    ok = t.roi_mask & (b2 < 1e6 / 2)
+    np.testing.assert_allclose(b2[ok], 2 * b1[ok], rtol=1e-9)
+    # with the default clamp every bound only grows, to at most sigma_max
+    c1 = fv.InformationMap(t, cam)
+    c2 = fv.InformationMap(t, cam_half)
+    c1.add(views)
+    c2.add(views)
+    assert np.all(c2.bounds()[t.roi_mask] >= c1.bounds()[t.roi_mask] - 1e-12)
+
+
+# ---------------------------------------------------------------- paper analytics
+def flat_field():
+    return fv.Terrain.flat((-150.5, -125.5, 150.5, 175.5), 1.0)
+
+
+def test_single_view_gives_sigma_max_everywhere():
+    imap = fv.InformationMap(flat_field(), fv.PAPER_CAMERA if hasattr(fv, "PAPER_CAMERA") else fv.Camera(1440, 1080))
+    imap.add(fv.Viewpoint.nadir((0, 0, 100)))
+    assert imap.counts().max() == 1
+    assert np.all(imap.bounds() == 1.0)
+    assert imap.uncertainty() == pytest.approx(1.0)
+
+
+def test_two_nadir_views_fig3():
+    """Paper Fig. 3: views at (0,0,100) and (0,50,100) over level ground."""
+    cam = fv.Camera(1440, 1080, 90.0)
+    t = flat_field()
+    imap = fv.InformationMap(t, cam, sigma_max=1e9)
+    imap.add([fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))])
+    b = imap.bounds()
+    overlap = imap.counts() >= 2
+    assert overlap.sum() > 1000
+    # symmetric about the midline y = 25 (rows mirror around the row of y = 25)
+    ys = t.centers_y
+    j_mid = int(np.argmin(np.abs(ys - 25)))
+    k = min(j_mid, len(ys) - 1 - j_mid)
+    upper, lower = b[j_mid:j_mid + k + 1], b[j_mid - k:j_mid + 1][::-1]
+    both = np.isfinite(upper) & np.isfinite(lower) & overlap[j_mid:j_mid + k + 1] & overlap[j_mid - k:j_mid + 1][::-1]
+    np.testing.assert_allclose(upper[both], lower[both], rtol=1e-9)
+    # and about x = 0
+    i0 = int(np.argmin(np.abs(t.centers_x)))
+    np.testing.assert_allclose(b[overlap][:0], b[overlap][:0])
+    row = b[j_mid]
+    np.testing.assert_allclose(row[i0 - 50:i0 + 51], row[i0 - 50:i0 + 51][::-1], rtol=1e-9)
+    # the smallest bound lies between the two views
+    jb, ib = np.unravel_index(np.nanargmin(np.where(overlap, b, np.nan)), b.shape)
+    assert abs(t.centers_x[ib]) <= 1.0 and abs(t.centers_y[jb] - 25) <= 1.0
+    # closed form at the midpoint: sigma d / (sqrt(2 w) sin(beta)), sin(beta) = 25 / d
+    d = math.hypot(25, 100)
+    alpha = math.atan2(25, 100)
+    w = math.exp(-alpha ** 2 / (2 * math.radians(30) ** 2))
+    want = cam.sigma_bearing_rad * d / (math.sqrt(2 * w) * (25 / d))
+    assert imap.bound_at(0.0, 25.0) == pytest.approx(want, rel=1e-9)
+    # bounds grow towards the overlap borders
+    assert b[j_mid, i0 + 80] > b[j_mid, i0]
+
+
+def test_cells_behind_or_below_and_sky_views_are_safe():
+    t = hills_terrain(1)
+    cam = fv.Camera(160, 120, 90)
+    imap = fv.InformationMap(t, cam)
+    x, y = t.centers_x[10], t.centers_y[10]
+    z = t.elevation[10, 10]
+    sky = fv.Viewpoint.from_rpy((x, y, z + 50), 0, 180, 0)      # looking straight up
+    inside = fv.Viewpoint.nadir((x, y, z - 5))                     # under the terrain
+    at = fv.Viewpoint.nadir((x, y, z))                             # at the surface
+    g = imap.gains([sky, inside, at])
+    assert np.all(np.isfinite(g)) and np.all(g >= 0)
+    imap.add([sky, inside, at, at])
+    assert np.all(np.isfinite(imap.bounds()[t.roi_mask]))
+    assert imap.gain(sky) == 0.0
+
+
+def test_bad_parameters_are_input_errors():
+    t = hills_terrain(0)
+    cam = fv.Camera(160, 120)
+    for kw in ({"criterion": "X"}, {"sigma_max": 0}, {"sigma_max": float("nan")}, {"sigma_k_deg": -1},
+               {"max_range": 0}):
+        with pytest.raises(fv.InputError):
+            fv.InformationMap(t, cam, **kw)
+    imap = fv.InformationMap(t, cam)
+    with pytest.raises(fv.InputError):
+        imap.add((np.array([[np.nan, 0, 0]]), np.eye(3)[None]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
+    """The skipping walk (local horizon + max-mip) must give exactly the naive answer."""
+    from fisherview import _kernels as K
+    t0 = hills_terrain(seed, ny=40, nx=44, nan_cells=6)
+    rng = np.random.default_rng(seed)
+    spiky = t0.elevation.copy()
+    spiky[rng.integers(0, 40, 60), rng.integers(0, 44, 60)] += rng.uniform(5, 40, 60)  # thin spires
+    spiky[:, 7::9] += 12.0  # thin walls: blocking decided by one or two samples
+    t = fv.Terrain(spiky, t0.resolution, t0.x0, t0.y0)
+    mip, off, shp = K.build_occlusion_tables(t.elevation)
+    hloc = K.local_horizon(t.elevation, np.ascontiguousarray(np.isfinite(t.elevation)), K.HORIZON_RADIUS)
+    prm = np.zeros(K.N_PARAMS)
+    prm[K.P_X0], prm[K.P_Y0], prm[K.P_RES] = t.x0, t.y0, t.resolution
+    zmax = float(np.nanmax(t.elevation))
+    n_blocked = 0
+    for _ in range(3000):
+        j, i = rng.integers(0, t.shape[0]), rng.integers(0, t.shape[1])
+        if not np.isfinite(t.elevation[j, i]):
+            continue
+        L = np.array([t.centers_x[i], t.centers_y[j], t.elevation[j, i]])
+        P = L + [rng.uniform(-250, 250), rng.uniform(-250, 250), rng.uniform(-20, 80)]
+        want = ref.line_of_sight_clear(t, L, P)
+        got = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, hloc[j, i], zmax)
+        assert got == want, (L, P)
+        n_blocked += not want
+    assert 100 < n_blocked < 2900, "the sample should mix blocked and clear segments"
