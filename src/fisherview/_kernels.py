@@ -206,6 +206,14 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
 def bound_from_info(a, b, c, d, e, f, crit, smax):
     """Cramér-Rao bound (metres) of the symmetric matrix [[a b c][b d e][c e f]]."""
     if crit == 0:
+        # λ_min <= 3 det / (sum of principal 2x2 minors): when that is below 1/smax²
+        # the bound is clamped and no eigenvalue is needed
+        c00 = d * f - e * e
+        c11 = a * f - c * c
+        c22 = a * d - b * b
+        det = a * c00 + b * (c * e - b * f) + c * (b * e - c * d)
+        if not (3.0 * det * smax * smax >= c00 + c11 + c22):
+            return smax
         q = (a + d + f) / 3.0
         p1 = b * b + c * c + e * e
         aq = a - q
@@ -595,19 +603,6 @@ def add_views(elev, normals, occ, roi_w, zblk, bcache, info, counts, prm, win, P
             if touched[jj, ii]:
                 F = info[jj, ii]
                 bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)
-
-
-@nb.njit(parallel=True, **_JIT)
-def bounds_of(info, roi_w, crit, smax):
-    """Bound of every window cell (NaN outside the ROI)."""
-    wny, wnx = roi_w.shape
-    out = np.full((wny, wnx), np.nan)
-    for jj in prange(wny):
-        for ii in range(wnx):
-            if roi_w[jj, ii]:
-                F = info[jj, ii]
-                out[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)
-    return out
 
 
 @nb.njit(parallel=True, **_JIT)

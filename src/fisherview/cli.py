@@ -18,29 +18,6 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message}")
 
 
-def _add_terrain_args(p, default="valley"):
-    p.add_argument("--terrain", default=default,
-                   help="valley | slope | flat | path to a DEM GeoTIFF (default %(default)s)")
-    p.add_argument("--roi", default=None, help="GeoJSON (WGS84) or KML polygon of the region of interest")
-    p.add_argument("--resolution", type=float, default=5.0, help="planning cell size, metres (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-
-
-def load_terrain(spec: str, resolution: float = 5.0, roi=None, seed: int = 0):
-    """Terrain from a CLI spec: a built-in name or a DEM path."""
-    from .terrain import SYNTHETIC_KINDS, Terrain
-    if spec in SYNTHETIC_KINDS:
-        t = Terrain.synthetic(spec, resolution=resolution, seed=seed)
-        if roi is not None:
-            from .io.roi import rasterize_roi, roi_in_crs
-            mask = rasterize_roi(roi_in_crs(roi, t.crs), t.centers_x, t.centers_y)
-            t = t.with_roi(mask & t.roi_mask | mask)
-        return t
-    if spec == "flat":
-        return Terrain.flat((0.0, 0.0, 800.0, 800.0), resolution).with_roi(None)
-    return Terrain.from_geotiff(spec, resolution=resolution, roi=roi)
-
-
 def cmd_info(args):
     from .terrain import Terrain
     t = Terrain.from_geotiff(args.dem, resolution=args.resolution, roi=args.roi)
