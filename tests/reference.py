@@ -31,12 +31,13 @@ def line_of_sight_clear(terrain, L, P):
     step = 0.5 * res
     fx0 = (L[0] - terrain.x0) / res - 0.5
     fy0 = (L[1] - terrain.y0) / res - 0.5
-    ux, uy = dxh / dist, dyh / dist
+    kz = (P[2] - L[2]) / dist       # rise per horizontal metre
+    ax, ay = dxh / dist / res, dyh / dist / res
     k = 2
     while k * step < dist:
         s = k * step
-        z = L[2] + (P[2] - L[2]) * s / dist
-        h = bilinear(terrain.elevation, fx0 + ux * s / res, fy0 + uy * s / res)
+        z = L[2] + kz * s
+        h = bilinear(terrain.elevation, fx0 + ax * s, fy0 + ay * s)
         if z < h:
             return False
         k += 1

@@ -149,29 +149,33 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
         return True
     step = 0.5 * res
     dz = pz - lz
-    zmax = zclear
+    kz = dz / dist          # rise per horizontal metre
+    ax = dxh / dist / res   # change of node coordinates per horizontal metre
+    ay = dyh / dist / res
     fx0 = (lx - prm[P_X0]) / res - 0.5
     fy0 = (ly - prm[P_Y0]) / res - 0.5
-    ux = dxh / dist
-    uy = dyh / dist
+    inv_ax = 1.0 / ax if ax != 0.0 else 0.0
+    inv_ay = 1.0 / ay if ay != 0.0 else 0.0
+    inv_step = 1.0 / step
     k = 2
     # quick accept near the cell: the ray rises faster than the local horizon
-    if dz * res > hloc * dist:
+    if kz * res > hloc:
         k = 2 * HORIZON_RADIUS + 1
     nlev = mip_shape.shape[0]
+    npy, npx = mip_shape[0, 0], mip_shape[0, 1]
     lev = 0
     while True:
         s = k * step
         if s >= dist:
             return True
-        z = lz + dz * s / dist
-        if dz >= 0.0 and z >= zmax:
+        z = lz + kz * s
+        if dz >= 0.0 and z >= zclear:
             return True
-        fx = fx0 + ux * s / res
-        fy = fy0 + uy * s / res
+        fx = fx0 + ax * s
+        fy = fy0 + ay * s
         pi = int(math.floor(fx))
         pj = int(math.floor(fy))
-        if pi < 0 or pj < 0 or pi >= mip_shape[0, 1] or pj >= mip_shape[0, 0]:
+        if pi < 0 or pj < 0 or pi >= npx or pj >= npy:
             k += 1  # off the grid: nothing blocks here
             continue
         if lev < 0:
@@ -185,17 +189,17 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
         bi = pi >> lev
         bj = pj >> lev
         s_exit = dist
-        if ux > 0:
-            s_exit = min(s_exit, s + ((bi + 1) * size - fx) * res / ux)
-        elif ux < 0:
-            s_exit = min(s_exit, s + (bi * size - fx) * res / ux)
-        if uy > 0:
-            s_exit = min(s_exit, s + ((bj + 1) * size - fy) * res / uy)
-        elif uy < 0:
-            s_exit = min(s_exit, s + (bj * size - fy) * res / uy)
-        z_exit = lz + dz * s_exit / dist
+        if ax > 0:
+            s_exit = min(s_exit, s + ((bi + 1) * size - fx) * inv_ax)
+        elif ax < 0:
+            s_exit = min(s_exit, s + (bi * size - fx) * inv_ax)
+        if ay > 0:
+            s_exit = min(s_exit, s + ((bj + 1) * size - fy) * inv_ay)
+        elif ay < 0:
+            s_exit = min(s_exit, s + (bj * size - fy) * inv_ay)
+        z_exit = lz + kz * s_exit
         if min(z, z_exit) >= mip[mip_off[lev] + bj * mip_shape[lev, 1] + bi]:
-            k = max(k + 1, int(math.floor(s_exit / step)) + 1)
+            k = max(k + 1, int(s_exit * inv_step) + 1)
             if lev + 1 < nlev:
                 lev += 1
         else:
