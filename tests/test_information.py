@@ -264,3 +264,20 @@ def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
         assert got == want, (L, P)
         n_blocked += not want
     assert 100 < n_blocked < 2900, "the sample should mix blocked and clear segments"
+
+
+def test_cached_observations_give_the_same_gains_and_commits(small_camera):
+    terrain = hills_terrain(6, nan_cells=3)
+    base = random_views(terrain, 3, seed=60)
+    cands = random_views(terrain, 9, seed=61)
+    a = fv.InformationMap(terrain, small_camera)
+    b = fv.InformationMap(terrain, small_camera)
+    a.add(base)
+    b.add(base)
+    obs = b.observations(cands)
+    assert np.array_equal(obs.n_cells(), a.observed_mask(cands).sum(axis=(1, 2)))
+    np.testing.assert_allclose(b.gains_observed(obs), a.gains(cands), rtol=1e-12, atol=1e-15)
+    a.add([cands[2], cands[5]])
+    b.add_observed(obs, [2, 5])
+    np.testing.assert_allclose(b.bounds(), a.bounds(), rtol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(b.counts(), a.counts())

@@ -631,3 +631,110 @@ def observation_weights(elev, normals, occ, roi_w, zblk, prm, win, P, R):
                     if ok:
                         out[k, jj, ii] = w
     return out
+
+
+# ------------------------------------------------------------------ sparse observations
+@nb.njit(parallel=True, **_JIT)
+def count_observations(elev, normals, occ, roi_w, zblk, prm, win, P, R):
+    """Number of ROI window cells each view observes, (n,) int64."""
+    n = P.shape[0]
+    wj0, wi0 = win[0], win[1]
+    out = np.zeros(n, dtype=np.int64)
+    for k in prange(n):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        Rk = R[k]
+        pts = np.empty((9, 2))
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        c = 0
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            for ii in range(a, b):
+                if roi_w[jj, ii]:
+                    ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                                 px, py, pz, Rk, zc)
+                    if ok:
+                        c += 1
+        out[k] = c
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def collect_observations(elev, normals, occ, roi_w, zblk, prm, win, P, R, offsets, cells, weights, info6, dirs,
+                         dists):
+    """Fill the sparse observation lists of each view k at ``offsets[k]:offsets[k+1]``:
+    window cell index (jj * wnx + ii), incidence weight, information (6), unit direction
+    cell→camera (3) and distance (m)."""
+    n = P.shape[0]
+    wj0, wi0, wnx = win[0], win[1], win[3]
+    res = prm[P_RES]
+    for k in prange(n):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        Rk = R[k]
+        pts = np.empty((9, 2))
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        e = offsets[k]
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * res, prm, win, i0, i1)
+            for ii in range(a, b):
+                if not roi_w[jj, ii]:
+                    continue
+                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                             px, py, pz, Rk, zc)
+                if not ok:
+                    continue
+                cells[e] = jj * wnx + ii
+                weights[e] = w
+                info6[e, 0] = f0
+                info6[e, 1] = f1
+                info6[e, 2] = f2
+                info6[e, 3] = f3
+                info6[e, 4] = f4
+                info6[e, 5] = f5
+                dx = px - (prm[P_X0] + (ii + wi0 + 0.5) * res)
+                dy = py - (prm[P_Y0] + (jj + wj0 + 0.5) * res)
+                dz = pz - elev[jj + wj0, ii + wi0]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                dirs[e, 0] = dx / d
+                dirs[e, 1] = dy / d
+                dirs[e, 2] = dz / d
+                dists[e] = d
+                e += 1
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_from_observations(offsets, cells, info6, area_w, bcache, info, crit, smax, total_area, wnx):
+    """Eq. 15 of single views given their sparse observation lists."""
+    n = offsets.shape[0] - 1
+    out = np.zeros(n)
+    for k in prange(n):
+        g = 0.0
+        for e in range(offsets[k], offsets[k + 1]):
+            c = cells[e]
+            jj = c // wnx
+            ii = c - jj * wnx
+            F = info[jj, ii]
+            b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
+                                    F[4] + info6[e, 4], F[5] + info6[e, 5], crit, smax)
+            b_old = bcache[jj, ii]
+            if b_new < b_old:
+                g += (b_old - b_new) * area_w[jj, ii]
+        out[k] = g / total_area
+    return out
+
+
+@nb.njit(**_JIT)
+def add_from_observations(offsets, cells, info6, sel, bcache, info, counts, crit, smax, wnx):
+    """Commit the views ``sel`` given their sparse observation lists."""
+    for q in range(sel.shape[0]):
+        k = sel[q]
+        for e in range(offsets[k], offsets[k + 1]):
+            c = cells[e]
+            jj = c // wnx
+            ii = c - jj * wnx
+            F = info[jj, ii]
+            for r in range(6):
+                F[r] += info6[e, r]
+            counts[jj, ii] += 1
+            bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)

@@ -44,6 +44,45 @@ def cmd_demo(args):
     return run_demo(Path(args.out), quick=args.quick)
 
 
+def _add_scenario(s, default_terrain="valley"):
+    s.add_argument("--terrain", default=default_terrain,
+                   help="valley | slope | flat | path to a DEM GeoTIFF (default %(default)s)")
+    s.add_argument("--roi", default=None, help="GeoJSON (WGS84) or KML polygon of the region of interest")
+    s.add_argument("--resolution", type=float, default=5.0, help="planning cell size, metres (default 5)")
+    s.add_argument("--terrain-seed", type=int, default=0, help="relief of the built-in terrains (default 0)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s.add_argument("--width", type=int, default=1440, help="image width, px (default 1440)")
+    s.add_argument("--height", type=int, default=1080, help="image height, px (default 1080)")
+    s.add_argument("--hfov", type=float, default=90.0, help="horizontal field of view, degrees (default 90)")
+    s.add_argument("--sigma-px", type=float, default=1.0, help="bearing noise, pixels (default 1)")
+    s.add_argument("--criterion", default="E", choices=["E", "diag", "A", "D"], help="bound criterion (default E)")
+    s.add_argument("--no-occlusion", action="store_true", help="ignore terrain occlusion (the paper's model)")
+    s.add_argument("--evaluator", default="fast", choices=["fast", "none"], help="progress evaluator")
+    s.add_argument("--emax", type=float, nargs="+", default=[1.0], help="error thresholds, metres (default 1)")
+    s.add_argument("--eval-resolution", type=float, default=1.0, help="evaluation grid, metres (default 1)")
+    s.add_argument("--out", required=True, help="run folder")
+    s.add_argument("--overwrite", action="store_true", help="replace another run in --out")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def cmd_nbv(args):
+    import warnings
+    from .jobs.nbv_job import nbv_config, run_nbv
+    cfg = nbv_config(args)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = run_nbv(cfg, Path(args.out), args.overwrite, show_progress=not args.quiet)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    rows = res["rows"]
+    last = rows[-1]
+    print(f"{res['status']}: {len(rows)} views selected by {cfg['metric']} -> {args.out}")
+    print(f"uncertainty {float(last['uncertainty']):.3f} m, seen by 2+ views {float(last['observed']):.1%}"
+          + (f", precision {float(last['precision']):.3f}, completeness {float(last['completeness']):.3f}"
+             if last.get("precision") not in (None, "") else ""))
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -54,6 +93,14 @@ def build_parser():
     s.add_argument("--roi", default=None, help="GeoJSON (WGS84) or KML polygon")
     s.add_argument("--resolution", type=float, default=None, help="resample to this cell size (m)")
     s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("nbv", help="next-best-view study: greedy selection from random candidates (paper Sec. IX)")
+    _add_scenario(s)
+    s.add_argument("--metric", default="fisher", help="fisher | spherical | exploration | geometric | random")
+    s.add_argument("--candidates", type=int, default=100, help="candidate views (default 100)")
+    s.add_argument("--select", type=int, default=50, help="views to select (default 50)")
+    s.add_argument("--eval-every", type=int, default=5, help="evaluate every N views (default 5)")
+    s.set_defaults(func=cmd_nbv)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

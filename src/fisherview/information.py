@@ -18,7 +18,28 @@ from .camera import Camera, Viewpoint
 from .errors import InputError
 from .terrain import Terrain
 
-__all__ = ["InformationMap", "CRITERIA", "as_view_arrays"]
+__all__ = ["InformationMap", "CRITERIA", "as_view_arrays", "Observations"]
+
+
+class Observations:
+    """Sparse list of what each of n views observes (visibility computed once).
+
+    Per view ``k`` the entries ``offsets[k]:offsets[k+1]`` hold the observed ROI window
+    cells (``cells``, flat window index), incidence weights, information (6 unique
+    entries), unit directions cell→camera (world frame) and distances (m).
+    """
+
+    def __init__(self, P, R, offsets, cells, weights, info6, dirs, dists):
+        self.P, self.R = P, R
+        self.offsets, self.cells, self.weights = offsets, cells, weights
+        self.info6, self.dirs, self.dists = info6, dirs, dists
+
+    def __len__(self):
+        return len(self.offsets) - 1
+
+    def n_cells(self) -> np.ndarray:
+        """Number of observed cells per view."""
+        return np.diff(self.offsets)
 
 #: Bound criteria: name -> kernel code. All are lengths in metres.
 CRITERIA = {"E": 0, "diag": 1, "A": 2, "D": 3}
@@ -187,6 +208,37 @@ class InformationMap:
         n_chunks = max(1, min(n_sets, numba.get_num_threads() * 4))
         return K.gains_sets(*self._scene(), self._roi_w, self._zblk, self._area_w, self._bcache, self._info, self._prm,
                             self._win, P, R, offsets, self._total_area, n_chunks)
+
+    # ------------------------------------------------- cached visibility (NBV)
+    def observations(self, views) -> Observations:
+        """Visibility and information of each view, computed once (map-independent)."""
+        P, R = as_view_arrays(views)
+        _check_finite(P, R)
+        counts = K.count_observations(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R)
+        offsets = np.zeros(len(P) + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        n = int(offsets[-1])
+        cells = np.empty(n, dtype=np.int64)
+        weights = np.empty(n)
+        info6 = np.empty((n, 6))
+        dirs = np.empty((n, 3))
+        dists = np.empty(n)
+        K.collect_observations(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R, offsets, cells,
+                               weights, info6, dirs, dists)
+        return Observations(P, R, offsets, cells, weights, info6, dirs, dists)
+
+    def gains_observed(self, obs: Observations) -> np.ndarray:
+        """:meth:`gains` of each single view of ``obs`` (same numbers, no visibility work)."""
+        return K.gains_from_observations(obs.offsets, obs.cells, obs.info6, self._area_w, self._bcache, self._info,
+                                         CRITERIA[self.criterion], self.sigma_max, self._total_area,
+                                         int(self._win[3]))
+
+    def add_observed(self, obs: Observations, indices) -> None:
+        """Commit views ``indices`` of ``obs``."""
+        sel = np.atleast_1d(np.asarray(indices, dtype=np.int64))
+        K.add_from_observations(obs.offsets, obs.cells, obs.info6, sel, self._bcache, self._info, self._counts,
+                                CRITERIA[self.criterion], self.sigma_max, int(self._win[3]))
+        self.n_views += len(sel)
 
     # -------------------------------------------------------------- read-out
     def _full(self, window_values: np.ndarray, fill=np.nan) -> np.ndarray:

@@ -77,3 +77,27 @@ def plot_bound_map(terrain, bounds: np.ndarray, path, positions: np.ndarray | No
     if (positions is not None and len(positions)) or (path_xy is not None and len(path_xy)):
         ax.legend(loc="upper right", fontsize=8)
     return save_figure(fig, path)
+
+
+def plot_nbv_progress(rows, path, title=""):
+    """Curves of a next-best-view run: uncertainty, coverage, precision/completeness."""
+    plt = _plt()
+    n = [r["n_views"] for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    axes[0].plot(n, [r["uncertainty"] for r in rows], "-")
+    axes[0].set_ylabel("map uncertainty (m, eq. 19)")
+    axes[1].plot(n, [r["observed"] for r in rows], "-", label="seen by 2+ views")
+    axes[1].set_ylabel("fraction of ROI")
+    ev = [(r["n_views"], r.get("precision"), r.get("completeness")) for r in rows if r.get("precision") not in (None, "")]
+    if ev:
+        e = np.array(ev, dtype=float)
+        axes[2].plot(e[:, 0], e[:, 1], "o-", label="precision")
+        axes[2].plot(e[:, 0], e[:, 2], "s-", label="completeness")
+        axes[2].legend()
+    axes[2].set_ylim(0, 1.02)
+    axes[2].set_ylabel("fast evaluator, e_max = 1 m")
+    for a in axes:
+        a.set_xlabel("number of views")
+        a.grid(alpha=0.3)
+    fig.suptitle(title)
+    return save_figure(fig, path)

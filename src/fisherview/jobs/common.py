@@ -1,0 +1,55 @@
+"""Helpers shared by the jobs: progress bars, camera presets from options, evaluation."""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+
+import numpy as np
+
+
+@contextmanager
+def progress(description: str, total: int, enabled: bool = True):
+    """A rich progress bar on stderr (quiet when stderr is not a terminal and CI is set)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+    from rich.console import Console
+    console = Console(file=sys.stderr)
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TimeRemainingColumn(), console=console, disable=not enabled, transient=False) as prog:
+        task = prog.add_task(description, total=total)
+
+        def advance(n=1, **fields):
+            prog.update(task, advance=n, **fields)
+        yield advance
+
+
+def evaluation_columns(e_max):
+    cols = []
+    for e in e_max:
+        tag = f"{e:g}"
+        cols += [f"precision@{tag}", f"completeness@{tag}", f"fscore@{tag}"]
+    return cols
+
+
+def make_fast_evaluator(cfg, camera):
+    from ..evaluation import FastEvaluator, FastEvaluatorConfig
+    from ..scenario import truth_terrain
+    ev_cfg = cfg.get("evaluation", {})
+    fcfg = FastEvaluatorConfig(seed=int(cfg.get("seed", 0)),
+                               landmarks_per_cell=int(ev_cfg.get("landmarks_per_cell", 2)))
+    return FastEvaluator(truth_terrain(cfg), camera, fcfg)
+
+
+def metrics_row(evaluator, P, R, n, e_max):
+    mets, err, _ = evaluator.evaluate(P, R, n_views=n, e_max=e_max)
+    row = {}
+    for m in mets:
+        tag = f"{m.e_max:g}"
+        row[f"precision@{tag}"] = m.precision
+        row[f"completeness@{tag}"] = m.completeness
+        row[f"fscore@{tag}"] = m.fscore
+    first = mets[0]
+    row["precision"] = first.precision
+    row["completeness"] = first.completeness
+    return row, err

@@ -1,0 +1,96 @@
+"""Next-best-view study (paper Sec. IX): greedy selection from a finite candidate set."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Viewpoint
+from .errors import InputError
+from .terrain import Terrain
+
+__all__ = ["nbv_candidates", "GreedyResult", "greedy_select", "rotation_about_axis"]
+
+
+def rotation_about_axis(axis, angle_rad: float) -> np.ndarray:
+    """Rodrigues rotation matrix, shape (3, 3)."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle_rad) * K + (1 - math.cos(angle_rad)) * K @ K
+
+
+def nbv_candidates(terrain: Terrain, n: int = 100, seed: int = 0, agl_m=(50.0, 150.0), tilt_deg: float = 45.0):
+    """The paper's candidate set: xy uniform over the ROI, z = terrain + U(agl_m), a nadir
+    camera rotated by U(-tilt, tilt) about a uniformly random axis.
+
+    Returns positions (n, 3), rotations (n, 3, 3) and heights above ground (n,)."""
+    if n < 1:
+        raise InputError(f"the candidate set needs at least one view, got {n}")
+    rng = np.random.default_rng([int(seed), 0xCA4D])
+    jj, ii = np.nonzero(terrain.roi_mask)
+    pick = rng.integers(0, len(jj), n)
+    res = terrain.resolution
+    x = terrain.x0 + (ii[pick] + rng.uniform(0, 1, n)) * res
+    y = terrain.y0 + (jj[pick] + rng.uniform(0, 1, n)) * res
+    ground = terrain.height_at(x, y)
+    ground = np.where(np.isfinite(ground), ground, terrain.elevation[jj[pick], ii[pick]])
+    agl = rng.uniform(agl_m[0], agl_m[1], n)
+    P = np.column_stack([x, y, ground + agl])
+    R = np.empty((n, 3, 3))
+    nadir = Viewpoint.nadir((0, 0, 0)).world_from_camera
+    for k in range(n):
+        axis = rng.normal(size=3)
+        R[k] = rotation_about_axis(axis, math.radians(rng.uniform(-tilt_deg, tilt_deg))) @ nadir
+    return P, R, agl
+
+
+@dataclass
+class GreedyResult:
+    order: list = field(default_factory=list)      # candidate indices in selection order
+    utility: list = field(default_factory=list)    # utility value when selected
+    rows: list = field(default_factory=list)       # progress rows (dicts)
+    skipped: list = field(default_factory=list)    # candidates that see no ROI cell
+
+
+def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=None, eval_every: int = 5,
+                  on_step=None) -> GreedyResult:
+    """Select ``k`` views greedily by ``utility`` (eq. 16) from the candidates in ``obs``.
+
+    ``report_map`` is the InformationMap whose uncertainty and coverage are reported
+    (for the fisher utility, the utility's own map). ``evaluate(order)`` returns a dict
+    of extra columns (precision, completeness, ...) every ``eval_every`` views. Ties go
+    to the lowest candidate index, so the result is deterministic.
+    """
+    n = len(obs)
+    if k > n:
+        raise InputError(f"cannot select {k} views from {n} candidates")
+    res = GreedyResult()
+    seen = obs.n_cells() > 0
+    res.skipped = [int(i) for i in np.flatnonzero(~seen)]
+    available = seen.copy()
+    if available.sum() < k:
+        raise InputError(f"only {int(available.sum())} of {n} candidates see the region of interest; "
+                         f"cannot select {k}")
+    same = getattr(utility, "imap", None) is report_map and utility.name in ("fisher", "random")
+    for step in range(k):
+        g = np.asarray(utility.gains(obs), dtype=np.float64)
+        g = np.where(available, np.nan_to_num(g, nan=-np.inf), -np.inf)
+        best = int(np.argmax(g))
+        available[best] = False
+        utility.commit(obs, [best])
+        if not same:
+            report_map.add_observed(obs, [best])
+        res.order.append(best)
+        res.utility.append(float(g[best]))
+        row = {"n_views": step + 1, "candidate": best, "utility": float(g[best]),
+               "uncertainty": report_map.uncertainty(), "observed": report_map.fraction_observed(2),
+               "mean_agl": float(np.mean(agl[res.order]))}
+        if evaluate is not None and ((step + 1) % eval_every == 0 or step + 1 == k):
+            row.update(evaluate(list(res.order)))
+        res.rows.append(row)
+        if on_step is not None:
+            on_step(step + 1, row)
+    return res
