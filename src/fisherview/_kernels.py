@@ -738,3 +738,149 @@ def add_from_observations(offsets, cells, info6, sel, bcache, info, counts, crit
                 F[r] += info6[e, r]
             counts[jj, ii] += 1
             bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], crit, smax)
+
+
+# ------------------------------------------------------------------ planning trees
+@nb.njit(**_JIT)
+def _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, bc, F, stamp, stamp_id,
+                log_cell, log_F, log_b, lev):
+    """Apply the views of segment ``sid`` to the working map; log first touches at level
+    ``lev``; return the area-weighted decrease of the bound (not yet divided by area)."""
+    crit = int(prm[P_CRIT])
+    smax = prm[P_SMAX]
+    wj0, wi0, wnx = win[0], win[1], win[3]
+    n = 0
+    pts = np.empty((9, 2))
+    for v in range(SP.shape[1]):
+        px, py, pz = SP[sid, v, 0], SP[sid, v, 1], SP[sid, v, 2]
+        Rk = SR[sid, v]
+        npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
+        zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
+        for jj in range(j0, j1):
+            a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            for ii in range(a, b):
+                if not roi_w[jj, ii]:
+                    continue
+                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
+                                                             px, py, pz, Rk, zc)
+                if not ok:
+                    continue
+                Fc = F[jj, ii]
+                if stamp[jj, ii] != stamp_id:
+                    stamp[jj, ii] = stamp_id
+                    log_cell[lev, n] = jj * wnx + ii
+                    for q in range(6):
+                        log_F[lev, n, q] = Fc[q]
+                    log_b[lev, n] = bc[jj, ii]
+                    n += 1
+                Fc[0] += f0
+                Fc[1] += f1
+                Fc[2] += f2
+                Fc[3] += f3
+                Fc[4] += f4
+                Fc[5] += f5
+    g = 0.0
+    for m in range(n):
+        c = log_cell[lev, m]
+        jj = c // wnx
+        ii = c - jj * wnx
+        Fc = F[jj, ii]
+        b_new = bound_from_info(Fc[0], Fc[1], Fc[2], Fc[3], Fc[4], Fc[5], crit, smax)
+        b_old = log_b[lev, m]
+        if b_new < b_old:
+            g += (b_old - b_new) * area_w[jj, ii]
+        bc[jj, ii] = b_new
+    return g, n
+
+
+@nb.njit(**_JIT)
+def _tree_undo(bc, F, log_cell, log_F, log_b, lev, n, wnx):
+    for m in range(n):
+        c = log_cell[lev, m]
+        jj = c // wnx
+        ii = c - jj * wnx
+        for q in range(6):
+            F[jj, ii, q] = log_F[lev, m, q]
+        bc[jj, ii] = log_b[lev, m]
+
+
+@nb.njit(parallel=True, **_JIT)
+def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasible, M, D, total_area,
+               work_F, work_b, stamps, log_cell, log_F, log_b):
+    """Gains (eq. 15) of every leaf sequence of a full M-ary planning tree of depth D.
+
+    Segment ids: level l (0-based) holds M^(l+1) segments starting at sum_{i<=l-1} M^(i+1);
+    within a level, the id of digits (m_0..m_l) is their base-M value. ``SP``/``SR`` hold
+    each segment's view positions (n_seg, V, 3) and rotations (n_seg, V, 3, 3);
+    ``feasible[sid]`` False prunes the subtree (gain -inf). Work is shared along prefixes:
+    each segment's views are applied once, on per-thread working copies of the map
+    (``work_F`` (T, wny, wnx, 6), ``work_b`` (T, wny, wnx), which must equal the map and
+    are restored on return), with undo logs per level.
+    """
+    n_leaf = M ** D
+    out = np.full(n_leaf, -np.inf)
+    T = work_F.shape[0]
+    wnx = win[3]
+    level_off = np.zeros(D + 1, dtype=np.int64)
+    p = 1
+    for l in range(D):
+        p *= M
+        level_off[l + 1] = level_off[l] + p
+    per_root = M ** (D - 1)
+    for t in prange(T):
+        F = work_F[t]
+        bc = work_b[t]
+        stamp = stamps[t]
+        lc = log_cell[t]
+        lF = log_F[t]
+        lb = log_b[t]
+        digits = np.zeros(D, dtype=np.int64)
+        nd = np.zeros(D, dtype=np.int64)
+        nlog = np.zeros(D, dtype=np.int64)
+        cum = np.zeros(D + 1)
+        sid_id = np.int64(t) * np.int64(1 << 40)
+        for r in range(t, M, T):
+            applied = 0
+            for leaf in range(per_root):
+                nd[0] = r
+                rem = leaf
+                for l in range(D - 1, 0, -1):
+                    nd[l] = rem % M
+                    rem //= M
+                first = 0
+                if leaf > 0:
+                    first = D
+                    for l in range(D):
+                        if nd[l] != digits[l]:
+                            first = l
+                            break
+                for l in range(applied - 1, first - 1, -1):
+                    _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
+                    nlog[l] = 0
+                applied = min(applied, first)
+                for l in range(D):
+                    digits[l] = nd[l]
+                ok = True
+                for l in range(applied, D):
+                    idx = 0
+                    for i in range(l + 1):
+                        idx = idx * M + digits[i]
+                    sid = level_off[l] + idx
+                    if not feasible[sid]:
+                        ok = False
+                        break
+                    sid_id += 1
+                    g, n = _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, bc, F,
+                                       stamp, sid_id, lc, lF, lb, l)
+                    nlog[l] = n
+                    cum[l + 1] = cum[l] + g
+                    applied = l + 1
+                if ok:
+                    idx = 0
+                    for i in range(D):
+                        idx = idx * M + digits[i]
+                    out[idx] = cum[D] / total_area
+            for l in range(applied - 1, -1, -1):
+                _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
+                nlog[l] = 0
+    return out

@@ -83,6 +83,18 @@ def cmd_nbv(args):
     return 0
 
 
+def cmd_survey(args):
+    from .jobs.survey_job import run_survey, survey_config
+    cfg = survey_config(args)
+    res = run_survey(cfg, Path(args.out), args.overwrite, show_progress=not args.quiet)
+    print(f"{res['status']}: {cfg['planner']} survey, {res['n_images']} images in {res['flight_time_s']:.0f} s "
+          f"-> {args.out}")
+    t95 = res.get("time_to_95_s")
+    print(f"time to 90% completeness: {res.get('time_to_90_s')}, to 95%: {t95}; "
+          f"min clearance {res['min_clearance_m']:.1f} m, violations {res['clearance_violations']}")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -101,6 +113,31 @@ def build_parser():
     s.add_argument("--select", type=int, default=50, help="views to select (default 50)")
     s.add_argument("--eval-every", type=int, default=5, help="evaluate every N views (default 5)")
     s.set_defaults(func=cmd_nbv)
+
+    s = sub.add_parser("survey", help="simulated closed-loop survey flight, active or coverage (paper Sec. X)")
+    _add_scenario(s)
+    s.add_argument("--planner", default="active", help="active | coverage")
+    s.add_argument("--metric", default="fisher", help="utility of the active planner (default fisher)")
+    s.add_argument("--duration", type=float, default=400.0, help="time budget, s (default 400)")
+    s.add_argument("--wind", default=None, help="SPEED[,DIR_DEG]: m/s and where it blows from (deg from north)")
+    s.add_argument("--airspeed", type=float, default=15.0, help="m/s (default 15)")
+    s.add_argument("--turn-radius", type=float, default=60.0, help="minimum turn radius, m (default 60)")
+    s.add_argument("--climb-rate", type=float, default=3.0, help="m/s (default 3)")
+    s.add_argument("--max-bank", type=float, default=35.0, help="bank limit, degrees (default 35)")
+    s.add_argument("--clearance", type=float, default=30.0, help="minimum terrain clearance, m (default 30)")
+    s.add_argument("--max-agl", type=float, default=400.0, help="maximum height above ground, m (default 400)")
+    s.add_argument("--geofence-margin", type=float, default=400.0, help="geofence = ROI + margin, m (default 400)")
+    s.add_argument("--depth", type=int, default=3, help="planning depth, segments (default 3)")
+    s.add_argument("--maneuvers", default="9", choices=["9", "7", "5"], help="primitive set (default 9)")
+    s.add_argument("--gimbal", action="store_true", help="keep the camera nadir")
+    s.add_argument("--side-overlap", type=float, default=0.75)
+    s.add_argument("--forward-overlap", type=float, default=0.80)
+    s.add_argument("--grid-angle", type=float, default=None, help="coverage lane direction, degrees from east")
+    s.add_argument("--start-agl", type=float, default=100.0)
+    s.add_argument("--start-corner", default="sw", choices=["sw", "se", "ne", "nw"])
+    s.add_argument("--complete-bound", type=float, default=0.5, help="stop when this bound (m) ...")
+    s.add_argument("--complete-fraction", type=float, default=0.98, help="... covers this ROI fraction")
+    s.set_defaults(func=cmd_survey)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

@@ -101,3 +101,40 @@ def plot_nbv_progress(rows, path, title=""):
         a.grid(alpha=0.3)
     fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_survey_progress(rows, path, title=""):
+    plt = _plt()
+    t = [r["time"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    axes[0].plot(t, [r["uncertainty"] for r in rows], "-o", ms=3)
+    axes[0].set_ylabel("map uncertainty (m)")
+    ev = [(r["time"], r.get("precision"), r.get("completeness")) for r in rows if r.get("precision") not in (None, "")]
+    if ev:
+        e = np.array(ev, dtype=float)
+        axes[1].plot(e[:, 0], e[:, 1], "o-", ms=3, label="precision")
+        axes[1].plot(e[:, 0], e[:, 2], "s-", ms=3, label="completeness")
+        axes[1].legend()
+    axes[1].set_ylim(0, 1.02)
+    for a in axes:
+        a.set_xlabel("flight time (s)")
+        a.grid(alpha=0.3)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_error_map(truth, err, path, e_max=1.0):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    xmin, ymin, xmax, ymax = truth.bounds
+    ext = (xmin, xmax, ymin, ymax)
+    ax.imshow(hillshade(truth.elevation, truth.resolution), origin="lower", extent=ext, cmap="gray")
+    im = ax.imshow(np.ma.masked_invalid(err), origin="lower", extent=ext, cmap="turbo", vmin=0, vmax=e_max)
+    fig.colorbar(im, ax=ax, label="|z_rec - z_true| (m)", shrink=0.8)
+    rx0, ry0, rx1, ry1 = truth.roi_bounds
+    ax.set_xlim(rx0 - 20, rx1 + 20)
+    ax.set_ylim(ry0 - 20, ry1 + 20)
+    ax.set_title("reconstruction error (fast evaluator)")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.tick_params(axis="x", labelrotation=30)
+    return save_figure(fig, path)

@@ -1,0 +1,300 @@
+"""Receding-horizon active planner over Dubins-airplane motion primitives (eq. 16-17).
+
+Every cycle: build the full tree of ``M`` maneuvers to ``depth`` segments from the true
+state, prune every segment that breaks the safety limits anywhere along its path, score
+every leaf sequence by the utility of all its views together (for the Fisher utility
+with work shared along common prefixes), keep only sequences that end where a level
+loiter circle is safe, fly the first segment of the best one, replan.
+
+Safety invariant (constant known wind): every executed segment belongs to a sequence
+that is safe to its end and ends in a safe loiter. When no sequence qualifies the
+aircraft continues the previous sequence, and when that is used up it flies the safe
+loiter circle, so it never goes below the clearance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numba as nb
+import numpy as np
+
+from .. import _kernels as K
+from ..camera import BODY_FROM_CAMERA
+from ..errors import InputError
+from ..safety import SafetyChecker, _path_ok
+from ..vehicle import G, FixedWing, Maneuver, _propagate, maneuver_set, sample_segment
+
+__all__ = ["ActivePlannerConfig", "ActivePlanner", "PlanResult"]
+
+
+@dataclass(frozen=True)
+class ActivePlannerConfig:
+    segment_s: float = 10.0        # duration of one motion primitive
+    depth: int = 3                 # segments per candidate sequence
+    view_interval_s: float = 2.0   # an image every ... seconds (5 per segment)
+    maneuvers: str = "9"           # primitive set, see vehicle.maneuver_set
+    gimbal: bool = False           # keep the camera nadir
+
+    def __post_init__(self):
+        if not (self.segment_s > 0):
+            raise InputError("segment duration must be positive")
+        if not (1 <= self.depth <= 5):
+            raise InputError("planning depth must be between 1 and 5")
+        if not (0 < self.view_interval_s <= self.segment_s):
+            raise InputError("the view interval must be positive and at most one segment")
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass
+class PlanResult:
+    maneuvers: list            # the chosen sequence (first one is flown)
+    gain: float                # its utility
+    n_leaves: int
+    n_feasible: int            # leaves safe to their end with a safe loiter
+    mode: str                  # "plan" | "previous" | "loiter"
+    leaf_gains: np.ndarray
+
+
+@nb.njit(cache=True)
+def _camera_R(roll, pitch, yaw, BC):
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(-pitch), math.sin(-pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return Rz @ Ry @ Rx @ BC
+
+
+@nb.njit(cache=True)
+def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, step_m, upper, elev, fence, x0, y0,
+               res, clearance, max_agl, gimbal, BC, loiter_omega):
+    """All segments of the tree: view poses, feasibility, end states; leaf terminal safety."""
+    M = omegas.shape[0]
+    n_seg = 0
+    p = 1
+    for l in range(D):
+        p *= M
+        n_seg += p
+    V = view_times.shape[0]
+    SP = np.zeros((n_seg, V, 3))
+    SR = np.zeros((n_seg, V, 3, 3))
+    for s in range(n_seg):
+        for k in range(V):
+            SR[s, k, 0, 0] = 1.0
+            SR[s, k, 1, 1] = 1.0
+            SR[s, k, 2, 2] = 1.0
+    feas = np.zeros(n_seg, dtype=np.bool_)
+    ends = np.zeros((n_seg, 4))
+    worst = np.full(n_seg, -np.inf)
+    off = 0
+    prev_off = 0
+    count = 1
+    for l in range(D):
+        for q in range(count * M):
+            parent = q // M
+            m = q % M
+            sid = off + q
+            if l == 0:
+                sx, sy, sz, sp = x, y, z, psi
+                pf = True
+            else:
+                pid = prev_off + parent
+                pf = feas[pid]
+                sx, sy, sz, sp = ends[pid, 0], ends[pid, 1], ends[pid, 2], ends[pid, 3]
+            if not pf:
+                continue
+            path = sample_segment(sx, sy, sz, sp, omegas[m], climbs[m], v, wx, wy, seg_s, step_m)
+            ok, wc = _path_ok(np.ascontiguousarray(path[:, 0]), np.ascontiguousarray(path[:, 1]),
+                              np.ascontiguousarray(path[:, 2]), upper, elev, fence, x0, y0, res, clearance, max_agl)
+            worst[sid] = wc
+            e = path.shape[0] - 1
+            ends[sid, 0] = path[e, 0]
+            ends[sid, 1] = path[e, 1]
+            ends[sid, 2] = path[e, 2]
+            ends[sid, 3] = path[e, 3]
+            feas[sid] = ok
+            if not ok:
+                continue
+            if gimbal:
+                roll = 0.0
+                pitch = 0.0
+            else:
+                roll = -math.atan(v * omegas[m] / 9.80665)
+                pitch = math.asin(climbs[m] / v)
+            for k in range(V):
+                a, b, c, d = _propagate(sx, sy, sz, sp, omegas[m], climbs[m], v, wx, wy, view_times[k])
+                SP[sid, k, 0] = a
+                SP[sid, k, 1] = b
+                SP[sid, k, 2] = c
+                SR[sid, k] = _camera_R(roll, pitch, d, BC)
+        prev_off = off
+        off += count * M
+        count *= M
+    # terminal safety of the leaves: a level loiter circle, left or right
+    n_leaf = count
+    safe = np.zeros(n_leaf, dtype=np.bool_)
+    loiter_s = 2.0 * math.pi / loiter_omega
+    for q in range(n_leaf):
+        sid = prev_off + q
+        if not feas[sid]:
+            continue
+        for sgn in (1.0, -1.0):
+            path = sample_segment(ends[sid, 0], ends[sid, 1], ends[sid, 2], ends[sid, 3], sgn * loiter_omega, 0.0, v,
+                                  wx, wy, loiter_s, step_m)
+            ok, wc = _path_ok(np.ascontiguousarray(path[:, 0]), np.ascontiguousarray(path[:, 1]),
+                              np.ascontiguousarray(path[:, 2]), upper, elev, fence, x0, y0, res, clearance, max_agl)
+            if ok:
+                safe[q] = True
+                break
+    return SP, SR, feas, ends, worst, safe
+
+
+class ActivePlanner:
+    """Plans with any utility (fisher uses the prefix-sharing tree kernel)."""
+
+    def __init__(self, utility, vehicle: FixedWing, safety: SafetyChecker, config: ActivePlannerConfig | None = None,
+                 wind=(0.0, 0.0)):
+        self.utility = utility
+        self.imap = utility.imap
+        self.vehicle = vehicle
+        self.safety = safety
+        self.config = config or ActivePlannerConfig()
+        self.wind = (float(wind[0]), float(wind[1]))
+        self.maneuvers = maneuver_set(vehicle, self.config.maneuvers)
+        self._om = np.array([m.omega for m in self.maneuvers])
+        self._cl = np.array([m.climb for m in self.maneuvers])
+        n = int(round(self.config.segment_s / self.config.view_interval_s))
+        self.view_times = self.config.view_interval_s * np.arange(1, n + 1)
+        self.previous: list[Maneuver] = []
+        self._work = None
+        self._cap = 0
+
+    # ----------------------------------------------------------- working copies
+    def _ensure_work(self, cap):
+        imap = self.imap
+        T = max(1, nb.get_num_threads())
+        D = self.config.depth
+        if self._work is None:
+            self._work = dict(F=np.repeat(imap._info[None], T, axis=0), b=np.repeat(imap._bcache[None], T, axis=0),
+                              stamp=np.full((T,) + imap._bcache.shape, -1, dtype=np.int64))
+        if cap > self._cap:
+            self._cap = int(cap * 1.25) + 16
+            self._work["lc"] = np.zeros((T, D, self._cap), dtype=np.int64)
+            self._work["lF"] = np.zeros((T, D, self._cap, 6))
+            self._work["lb"] = np.zeros((T, D, self._cap))
+
+    def commit(self, P, R):
+        """Add executed views to the map (and keep the working copies equal to it)."""
+        self.utility_commit(P, R)
+
+    def utility_commit(self, P, R):
+        imap = self.imap
+        if self.utility.name == "fisher":
+            imap.add((P, R))
+        else:
+            obs = self.utility.observe((P, R))
+            self.utility.commit(obs, np.arange(len(P)))
+            if self.utility.name != "random":
+                imap.add_observed(obs, np.arange(len(P)))
+        if self._work is not None:
+            for t in range(self._work["F"].shape[0]):
+                self._work["F"][t] = imap._info
+                self._work["b"][t] = imap._bcache
+
+    # ----------------------------------------------------------------- planning
+    def tree(self, state):
+        s = self.safety
+        t = s.terrain
+        lim = s.limits
+        return build_tree(float(state[0]), float(state[1]), float(state[2]), float(state[3]), self._om, self._cl,
+                          self.vehicle.airspeed_mps, self.wind[0], self.wind[1], self.config.depth,
+                          self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence, t.x0, t.y0,
+                          t.resolution, lim.clearance_m, lim.max_agl_m, self.config.gimbal, BODY_FROM_CAMERA,
+                          self.vehicle.max_turn_rate)
+
+    def leaf_gains(self, SP, SR, feas):
+        M, D = len(self.maneuvers), self.config.depth
+        imap = self.imap
+        if self.utility.name == "fisher":
+            # log capacity: per segment, the footprint boxes of its views
+            cap = self._log_capacity(SP, SR, feas)
+            self._ensure_work(cap)
+            w = self._work
+            return K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
+                                feas, M, D, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"])
+        return self.leaf_gains_naive(SP, SR, feas)
+
+    def leaf_gains_naive(self, SP, SR, feas):
+        """Every leaf sequence scored on its own (no shared prefixes): the reference."""
+        M, D = len(self.maneuvers), self.config.depth
+        V = SP.shape[1]
+        level_off = np.cumsum([0] + [M ** (l + 1) for l in range(D)])
+        n_leaf = M ** D
+        ok = np.zeros(n_leaf, dtype=bool)
+        sids = np.zeros((n_leaf, D), dtype=np.int64)
+        for leaf in range(n_leaf):
+            digits = [(leaf // M ** (D - 1 - l)) % M for l in range(D)]
+            for l in range(D):
+                idx = 0
+                for i in range(l + 1):
+                    idx = idx * M + digits[i]
+                sids[leaf, l] = level_off[l] + idx
+            ok[leaf] = bool(np.all(feas[sids[leaf]]))
+        out = np.full(n_leaf, -np.inf)
+        good = np.flatnonzero(ok)
+        if len(good) == 0:
+            return out
+        P = SP[sids[good]].reshape(-1, 3)
+        R = SR[sids[good]].reshape(-1, 3, 3)
+        offsets = np.arange(len(good) + 1, dtype=np.int64) * (D * V)
+        if self.utility.name == "fisher":
+            out[good] = self.imap.gains_arrays(P, R, offsets)
+        else:
+            obs = self.utility.observe((P, R))
+            out[good] = self.utility.gains_sets(obs, offsets)
+        return out
+
+    def _log_capacity(self, SP, SR, feas):
+        imap = self.imap
+        pts = np.empty((9, 2))
+        cap = 0
+        for sid in np.flatnonzero(feas):
+            tot = 0
+            for v in range(SP.shape[1]):
+                npts, j0, j1, i0, i1 = K.footprint(imap._prm, imap._win, imap._zblk[0], imap._zblk[1], *SP[sid, v],
+                                                   SR[sid, v], pts)
+                tot += max(0, j1 - j0) * max(0, i1 - i0)
+            cap = max(cap, tot)
+        return min(cap, int(imap._roi_w.size))
+
+    def plan(self, state) -> PlanResult:
+        M, D = len(self.maneuvers), self.config.depth
+        SP, SR, feas, ends, worst, safe = self.tree(state)
+        gains = self.leaf_gains(SP, SR, feas)
+        gains = np.where(safe, gains, -np.inf)
+        n_ok = int(np.isfinite(gains).sum())
+        if n_ok:
+            best = int(np.argmax(gains))
+            digits = [(best // M ** (D - 1 - l)) % M for l in range(D)]
+            seq = [self.maneuvers[d] for d in digits]
+            self.previous = seq[1:]
+            return PlanResult(seq, float(gains[best]), M ** D, n_ok, "plan", gains)
+        if self.previous:
+            seq = self.previous
+            self.previous = seq[1:]
+            return PlanResult(seq, 0.0, M ** D, 0, "previous", gains)
+        # loiter: the level circle that was found safe at the end of the last sequence
+        w = self.vehicle.max_turn_rate
+        for m in (Maneuver(w, 0.0), Maneuver(-w, 0.0)):
+            path = sample_segment(state[0], state[1], state[2], state[3], m.omega, 0.0, self.vehicle.airspeed_mps,
+                                  self.wind[0], self.wind[1], self.config.segment_s, self.safety.step_m)
+            if self.safety.path_ok(path[:, :3])[0]:
+                return PlanResult([m], 0.0, M ** D, 0, "loiter", gains)
+        # no safe option is known (the start itself was unsafe): climb in a turn
+        c = max(self.vehicle.climb_rates_mps)
+        return PlanResult([Maneuver(w, c)], 0.0, M ** D, 0, "escape", gains)

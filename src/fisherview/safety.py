@@ -1,0 +1,92 @@
+"""Flight safety checks: terrain clearance along whole paths, height above ground, geofence.
+
+Clearance is checked conservatively: paths are sampled at most half a cell apart, and
+each sample is compared with the highest terrain within one cell of it (the bilinear
+surface between cell centres never exceeds the corner maxima), so the continuous path
+between samples keeps the clearance too.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from scipy.ndimage import distance_transform_edt, maximum_filter
+
+from .errors import InputError
+from .terrain import Terrain
+
+__all__ = ["SafetyLimits", "SafetyChecker"]
+
+
+class SafetyLimits:
+    def __init__(self, clearance_m: float = 30.0, max_agl_m: float = 400.0, geofence_margin_m: float = 400.0):
+        if not (clearance_m >= 0) or not math.isfinite(clearance_m):
+            raise InputError(f"terrain clearance must be >= 0 m, got {clearance_m}")
+        if not (max_agl_m > clearance_m):
+            raise InputError(f"maximum height above ground ({max_agl_m} m) must exceed the clearance ({clearance_m} m)")
+        if not (geofence_margin_m >= 0):
+            raise InputError(f"geofence margin must be >= 0 m, got {geofence_margin_m}")
+        self.clearance_m = float(clearance_m)
+        self.max_agl_m = float(max_agl_m)
+        self.geofence_margin_m = float(geofence_margin_m)
+
+    def to_dict(self):
+        return {"clearance_m": self.clearance_m, "max_agl_m": self.max_agl_m,
+                "geofence_margin_m": self.geofence_margin_m}
+
+
+@nb.njit(cache=True)
+def _path_ok(xs, ys, zs, upper, elev, fence, x0, y0, res, clearance, max_agl):
+    """All samples: clearance over the local terrain maximum, AGL below max, inside fence.
+    Returns (ok, min clearance over the upper envelope)."""
+    ny, nx = upper.shape
+    worst = np.inf
+    for k in range(xs.shape[0]):
+        i = int(math.floor((xs[k] - x0) / res))
+        j = int(math.floor((ys[k] - y0) / res))
+        if i < 0 or j < 0 or i >= nx or j >= ny:
+            return False, -np.inf
+        if not fence[j, i]:
+            return False, worst
+        zlow = zs[k]
+        if k + 1 < xs.shape[0]:
+            zlow = min(zlow, zs[k + 1])
+        c = zlow - upper[j, i]
+        worst = min(worst, c)
+        if c < clearance:
+            return False, worst
+        h = elev[j, i]
+        if h == h and zs[k] - h > max_agl:
+            return False, worst
+    return True, worst
+
+
+class SafetyChecker:
+    """Checks sampled paths against a terrain, the limits and a geofence (the ROI
+    buffered by ``geofence_margin_m``, within the map)."""
+
+    def __init__(self, terrain: Terrain, limits: SafetyLimits):
+        self.terrain = terrain
+        self.limits = limits
+        h = np.where(np.isfinite(terrain.elevation), terrain.elevation, -np.inf)
+        # a sample lies within one cell of its cell centre's neighbours: 3x3 max, twice
+        # (bilinear patches reach one cell beyond the centre, plus half a cell of travel)
+        up = maximum_filter(maximum_filter(h, size=3, mode="nearest"), size=3, mode="nearest")
+        self.upper = np.ascontiguousarray(np.where(np.isfinite(up), up, -1e9))
+        self.elev = np.ascontiguousarray(terrain.elevation)
+        dist = distance_transform_edt(~terrain.roi_mask) * terrain.resolution
+        self.fence = np.ascontiguousarray(dist <= limits.geofence_margin_m)
+        self.step_m = 0.5 * terrain.resolution
+
+    def path_ok(self, xyz: np.ndarray) -> tuple[bool, float]:
+        """``xyz`` (n, 3) samples at most ``step_m`` apart. (feasible, worst clearance)."""
+        t = self.terrain
+        return _path_ok(np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
+                        np.ascontiguousarray(xyz[:, 2]), self.upper, self.elev, self.fence, t.x0, t.y0,
+                        t.resolution, self.limits.clearance_m, self.limits.max_agl_m)
+
+    def clearance_along(self, xyz: np.ndarray) -> np.ndarray:
+        """Height above the bilinear terrain at each sample (m)."""
+        return xyz[:, 2] - self.terrain.height_at(xyz[:, 0], xyz[:, 1])
