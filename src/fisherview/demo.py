@@ -1,46 +1,48 @@
-"""``make demo``: the core library on the built-in valley (a few views, the bound map)."""
+"""``make demo``: active and coverage surveys of the built-in valley, side by side."""
 
 from __future__ import annotations
 
 import time
+from argparse import Namespace
 from pathlib import Path
 
-import numpy as np
-
-from .camera import PAPER_CAMERA, Viewpoint
 from .errors import InputError
-from .information import InformationMap
-from .terrain import Terrain
+
+
+def _args(planner: str, quick: bool) -> Namespace:
+    return Namespace(
+        planner=planner, terrain="valley", terrain_seed=0, roi=None, resolution=10.0 if quick else 5.0, seed=0,
+        duration=200.0 if quick else 420.0, wind=None, metric="fisher", width=720 if quick else 1440,
+        height=540 if quick else 1080, hfov=90.0, sigma_px=1.0, airspeed=15.0, turn_radius=60.0, climb_rate=3.0,
+        max_bank=35.0, clearance=30.0, max_agl=400.0, geofence_margin=400.0, depth=2 if quick else 3,
+        maneuvers="9", gimbal=False, side_overlap=0.75, forward_overlap=0.80, grid_angle=None, start_agl=100.0,
+        start_corner="sw", complete_bound=0.5, complete_fraction=0.99, criterion="E", no_occlusion=False,
+        evaluator="fast", emax=[1.0], eval_resolution=2.0 if quick else 1.0)
 
 
 def run_demo(out: Path, quick: bool = False) -> int:
+    from .jobs.survey_job import run_survey, survey_config
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create output folder {out}: {exc}") from None
-    res = 10.0 if quick else 5.0
     t0 = time.perf_counter()
-    terrain = Terrain.synthetic("valley", resolution=res)
-    imap = InformationMap(terrain, PAPER_CAMERA)
-    x0, y0, x1, y1 = terrain.roi_bounds
-    # three north-south lines of nadir images, 100 m above the terrain
-    views = []
-    for x in np.linspace(x0 + 60, x1 - 60, 3):
-        for y in np.arange(y0 + 20, y1, 40.0):
-            z = float(terrain.height_at(x, y)) + 100.0
-            views.append(Viewpoint.nadir((x, y, z), yaw_deg=90.0))
-    rows = []
-    for k in range(0, len(views), 6):
-        imap.add(views[k:k + 6])
-        rows.append((imap.n_views, imap.uncertainty(), imap.fraction_below(0.5), imap.fraction_observed(2)))
-    print(f"terrain: {terrain.name}, {terrain.shape[1]} x {terrain.shape[0]} cells of {res:g} m, "
-          f"ROI {terrain.roi_area_m2 / 1e4:.1f} ha")
-    print(f"{'views':>6} {'uncertainty (m)':>16} {'bound<0.5 m':>12} {'seen by 2+':>11}")
-    for n, u, f, o in rows:
-        print(f"{n:6d} {u:16.3f} {f:12.1%} {o:11.1%}")
-    from .viz import plot_bound_map
-    P = np.stack([v.position for v in views])
-    png = plot_bound_map(terrain, imap.bounds(), out / "bound_map.png", positions=P,
-                         title=f"Cramér-Rao bound after {len(views)} nadir images")
-    print(f"wrote {png} ({time.perf_counter() - t0:.1f} s)")
+    results = {}
+    for planner in ("active", "coverage"):
+        args = _args(planner, quick)
+        cfg = survey_config(args)
+        results[planner] = run_survey(cfg, out / planner, overwrite=True, show_progress=True)
+    print()
+    print(f"valley, {'quick demo' if quick else 'paper setup'}: time to completeness (fast evaluator, e_max 1 m)")
+    print(f"{'planner':10} {'images':>7} {'t90 (s)':>8} {'prec@90':>8} {'t95 (s)':>8} {'prec@95':>8} "
+          f"{'min clearance (m)':>18}")
+    for name, r in results.items():
+        f = lambda v, spec: format("-", ">" + spec.split(".")[0]) if v is None else format(v, spec)
+        print(f"{name:10} {r['n_images']:7d} {f(r['time_to_90_s'], '8.0f')} {f(r['precision_at_90'], '8.3f')} "
+              f"{f(r['time_to_95_s'], '8.0f')} {f(r['precision_at_95'], '8.3f')} {r['min_clearance_m']:18.1f}")
+    a, c = results["active"].get("time_to_95_s"), results["coverage"].get("time_to_95_s")
+    if a and c:
+        print(f"active reaches 95 % completeness {c / a:.1f}x faster than coverage (paper: 3.2x)")
+    print(f"pictures: {out}/active/map.png, {out}/coverage/map.png, progress.png, error_map.png "
+          f"({time.perf_counter() - t0:.0f} s)")
     return 0
