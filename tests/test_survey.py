@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import fisherview as fv
@@ -90,6 +90,8 @@ def test_active_flights_keep_clearance_and_geofence(seed, wind, wdir, corner):
     x0, y0, x1, y1 = t.roi_bounds
     cx, cy = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)][corner]
     state = np.array([cx, cy, float(t.height_at(cx, cy)) + 100.0, [0, 1.57, 3.14, -1.57][corner]])
+    # the guarantee starts from a safe state (the survey refuses any other start)
+    assume(planner.loiter_is_safe(state))
     for _ in range(8):
         plan = planner.plan(state)
         assert plan.maneuvers, "the planner must always return a segment"
@@ -99,6 +101,7 @@ def test_active_flights_keep_clearance_and_geofence(seed, wind, wdir, corner):
         assert np.all(clear >= 30.0), (plan.mode, clear.min())
         j, i = t.cell_index(path[:, 0], path[:, 1])
         assert np.all(j >= 0) and np.all(safety.fence[j, i])
+        assert plan.mode in ("plan", "previous", "loiter")
         from fisherview.vehicle import sample_poses
         P, R, _ = sample_poses(state, m, FixedWing(), planner.view_times, w)
         planner.commit(P, R)

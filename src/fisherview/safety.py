@@ -78,13 +78,17 @@ class SafetyChecker:
         self.elev = np.ascontiguousarray(terrain.elevation)
         dist = distance_transform_edt(~terrain.roi_mask) * terrain.resolution
         self.fence = np.ascontiguousarray(dist <= limits.geofence_margin_m)
+        # samples are checked against the fence shrunk by one cell, so the path between
+        # samples (within half a cell of one) stays inside the fence itself
+        from scipy.ndimage import binary_erosion
+        self.fence_check = np.ascontiguousarray(binary_erosion(self.fence, np.ones((3, 3), bool), border_value=0))
         self.step_m = 0.5 * terrain.resolution
 
     def path_ok(self, xyz: np.ndarray) -> tuple[bool, float]:
         """``xyz`` (n, 3) samples at most ``step_m`` apart. (feasible, worst clearance)."""
         t = self.terrain
         return _path_ok(np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
-                        np.ascontiguousarray(xyz[:, 2]), self.upper, self.elev, self.fence, t.x0, t.y0,
+                        np.ascontiguousarray(xyz[:, 2]), self.upper, self.elev, self.fence_check, t.x0, t.y0,
                         t.resolution, self.limits.clearance_m, self.limits.max_agl_m)
 
     def clearance_along(self, xyz: np.ndarray) -> np.ndarray:

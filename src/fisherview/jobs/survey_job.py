@@ -112,6 +112,9 @@ def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cy
     pc = ActivePlannerConfig(**cfg["active"])
     planner = ActivePlanner(utility, vehicle, safety, pc, wind)
     state = start_state(terrain, cfg["start"]["corner"], cfg["start"]["agl_m"])
+    if not planner.loiter_is_safe(state):
+        raise InputError(f"the start ({cfg['start']['corner']} corner, {cfg['start']['agl_m']:g} m above ground) "
+                         f"has no safe loiter circle within the limits: raise --start-agl or choose another corner")
     t = 0.0
     traj, views_P, views_R, views_t, modes = [], [], [], [], []
     target = cfg["complete"]

@@ -72,7 +72,7 @@ def _camera_R(roll, pitch, yaw, BC):
 
 @nb.njit(cache=True)
 def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, step_m, upper, elev, fence, x0, y0,
-               res, clearance, max_agl, gimbal, BC, loiter_omega):
+               res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb):
     """All segments of the tree: view poses, feasibility, end states; leaf terminal safety."""
     M = omegas.shape[0]
     n_seg = 0
@@ -135,23 +135,33 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
         prev_off = off
         off += count * M
         count *= M
-    # terminal safety of the leaves: a level loiter circle, left or right
+    # terminal safety of the leaves: a safe loiter circle from the end state
     n_leaf = count
     safe = np.zeros(n_leaf, dtype=np.bool_)
-    loiter_s = 2.0 * math.pi / loiter_omega
     for q in range(n_leaf):
         sid = prev_off + q
-        if not feas[sid]:
-            continue
+        if feas[sid]:
+            safe[q] = loiter_ok(ends[sid, 0], ends[sid, 1], ends[sid, 2], ends[sid, 3], v, wx, wy, step_m, upper, elev,
+                                fence, x0, y0, res, clearance, max_agl, loiter_omega, loiter_climb)
+    return SP, SR, feas, ends, worst, safe
+
+
+@nb.njit(cache=True)
+def loiter_ok(x, y, z, psi, v, wx, wy, step_m, upper, elev, fence, x0, y0, res, clearance, max_agl, omega, climb):
+    """A full circle at the minimum radius, left or right, level or climbing, is safe.
+
+    Level: repeating it stays safe forever. Climbing: the next turns repeat the same
+    ground track higher, so they stay clear until the height limit, where the level
+    circle over the same track is then safe too."""
+    loiter_s = 2.0 * math.pi / omega
+    for c in (0.0, climb):
         for sgn in (1.0, -1.0):
-            path = sample_segment(ends[sid, 0], ends[sid, 1], ends[sid, 2], ends[sid, 3], sgn * loiter_omega, 0.0, v,
-                                  wx, wy, loiter_s, step_m)
+            path = sample_segment(x, y, z, psi, sgn * omega, c, v, wx, wy, loiter_s, step_m)
             ok, wc = _path_ok(np.ascontiguousarray(path[:, 0]), np.ascontiguousarray(path[:, 1]),
                               np.ascontiguousarray(path[:, 2]), upper, elev, fence, x0, y0, res, clearance, max_agl)
             if ok:
-                safe[q] = True
-                break
-    return SP, SR, feas, ends, worst, safe
+                return True
+    return False
 
 
 class ActivePlanner:
@@ -182,8 +192,8 @@ class ActivePlanner:
         if self._work is None:
             self._work = dict(F=np.repeat(imap._info[None], T, axis=0), b=np.repeat(imap._bcache[None], T, axis=0),
                               stamp=np.full((T,) + imap._bcache.shape, -1, dtype=np.int64))
-        if cap > self._cap:
-            self._cap = int(cap * 1.25) + 16
+        if cap > self._cap or "lc" not in self._work:
+            self._cap = max(self._cap, int(cap * 1.25) + 16)
             self._work["lc"] = np.zeros((T, D, self._cap), dtype=np.int64)
             self._work["lF"] = np.zeros((T, D, self._cap, 6))
             self._work["lb"] = np.zeros((T, D, self._cap))
@@ -213,9 +223,9 @@ class ActivePlanner:
         lim = s.limits
         return build_tree(float(state[0]), float(state[1]), float(state[2]), float(state[3]), self._om, self._cl,
                           self.vehicle.airspeed_mps, self.wind[0], self.wind[1], self.config.depth,
-                          self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence, t.x0, t.y0,
+                          self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence_check, t.x0, t.y0,
                           t.resolution, lim.clearance_m, lim.max_agl_m, self.config.gimbal, BODY_FROM_CAMERA,
-                          self.vehicle.max_turn_rate)
+                          self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps))
 
     def leaf_gains(self, SP, SR, feas):
         M, D = len(self.maneuvers), self.config.depth
@@ -272,6 +282,15 @@ class ActivePlanner:
             cap = max(cap, tot)
         return min(cap, int(imap._roi_w.size))
 
+    def loiter_is_safe(self, state) -> bool:
+        """Is a loiter circle (see :func:`loiter_ok`) safe from ``state``?"""
+        s = self.safety
+        t = s.terrain
+        return bool(loiter_ok(float(state[0]), float(state[1]), float(state[2]), float(state[3]),
+                              self.vehicle.airspeed_mps, self.wind[0], self.wind[1], s.step_m, s.upper, s.elev,
+                              s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, s.limits.max_agl_m,
+                              self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps)))
+
     def plan(self, state) -> PlanResult:
         M, D = len(self.maneuvers), self.config.depth
         SP, SR, feas, ends, worst, safe = self.tree(state)
@@ -288,13 +307,13 @@ class ActivePlanner:
             seq = self.previous
             self.previous = seq[1:]
             return PlanResult(seq, 0.0, M ** D, 0, "previous", gains)
-        # loiter: the level circle that was found safe at the end of the last sequence
+        # loiter: the circle that was found safe at the end of the last sequence
         w = self.vehicle.max_turn_rate
-        for m in (Maneuver(w, 0.0), Maneuver(-w, 0.0)):
-            path = sample_segment(state[0], state[1], state[2], state[3], m.omega, 0.0, self.vehicle.airspeed_mps,
+        c = max(self.vehicle.climb_rates_mps)
+        for m in (Maneuver(w, 0.0), Maneuver(-w, 0.0), Maneuver(w, c), Maneuver(-w, c)):
+            path = sample_segment(state[0], state[1], state[2], state[3], m.omega, m.climb, self.vehicle.airspeed_mps,
                                   self.wind[0], self.wind[1], self.config.segment_s, self.safety.step_m)
             if self.safety.path_ok(path[:, :3])[0]:
                 return PlanResult([m], 0.0, M ** D, 0, "loiter", gains)
         # no safe option is known (the start itself was unsafe): climb in a turn
-        c = max(self.vehicle.climb_rates_mps)
         return PlanResult([Maneuver(w, c)], 0.0, M ** D, 0, "escape", gains)
