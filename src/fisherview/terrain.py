@@ -285,17 +285,17 @@ def synthetic_height(kind: str, x: np.ndarray, y: np.ndarray, seed: int = 0) -> 
     relief = np.zeros_like(x)
     for a, kk, th, ph in zip(amp, k, theta, phase):
         relief += a * np.sin(kk * (np.cos(th) * x + np.sin(th) * y) + ph)
-    relief *= 0.45
+    relief *= 0.12
     if kind == "valley":
         # U-shaped valley running roughly south-north, floor rising to the north,
-        # flanks ~35° at the ROI edge, a side ridge in the east
+        # flanks ~30° at the ROI edge, a side ridge in the east
         u = x + 0.15 * y
         base = 1600.0 + 0.08 * y
-        flanks = 220.0 * (1.0 - np.exp(-(u / 190.0) ** 2)) + 0.0006 * np.abs(u) ** 2
+        flanks = 100.0 * (1.0 - np.exp(-(u / 220.0) ** 2)) + 0.0003 * np.abs(u) ** 2
         ridge = 45.0 * np.exp(-(((x - 120.0) / 60.0) ** 2 + ((y - 80.0) / 110.0) ** 2))
         return base + flanks + ridge + relief
     # slope: a mountain side rising to the north at ~27°, with gullies and a shoulder
     base = 1900.0 + 0.5 * y + 0.00025 * y ** 2
-    gullies = 14.0 * np.cos(2 * np.pi * x / 130.0) * (1 + 0.4 * np.sin(y / 90.0))
+    gullies = 6.0 * np.cos(2 * np.pi * x / 130.0) * (1 + 0.4 * np.sin(y / 90.0))
     shoulder = 40.0 * np.exp(-(((x + 90.0) / 80.0) ** 2 + ((y - 120.0) / 120.0) ** 2))
     return base + gullies + shoulder + relief
