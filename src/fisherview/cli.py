@@ -95,6 +95,38 @@ def cmd_survey(args):
     return 0
 
 
+def cmd_evaluate(args):
+    from .jobs.evaluate_job import run_evaluate
+    res = run_evaluate(Path(args.run_dir), args.evaluator, args.every, args.max_images, args.image_scale,
+                       tuple(args.emax), show_progress=not args.quiet)
+    last = [r for r in res["rows"] if r["n_images"] == res["rows"][-1]["n_images"]]
+    for r in last:
+        print(f"{args.evaluator}: {r['n_images']} images, e_max {r['e_max']:g} m: precision {r['precision']:.3f}, "
+              f"completeness {r['completeness']:.3f}")
+    print(f"wrote {args.run_dir}/eval_{args.evaluator}.csv")
+    return 0
+
+
+def cmd_render(args):
+    from .jobs.evaluate_job import run_render
+    n = run_render(Path(args.run_dir), args.image_scale, args.max_images, show_progress=not args.quiet)
+    print(f"rendered {n} new image(s) into {args.run_dir}/colmap/scale{args.image_scale:g}/images")
+    return 0
+
+
+def cmd_validate(args):
+    from .jobs.evaluate_job import run_validate
+    r = run_validate(Path(args.run_dir), args.evaluator, args.complete_bound, args.emax, show_progress=not args.quiet)
+    print(f"{args.evaluator}: Spearman correlation of bound and RMS error over {r['n_cells']} cells: "
+          f"{r['spearman']:.3f}")
+    print(f"cells the bound calls complete (< {args.complete_bound:g} m) reconstructed within {args.emax:g} m: "
+          f"{r['complete_fraction_reconstructed']:.1%}")
+    for c in r["calibration"]:
+        print(f"  bound {c['bound_lo']:.3f}-{c['bound_hi']:.3f} m -> RMS error {c['rms_error']:.3f} m "
+              f"({c['cells']} cells)")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -138,6 +170,31 @@ def build_parser():
     s.add_argument("--complete-bound", type=float, default=0.5, help="stop when this bound (m) ...")
     s.add_argument("--complete-fraction", type=float, default=0.98, help="... covers this ROI fraction")
     s.set_defaults(func=cmd_survey)
+
+    s = sub.add_parser("evaluate", help="judge a run's views: fast simulator or COLMAP on rendered images")
+    s.add_argument("run_dir")
+    s.add_argument("--evaluator", default="fast", choices=["fast", "colmap"])
+    s.add_argument("--every", type=int, default=10, help="evaluate every N images (default 10)")
+    s.add_argument("--max-images", type=int, default=None)
+    s.add_argument("--image-scale", type=float, default=1.0, help="render at this fraction of the resolution")
+    s.add_argument("--emax", type=float, nargs="+", default=[1.0])
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("render", help="render a run's images (for COLMAP or inspection)")
+    s.add_argument("run_dir")
+    s.add_argument("--image-scale", type=float, default=1.0)
+    s.add_argument("--max-images", type=int, default=None)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("validate", help="does the predicted bound match the evaluator's error? (the paper's claim)")
+    s.add_argument("run_dir")
+    s.add_argument("--evaluator", default="fast", choices=["fast", "colmap"])
+    s.add_argument("--complete-bound", type=float, default=0.5)
+    s.add_argument("--emax", type=float, default=1.0)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_validate)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

@@ -138,3 +138,22 @@ def plot_error_map(truth, err, path, e_max=1.0):
     ax.ticklabel_format(useOffset=False, style="plain")
     ax.tick_params(axis="x", labelrotation=30)
     return save_figure(fig, path)
+
+
+def plot_calibration(calib, path, rho, frac, evaluator):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 4.2))
+    if calib:
+        b = [c["bound_mean"] for c in calib]
+        r = [c["rms_error"] for c in calib]
+        ax.plot(b, r, "o-", label=f"{evaluator} evaluator")
+        lim = max(max(b), max(r)) * 1.1
+        ax.plot([0, lim], [0, lim], "k--", lw=0.8, label="error = bound")
+        ax.set_xlim(0, lim)
+        ax.set_ylim(0, lim)
+    ax.set_xlabel("predicted Cramér-Rao bound (m)")
+    ax.set_ylabel("observed RMS vertical error (m)")
+    ax.set_title(f"Spearman ρ = {rho:.2f}; bound<0.5 m reconstructed: {frac:.1%}", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)

@@ -1,0 +1,218 @@
+"""``fisherview evaluate`` / ``render`` / ``validate``: judge a run folder's views."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import matrix_from_quaternion
+from ..errors import InputError
+from ..io.runs import read_config, read_csv, write_csv
+from ..scenario import camera_from_config, truth_terrain
+from .common import progress
+
+
+def load_views(run_dir: Path):
+    rows = read_csv(Path(run_dir) / "views.csv")
+    if not rows:
+        raise InputError(f"{run_dir}/views.csv holds no views")
+    try:
+        P = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+        R = np.stack([matrix_from_quaternion([float(r["qw"]), float(r["qx"]), float(r["qy"]), float(r["qz"])])
+                      for r in rows])
+    except (KeyError, ValueError) as exc:
+        raise InputError(f"{run_dir}/views.csv is malformed: {exc}") from None
+    if not np.all(np.isfinite(P)):
+        raise InputError(f"{run_dir}/views.csv has non-finite positions")
+    return P, R
+
+
+def _ortho_for(cfg, truth):
+    """The orthophoto (RGB uint8, north-up) and its bounds, reprojected to the truth
+    grid when it is on another grid or CRS; None for built-in terrains."""
+    spec = str(cfg["terrain"])
+    ortho_path = cfg.get("ortho")
+    if ortho_path is None and spec.endswith(".tif"):
+        cand = Path(spec).with_name(Path(spec).stem + "_color.tif")
+        ortho_path = str(cand) if cand.is_file() else None
+    if ortho_path is None:
+        return None, None
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.transform import from_origin
+    from rasterio.warp import Resampling, reproject
+    try:
+        with rasterio.open(ortho_path) as src:
+            if src.count < 3:
+                raise InputError(f"orthophoto {ortho_path} needs 3 colour bands, it has {src.count}")
+            if src.crs is None:
+                raise InputError(f"orthophoto {ortho_path} has no CRS")
+            xmin, ymin, xmax, ymax = truth.bounds
+            ny, nx = truth.shape
+            dst_t = from_origin(xmin, ymax, truth.resolution, truth.resolution)
+            out = np.zeros((3, ny, nx), dtype=np.uint8)
+            for b in range(3):
+                reproject(rasterio.band(src, b + 1), out[b], dst_transform=dst_t, dst_crs=truth.crs,
+                          resampling=Resampling.bilinear)
+    except RasterioIOError as exc:
+        raise InputError(f"cannot read orthophoto {ortho_path}: {str(exc).splitlines()[0]}") from None
+    img = np.ascontiguousarray(np.transpose(out, (1, 2, 0))[::-1])  # south-up rows for the texture
+    return img, truth.bounds
+
+
+def run_evaluate(run_dir: Path, evaluator: str = "fast", every: int = 10, max_images: int | None = None,
+                 image_scale: float = 1.0, e_max=(1.0,), show_progress: bool = True) -> dict:
+    run_dir = Path(run_dir)
+    cfg = read_config(run_dir)
+    P, R = load_views(run_dir)
+    if max_images is not None:
+        if max_images < 1:
+            raise InputError("--max-images must be at least 1")
+        P, R = P[:max_images], R[:max_images]
+    if every < 1:
+        raise InputError("--every must be at least 1")
+    if not (0 < image_scale <= 1):
+        raise InputError("--image-scale must be in (0, 1]")
+    camera = camera_from_config(cfg["camera"])
+    truth = truth_terrain(cfg)
+    marks = list(range(every, len(P) + 1, every))
+    if not marks or marks[-1] != len(P):
+        marks.append(len(P))
+    rows = []
+    if evaluator == "fast":
+        from .common import make_fast_evaluator
+        ev = make_fast_evaluator(cfg, camera)
+        X, nobs, _ = ev.reconstruct(P, R)
+        if nobs.max() == 0:
+            raise InputError("the views see nothing of the region of interest")
+        with progress("fast evaluation", len(marks), show_progress) as adv:
+            for n in marks:
+                mets, err, _ = ev.evaluate(P, R, n_views=n, e_max=e_max)
+                rows += [_row(n, m) for m in mets]
+                adv()
+    elif evaluator == "colmap":
+        from ..evaluation.colmap import ColmapPipeline
+        from ..evaluation.render import rendering_available
+        ok, why = rendering_available()
+        if not ok:
+            raise InputError(f"rendering unavailable: {why}")
+        cam = camera.scaled(image_scale) if image_scale != 1 else camera
+        ortho, ob = _ortho_for(cfg, truth)
+        pipe = ColmapPipeline(run_dir / "colmap" / f"scale{image_scale:g}", truth, cam, ortho, ob)
+        with progress("rendering", len(P), show_progress) as adv:
+            pipe.render(P, R, on_image=lambda k: adv())
+        pipe.features_and_matches(P, R)
+        with progress("COLMAP triangulation", len(marks), show_progress) as adv:
+            for n in marks:
+                mets, err, pts = pipe.evaluate(P, R, n, e_max)
+                rows += [dict(_row(n, m), n_points=len(pts)) for m in mets]
+                adv()
+    else:
+        raise InputError(f"unknown evaluator {evaluator!r}; choose fast or colmap")
+    cols = ["n_images", "e_max", "precision", "completeness", "fscore", "n_reconstructed", "n_roi"]
+    if evaluator == "colmap":
+        cols.append("n_points")
+    write_csv(run_dir / f"eval_{evaluator}.csv", cols, rows)
+    from ..viz import plot_error_map
+    plot_error_map(truth, err, run_dir / f"error_map_{evaluator}.png", e_max=max(e_max))
+    _save_error(run_dir, evaluator, err)
+    return {"rows": rows, "n_views": len(P)}
+
+
+def _save_error(run_dir, evaluator, err):
+    import os
+    import tempfile
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npy", dir=run_dir)
+    os.close(fd)
+    np.save(tmp, err)
+    os.replace(tmp, Path(run_dir) / f"error_{evaluator}.npy")
+
+
+def _row(n, m):
+    return {"n_images": n, "e_max": m.e_max, "precision": m.precision, "completeness": m.completeness,
+            "fscore": m.fscore, "n_reconstructed": m.n_reconstructed, "n_roi": m.n_roi}
+
+
+def run_render(run_dir: Path, image_scale: float = 1.0, max_images=None, show_progress=True) -> int:
+    from ..evaluation.colmap import ColmapPipeline
+    from ..evaluation.render import rendering_available
+    cfg = read_config(run_dir)
+    P, R = load_views(run_dir)
+    if max_images:
+        P, R = P[:max_images], R[:max_images]
+    ok, why = rendering_available()
+    if not ok:
+        raise InputError(f"rendering unavailable: {why}")
+    camera = camera_from_config(cfg["camera"])
+    cam = camera.scaled(image_scale) if image_scale != 1 else camera
+    truth = truth_terrain(cfg)
+    ortho, ob = _ortho_for(cfg, truth)
+    pipe = ColmapPipeline(Path(run_dir) / "colmap" / f"scale{image_scale:g}", truth, cam, ortho, ob)
+    with progress("rendering", len(P), show_progress) as adv:
+        n = pipe.render(P, R, on_image=lambda k: adv())
+    return n
+
+
+def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float = 0.5, e_max: float = 1.0,
+                 show_progress: bool = True) -> dict:
+    """Cell by cell: the predicted Cramér-Rao bound against the evaluator's error.
+
+    The evaluator's error map (evaluation grid) is aggregated to the planning cells (RMS
+    of the evaluation cells inside); reports the Spearman rank correlation of bound and
+    RMS error over cells with an unclamped bound, a calibration table (bound bins ->
+    observed RMS error), and the fraction of cells the bound calls complete
+    (bound < ``complete_bound``) that the evaluator reconstructs within ``e_max``.
+    """
+    from scipy.stats import spearmanr
+
+    from ..information import InformationMap
+    from ..scenario import terrain_from_spec
+    run_dir = Path(run_dir)
+    cfg = read_config(run_dir)
+    err_file = run_dir / f"error_{evaluator}.npy"
+    if not err_file.is_file():
+        run_evaluate(run_dir, evaluator, every=10 ** 9, show_progress=show_progress)
+    err = np.load(err_file)
+    P, R = load_views(run_dir)
+    camera = camera_from_config(cfg["camera"])
+    info = cfg.get("information", {})
+    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0))
+    imap = InformationMap(terrain, camera, info.get("criterion", "E"), info.get("sigma_max", 1.0),
+                          info.get("sigma_k_deg", 30.0), info.get("occlusion", True))
+    imap.add((P, R))
+    bound = imap.bounds()
+    truth = truth_terrain(cfg)
+    X, Y = np.meshgrid(truth.centers_x, truth.centers_y)
+    j, i = terrain.cell_index(X, Y)
+    inside = (j >= 0) & truth.roi_mask
+    flat = np.where(inside, j * terrain.shape[1] + i, -1).ravel()
+    e = err.ravel()
+    ok = (flat >= 0) & np.isfinite(e)
+    n_cells = terrain.shape[0] * terrain.shape[1]
+    sq = np.bincount(flat[ok], weights=e[ok] ** 2, minlength=n_cells)
+    cnt = np.bincount(flat[ok], minlength=n_cells)
+    tot = np.bincount(flat[flat >= 0], minlength=n_cells)
+    good = np.bincount(flat[ok], weights=(e[ok] < e_max).astype(float), minlength=n_cells)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sq / cnt).reshape(terrain.shape)
+        recon = (good / tot).reshape(terrain.shape)
+    b = bound
+    sel = terrain.roi_mask & np.isfinite(rms) & (b < imap.sigma_max)
+    rho = float(spearmanr(b[sel], rms[sel]).statistic) if sel.sum() > 10 else float("nan")
+    called = terrain.roi_mask & (b < complete_bound)
+    frac = float(np.nanmean(np.where(np.isfinite(recon[called]), recon[called], 0.0))) if called.any() else float("nan")
+    edges = np.quantile(b[sel], np.linspace(0, 1, 11)) if sel.sum() > 10 else np.array([])
+    calib = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = sel & (b >= lo) & (b <= hi)
+        if m.any():
+            calib.append({"bound_lo": float(lo), "bound_hi": float(hi), "bound_mean": float(b[m].mean()),
+                          "rms_error": float(np.sqrt(np.mean(rms[m] ** 2))), "cells": int(m.sum())})
+    write_csv(run_dir / f"validate_{evaluator}.csv", ["bound_lo", "bound_hi", "bound_mean", "rms_error", "cells"],
+              calib)
+    from ..viz import plot_calibration
+    plot_calibration(calib, run_dir / f"validate_{evaluator}.png", rho, frac, evaluator)
+    return {"spearman": rho, "complete_fraction_reconstructed": frac, "n_cells": int(sel.sum()),
+            "calibration": calib}

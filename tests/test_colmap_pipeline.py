@@ -1,0 +1,110 @@
+"""The real photogrammetry path, CI-sized: render -> SIFT -> match -> triangulate."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import fisherview as fv
+from fisherview.evaluation.colmap import ColmapPipeline
+from fisherview.evaluation.render import TerrainRenderer, rendering_available
+
+
+def test_rendering_is_available_on_this_machine():
+    ok, why = rendering_available()
+    assert ok, why  # make install provides Mesa EGL; a machine without it must say why
+
+
+def test_render_projects_like_the_camera_model():
+    """A bright disc painted on flat ground appears where the pinhole model puts it."""
+    t = fv.Terrain.flat((0, 0, 400, 400), 2.0, elevation=100.0)
+    cam = fv.Camera(200, 150, 90.0)
+    r = TerrainRenderer(t, cam, crop_m=None)
+    a = r.render((200, 200, 200), fv.Viewpoint.nadir((0, 0, 0)).world_from_camera)
+    b = r.render((200, 200, 200), fv.Viewpoint.from_rpy((0, 0, 0), 0, 0, 90).world_from_camera)
+    r.release()
+    assert a.shape == (150, 200, 3) and a.std() > 10
+    # yaw 90 turns the image by 90 degrees about its centre (square crop of the middle)
+    ca = a[25:125, 50:150].astype(float)
+    cb = b[25:125, 50:150].astype(float)
+    rot = np.rot90(ca, k=1)
+    assert np.corrcoef(rot.ravel(), cb.ravel())[0, 1] > 0.9 or np.corrcoef(np.rot90(ca, -1).ravel(), cb.ravel())[0, 1] > 0.9
+
+
+def test_colmap_triangulates_rendered_views_with_small_error(tmp_path):
+    truth = fv.Terrain.synthetic("valley", resolution=2.0)
+    cam = fv.Camera(480, 360, 90.0)
+    x0, y0, x1, y1 = truth.roi_bounds
+    x, y = (x0 + x1) / 2, (y0 + y1) / 2
+    z = float(truth.height_at(x, y)) + 100
+    views = [fv.Viewpoint.nadir((x + dx, y + dy, z), 90) for dx, dy in [(-30, -40), (-30, 0), (30, -40), (30, 0)]]
+    P = np.stack([v.position for v in views])
+    R = np.stack([v.world_from_camera for v in views])
+    pipe = ColmapPipeline(tmp_path / "colmap", truth, cam)
+    assert pipe.render(P, R) == 4 and pipe.render(P, R) == 0  # resumes: nothing rendered twice
+    pipe.features_and_matches(P, R)
+    mets, err, pts = pipe.evaluate(P, R, 4)
+    assert len(pts) > 300, len(pts)
+    e = pts[:, 2] - truth.height_at(pts[:, 0], pts[:, 1])
+    assert np.median(np.abs(e)) < 0.15 and np.percentile(np.abs(e), 90) < 0.6
+    assert mets[0].precision > 0.9 and mets[0].completeness > 0.03  # four images cover ~10 % of the ROI
+    # cached: the second evaluation reads the saved points
+    again = pipe.triangulate(P, R, 4)
+    np.testing.assert_array_equal(again, pts)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "fisherview.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=900)
+
+
+@pytest.fixture(scope="module")
+def nbv_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run") / "nbv"
+    p = run_cli("nbv", "--terrain", "valley", "--resolution", "10", "--candidates", "30", "--select", "8",
+                "--width", "360", "--height", "270", "--eval-resolution", "4", "--evaluator", "none", "--quiet",
+                "--out", d)
+    assert p.returncode == 0, p.stderr
+    return d
+
+
+def test_evaluate_and_validate_cli(nbv_run):
+    p = run_cli("evaluate", nbv_run, "--evaluator", "fast", "--every", "4", "--emax", "0.5", "1.0", "--quiet")
+    assert p.returncode == 0, p.stderr
+    rows = (nbv_run / "eval_fast.csv").read_text().splitlines()
+    assert rows[0].startswith("n_images,e_max,precision,completeness")
+    assert len(rows) == 1 + 2 * 2
+    assert (nbv_run / "error_map_fast.png").stat().st_size > 1000
+    v = run_cli("validate", nbv_run, "--evaluator", "fast", "--quiet")
+    assert v.returncode == 0, v.stderr
+    assert "Spearman" in v.stdout and (nbv_run / "validate_fast.csv").is_file()
+
+
+def test_evaluate_colmap_cli_small(nbv_run):
+    p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "4", "--every", "4",
+                "--image-scale", "0.75", "--quiet")
+    assert p.returncode == 0, p.stderr
+    rows = (nbv_run / "eval_colmap.csv").read_text().splitlines()
+    assert len(rows) == 2 and "n_points" in rows[0]
+    assert int(rows[1].split(",")[-1]) > 50
+    assert (nbv_run / "colmap" / "scale0.75" / "database.db").is_file()
+
+
+@pytest.mark.parametrize("setup,words", [
+    ("empty", "not a fisherview run"),
+    ("noviews", "missing views.csv"),
+    ("blind", "see nothing"),
+])
+def test_evaluate_bad_input(tmp_path, nbv_run, setup, words):
+    d = tmp_path / "r"
+    d.mkdir()
+    if setup != "empty":
+        (d / "config.yaml").write_text((nbv_run / "config.yaml").read_text())
+    if setup == "blind":
+        # one view looking at the sky
+        (d / "views.csv").write_text("order,x,y,z,qw,qx,qy,qz\n0,562600,5183600,2500,1,0,0,0\n")
+    p = run_cli("evaluate", d, "--quiet")
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().startswith("error:") and words in p.stderr
