@@ -127,6 +127,13 @@ def cmd_validate(args):
     return 0
 
 
+def cmd_export(args):
+    from .io.exports import export_run
+    out = export_run(Path(args.run_dir), args.format, Path(args.out))
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -195,6 +202,12 @@ def build_parser():
     s.add_argument("--emax", type=float, default=1.0)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("export", help="mission / model / map exports: qgc-plan wpl kml geojson csv colmap geotiff")
+    s.add_argument("run_dir")
+    s.add_argument("--format", required=True, help="qgc-plan | wpl | kml | geojson | csv | colmap | geotiff")
+    s.add_argument("--out", required=True, help="file (folder for colmap and geotiff)")
+    s.set_defaults(func=cmd_export)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

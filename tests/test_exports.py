@@ -1,0 +1,148 @@
+"""Exports read back by real parsers: pymavlink, fastkml, rasterio, pycolmap, pyproj."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import rasterio
+from pyproj import Transformer
+
+SMALL = ["--terrain", "valley", "--resolution", "10", "--width", "360", "--height", "270", "--eval-resolution", "4",
+         "--quiet", "--evaluator", "none"]
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "fisherview.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=900)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("exp") / "survey"
+    p = run_cli("survey", "--planner", "active", "--duration", "40", "--depth", "2", *SMALL, "--out", d)
+    assert p.returncode == 0, p.stderr
+    return d
+
+
+def views(run):
+    lines = (run / "views.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    rows = [dict(zip(head, l.split(","))) for l in lines[1:]]
+    return np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+
+
+def test_wpl_round_trip_through_pymavlink(run, tmp_path):
+    out = tmp_path / "m.waypoints"
+    assert run_cli("export", run, "--format", "wpl", "--out", out).returncode == 0
+    from pymavlink import mavwp
+    loader = mavwp.MAVWPLoader()
+    n = loader.load(str(out))
+    assert n == loader.count() and n > 10
+    cmds = [loader.wp(i).command for i in range(n)]
+    assert cmds[1] == 22 and cmds[-1] == 20 and cmds.count(203) == len(views(run))
+    # image waypoints (the ones followed by a trigger) sit at the image positions
+    P = views(run)
+    tf = Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
+    img_wps = [loader.wp(i - 1) for i in range(n) if loader.wp(i).command == 203]
+    xy = np.array([tf.transform(w.y, w.x) for w in img_wps])
+    np.testing.assert_allclose(xy, P[:, :2], atol=0.1)
+    np.testing.assert_allclose([w.z for w in img_wps], P[:, 2], atol=0.01)
+
+
+def test_qgc_plan_structure_and_coordinates(run, tmp_path):
+    out = tmp_path / "m.plan"
+    assert run_cli("export", run, "--format", "qgc-plan", "--out", out).returncode == 0
+    plan = json.loads(out.read_text())
+    assert plan["fileType"] == "Plan" and plan["version"] == 1
+    m = plan["mission"]
+    for key in ("items", "plannedHomePosition", "cruiseSpeed", "firmwareType", "vehicleType"):
+        assert key in m
+    assert m["vehicleType"] == 1 and m["cruiseSpeed"] == 15.0 and len(m["plannedHomePosition"]) == 3
+    items = m["items"]
+    assert all(it["type"] == "SimpleItem" and len(it["params"]) == 7 for it in items)
+    assert [it["doJumpId"] for it in items] == list(range(1, len(items) + 1))
+    assert items[0]["command"] == 22 and items[-1]["command"] == 20
+    img = [items[k - 1] for k in range(len(items)) if items[k]["command"] == 203]
+    tf = Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
+    xy = np.array([tf.transform(it["params"][5], it["params"][4]) for it in img])
+    P = views(run)
+    np.testing.assert_allclose(xy, P[:, :2], atol=0.1)
+    assert all(it["frame"] == 0 and it["AltitudeMode"] == 2 for it in img)
+
+
+def test_kml_parses_with_fastkml(run, tmp_path):
+    out = tmp_path / "m.kml"
+    assert run_cli("export", run, "--format", "kml", "--out", out).returncode == 0
+    from fastkml import kml
+    k = kml.KML.from_string(out.read_bytes())
+    doc = list(k.features)[0]
+    feats = list(doc.features)
+    path = [f for f in feats if getattr(f, "name", "") == "flight path"][0]
+    assert path.geometry.geom_type == "LineString" and path.geometry.has_z
+    folder = [f for f in feats if getattr(f, "name", "") == "images"][0]
+    assert len(list(folder.features)) == len(views(run))
+
+
+def test_geojson_and_csv(run, tmp_path):
+    g = tmp_path / "m.geojson"
+    c = tmp_path / "m.csv"
+    assert run_cli("export", run, "--format", "geojson", "--out", g).returncode == 0
+    assert run_cli("export", run, "--format", "csv", "--out", c).returncode == 0
+    fc = json.loads(g.read_text())
+    pts = [f for f in fc["features"] if f["geometry"]["type"] == "Point"]
+    assert fc["features"][0]["geometry"]["type"] == "LineString" and len(pts) == len(views(run))
+    for key in ("time", "agl", "yaw", "pitch", "roll"):
+        assert key in pts[0]["properties"]
+    lines = c.read_text().splitlines()
+    assert lines[0] == "name,lat,lon,alt,yaw,pitch,roll,time" and len(lines) == len(views(run)) + 1
+    lat, lon = float(lines[1].split(",")[1]), float(lines[1].split(",")[2])
+    assert 46 < lat < 47.5 and 9 < lon < 10.5  # near Davos
+
+
+def test_geotiffs_have_the_dem_crs_and_transform(run, tmp_path):
+    out = tmp_path / "maps"
+    assert run_cli("export", run, "--format", "geotiff", "--out", out).returncode == 0
+    import fisherview as fv
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    with rasterio.open(out / "bound.tif") as src:
+        assert src.crs.to_string() == "EPSG:32632"
+        assert src.transform.a == 10.0 and src.transform.e == -10.0
+        assert (src.transform.c, src.transform.f) == (t.bounds[0], t.bounds[3])
+        b = src.read(1)
+        assert np.nanmax(b) <= 1.0 and np.isnan(b).any()
+    with rasterio.open(out / "observations.tif") as src:
+        assert src.read(1).max() >= 2
+
+
+def test_colmap_text_model_gives_back_the_camera_centres(run, tmp_path):
+    out = tmp_path / "model"
+    assert run_cli("export", run, "--format", "colmap", "--out", out).returncode == 0
+    import pycolmap
+    rec = pycolmap.Reconstruction(str(out))
+    P = views(run)
+    centres = {im.name: im.projection_center() for im in rec.images.values()}
+    got = np.array([centres[f"img{k:05d}.png"] for k in range(len(P))])
+    np.testing.assert_allclose(got, P, atol=1e-6)
+    ref = (out / "reference_positions.txt").read_text().splitlines()
+    assert len(ref) == len(P)
+
+
+@pytest.mark.parametrize("case", ["unknown-format", "no-views", "missing-run", "no-folder"])
+def test_export_bad_input(run, tmp_path, case):
+    out = tmp_path / "x.plan"
+    if case == "unknown-format":
+        p = run_cli("export", run, "--format", "gpx", "--out", out)
+    elif case == "no-views":
+        d = tmp_path / "r"
+        d.mkdir()
+        (d / "config.yaml").write_text((run / "config.yaml").read_text())
+        (d / "views.csv").write_text("t,x,y,z,qw,qx,qy,qz,agl\n")
+        p = run_cli("export", d, "--format", "qgc-plan", "--out", out)
+    elif case == "missing-run":
+        p = run_cli("export", tmp_path / "nothing", "--format", "kml", "--out", out)
+    else:
+        p = run_cli("export", run, "--format", "kml", "--out", tmp_path / "no" / "such" / "x.kml")
+    assert p.returncode == 2 and p.stderr.startswith("error:") and len(p.stderr.strip().splitlines()) == 1
+    assert not out.exists()
