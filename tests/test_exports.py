@@ -146,3 +146,29 @@ def test_export_bad_input(run, tmp_path, case):
         p = run_cli("export", run, "--format", "kml", "--out", tmp_path / "no" / "such" / "x.kml")
     assert p.returncode == 2 and p.stderr.startswith("error:") and len(p.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_camera_presets_and_gsd():
+    import math
+    from fisherview.errors import InputError
+    from fisherview.presets import camera_from_preset, camera_presets
+    assert len(camera_presets()) >= 4
+    paper = camera_from_preset("paper")
+    assert (paper.width, paper.height, paper.hfov_deg) == (1440, 1080, 90.0)
+    p1 = camera_from_preset("dji-zenmuse-p1-35mm")
+    assert p1.hfov_deg == pytest.approx(math.degrees(2 * math.atan(35.9 / 70)))
+    # GSD = pixel pitch * distance / focal length: 35.9 mm / 8192 px * 100 m / 35 mm
+    assert p1.gsd_m(100) == pytest.approx(35.9 / 8192 * 100 / 35.0, rel=1e-9)
+    with pytest.raises(InputError):
+        camera_from_preset("hasselblad-9000")
+    out = run_cli("cameras", "--agl", "100")
+    assert out.returncode == 0 and "13.89 cm" in out.stdout
+
+
+def test_home_position_sets_the_planned_home(run, tmp_path):
+    out = tmp_path / "h.plan"
+    assert run_cli("export", run, "--format", "qgc-plan", "--out", out, "--home", "46.8010,9.8175").returncode == 0
+    home = json.loads(out.read_text())["mission"]["plannedHomePosition"]
+    assert home[0] == pytest.approx(46.8010, abs=1e-9) and home[1] == pytest.approx(9.8175, abs=1e-9)
+    bad = run_cli("export", run, "--format", "qgc-plan", "--out", tmp_path / "b.plan", "--home", "95,9")
+    assert bad.returncode == 2 and not (tmp_path / "b.plan").exists()

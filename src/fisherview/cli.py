@@ -55,6 +55,7 @@ def _add_scenario(s, default_terrain="valley"):
     s.add_argument("--height", type=int, default=1080, help="image height, px (default 1080)")
     s.add_argument("--hfov", type=float, default=90.0, help="horizontal field of view, degrees (default 90)")
     s.add_argument("--sigma-px", type=float, default=1.0, help="bearing noise, pixels (default 1)")
+    s.add_argument("--camera", default=None, help="camera preset (see 'fisherview cameras'); overrides the size/FOV")
     s.add_argument("--criterion", default="E", choices=["E", "diag", "A", "D"], help="bound criterion (default E)")
     s.add_argument("--no-occlusion", action="store_true", help="ignore terrain occlusion (the paper's model)")
     s.add_argument("--evaluator", default="fast", choices=["fast", "none"], help="progress evaluator")
@@ -65,7 +66,25 @@ def _add_scenario(s, default_terrain="valley"):
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _apply_camera_preset(args):
+    if getattr(args, "camera", None):
+        from .presets import camera_from_preset
+        cam = camera_from_preset(args.camera, args.sigma_px)
+        args.width, args.height, args.hfov = cam.width, cam.height, cam.hfov_deg
+
+
+def cmd_cameras(args):
+    from .presets import camera_from_preset, camera_presets
+    print(f"{'preset':22} {'pixels':>12} {'hfov':>7} {'vfov':>7} {'GSD@' + format(args.agl, 'g') + ' m':>12}  description")
+    for name, p in camera_presets().items():
+        c = camera_from_preset(name)
+        print(f"{name:22} {c.width:>5} x {c.height:<5} {c.hfov_deg:6.1f}° {c.vfov_deg:6.1f}° "
+              f"{c.gsd_m(args.agl) * 100:9.2f} cm  {p.get('description', '')}")
+    return 0
+
+
 def cmd_nbv(args):
+    _apply_camera_preset(args)
     import warnings
     from .jobs.nbv_job import nbv_config, run_nbv
     cfg = nbv_config(args)
@@ -84,6 +103,7 @@ def cmd_nbv(args):
 
 
 def cmd_survey(args):
+    _apply_camera_preset(args)
     from .jobs.survey_job import run_survey, survey_config
     cfg = survey_config(args)
     res = run_survey(cfg, Path(args.out), args.overwrite, show_progress=not args.quiet)
@@ -129,7 +149,16 @@ def cmd_validate(args):
 
 def cmd_export(args):
     from .io.exports import export_run
-    out = export_run(Path(args.run_dir), args.format, Path(args.out))
+    home = None
+    if args.home:
+        try:
+            lat, lon = (float(v) for v in args.home.split(","))
+        except ValueError:
+            raise InputError(f"--home takes LAT,LON in degrees, got {args.home!r}") from None
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise InputError(f"--home {args.home} is not a latitude,longitude")
+        home = (lat, lon)
+    out = export_run(Path(args.run_dir), args.format, Path(args.out), home=home)
     print(f"wrote {out}")
     return 0
 
@@ -207,7 +236,12 @@ def build_parser():
     s.add_argument("run_dir")
     s.add_argument("--format", required=True, help="qgc-plan | wpl | kml | geojson | csv | colmap | geotiff")
     s.add_argument("--out", required=True, help="file (folder for colmap and geotiff)")
+    s.add_argument("--home", default=None, help="launch point LAT,LON (default: under the start of the path)")
     s.set_defaults(func=cmd_export)
+
+    s = sub.add_parser("cameras", help="list the bundled camera presets with their ground sampling distance")
+    s.add_argument("--agl", type=float, default=100.0, help="height above ground for the GSD, m (default 100)")
+    s.set_defaults(func=cmd_cameras)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

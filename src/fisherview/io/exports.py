@@ -77,7 +77,7 @@ def _attitudes(R):
     return np.array(out)
 
 
-def _mission(cfg, P, t, traj, terrain):
+def _mission(cfg, P, t, traj, terrain, home_latlon=None):
     """Mission items: takeoff, waypoints along the path with a camera trigger at each image
     point, return to launch. Returns (home lon/lat/alt, items as dicts)."""
     path = traj if traj is not None and len(traj) > 1 else np.column_stack([t, P])
@@ -88,6 +88,12 @@ def _mission(cfg, P, t, traj, terrain):
                     key=lambda e: (e[0], e[1] == "wp"))
     crs = terrain.crs
     x0, y0 = path[0, 1], path[0, 2]
+    if home_latlon is not None:
+        from pyproj import Transformer
+        x0, y0 = Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(home_latlon[1], home_latlon[0])
+        j, i = terrain.cell_index(x0, y0)
+        if j < 0:
+            raise InputError(f"the home position {home_latlon} lies outside the terrain")
     ground = float(terrain.height_at(x0, y0))
     hlon, hlat = to_wgs84(crs, x0, y0)
     home = (float(hlat), float(hlon), ground if math.isfinite(ground) else float(path[0, 3]) - 100)
@@ -217,7 +223,8 @@ def _geotiffs(folder: Path, run_dir: Path, cfg, P, R, terrain, camera):
                                f"|z_rec - z_true| (m), {ev} evaluator")
 
 
-def export_run(run_dir, fmt: str, out) -> Path:
+def export_run(run_dir, fmt: str, out, home=None) -> Path:
+    """Export a run folder; ``home`` = (lat, lon) of the launch point for missions."""
     run_dir, out = Path(run_dir), Path(out)
     if fmt not in FORMATS:
         raise InputError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
@@ -240,7 +247,7 @@ def export_run(run_dir, fmt: str, out) -> Path:
                 shutil.rmtree(tmp)
         return out
     if fmt in ("qgc-plan", "wpl"):
-        home, items = _mission(cfg, P, t, traj, terrain)
+        home, items = _mission(cfg, P, t, traj, terrain, home)
         text = _plan_json(cfg, home, items) if fmt == "qgc-plan" else _wpl(home, items)
     elif fmt == "kml":
         text = _kml(cfg, P, t, traj, terrain, att)
