@@ -248,7 +248,7 @@ def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
     spiky[:, 7::9] += 12.0  # thin walls: blocking decided by one or two samples
     t = fv.Terrain(spiky, t0.resolution, t0.x0, t0.y0)
     mip, off, shp = K.build_occlusion_tables(t.elevation)
-    hloc = K.local_horizon(t.elevation, np.ascontiguousarray(np.isfinite(t.elevation)), K.HORIZON_RADIUS)
+    hloc = K.horizon_tables(t.elevation, np.ascontiguousarray(np.isfinite(t.elevation)), mip, off, shp, t.resolution)
     prm = np.zeros(K.N_PARAMS)
     prm[K.P_X0], prm[K.P_Y0], prm[K.P_RES] = t.x0, t.y0, t.resolution
     zmax = float(np.nanmax(t.elevation))
@@ -260,7 +260,8 @@ def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
         L = np.array([t.centers_x[i], t.centers_y[j], t.elevation[j, i]])
         P = L + [rng.uniform(-250, 250), rng.uniform(-250, 250), rng.uniform(-20, 80)]
         want = ref.line_of_sight_clear(t, L, P)
-        got = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, hloc[j, i], zmax)
+        got = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, hloc[j, i, 0], zmax, hloc[j, i, 1],
+                                    int(hloc[j, i, 2]))
         assert got == want, (L, P)
         n_blocked += not want
     assert 100 < n_blocked < 2900, "the sample should mix blocked and clear segments"

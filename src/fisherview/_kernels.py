@@ -75,8 +75,23 @@ def build_occlusion_tables(elevation: np.ndarray):
 HORIZON_RADIUS = 4
 
 
+def horizon_tables(elev, roi, mip, mip_off, mip_shape, res):
+    """(ny, nx, 3): near horizon (HORIZON_RADIUS cells), far horizon, far reach (cells)."""
+    near = _local_horizon(elev, roi, HORIZON_RADIUS)
+    far_cells = max(HORIZON_RADIUS + 1, int(FAR_RADIUS_M / res))
+    lev = 0
+    while lev + 1 < mip_shape.shape[0] and (1 << (lev + 1)) * 6 <= far_cells:
+        lev += 1
+    far = far_horizon(elev, roi, mip, mip_off, mip_shape, lev, float(far_cells), float(HORIZON_RADIUS))
+    out = np.empty(elev.shape + (3,))
+    out[..., 0] = near
+    out[..., 1] = far
+    out[..., 2] = far_cells
+    return np.ascontiguousarray(out)
+
+
 @nb.njit(parallel=True, **_JIT)
-def local_horizon(elev, roi, radius):
+def _local_horizon(elev, roi, radius):
     """Per cell: H = max(0, max over patches p within ``radius`` patches of
     (max height of p - h_cell) / max(1, dist(cell, p))), distances in cell units.
 
@@ -116,6 +131,61 @@ def local_horizon(elev, roi, radius):
     return out
 
 
+#: far-field quick accept reaches this many metres from the cell
+FAR_RADIUS_M = 160.0
+
+
+@nb.njit(parallel=True, **_JIT)
+def far_horizon(elev, roi, mip, mip_off, mip_shape, lev, radius_cells, near_cells):
+    """Per cell: Hf = max(0, max over level-``lev`` mip blocks b within ``radius_cells``
+    of (max of b - h_cell) / max(near_cells, dist(cell, b))), cell units.
+
+    A line-of-sight sample at distance s (cells) with near_cells <= s <= radius_cells lies
+    in such a block (its ring-margin maximum covers the bilinear terrain there), so a ray
+    rising faster than Hf per cell is clear on that whole stretch."""
+    ny, nx = elev.shape
+    out = np.full((ny, nx), np.nan)
+    size = 1 << lev
+    nby, nbx = mip_shape[lev, 0], mip_shape[lev, 1]
+    reach = int(radius_cells // size) + 2
+    for j in prange(ny):
+        for i in range(nx):
+            if not roi[j, i]:
+                continue
+            hc = elev[j, i]
+            H = 0.0
+            bj0 = j // size
+            bi0 = i // size
+            for bj in range(max(0, bj0 - reach), min(nby, bj0 + reach + 1)):
+                # block bj covers node rows [bj*size, (bj+1)*size] (patch rows + 1)
+                y0 = bj * size - 1.0
+                y1 = (bj + 1) * size + 1.0
+                dy = 0.0
+                if j < y0:
+                    dy = y0 - j
+                elif j > y1:
+                    dy = j - y1
+                for bi in range(max(0, bi0 - reach), min(nbx, bi0 + reach + 1)):
+                    x0 = bi * size - 1.0
+                    x1 = (bi + 1) * size + 1.0
+                    dx = 0.0
+                    if i < x0:
+                        dx = x0 - i
+                    elif i > x1:
+                        dx = i - x1
+                    d = math.sqrt(dx * dx + dy * dy)
+                    if d > radius_cells:
+                        continue
+                    m = mip[mip_off[lev] + bj * nbx + bi]
+                    if not (m > -np.inf):
+                        continue
+                    v = (m - hc) / max(near_cells, d)
+                    if v > H:
+                        H = v
+            out[j, i] = H
+    return out
+
+
 @nb.njit(inline="always", **_JIT)
 def _bilinear(elev, fx, fy):
     """Bilinear height at node coordinates (fx, fy); NaN off the patch grid."""
@@ -133,7 +203,8 @@ def _bilinear(elev, fx, fy):
 
 
 @nb.njit(**_JIT)
-def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc, zclear):
+def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc, zclear, hfar=np.inf,
+                        far_cells=0):
     """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
 
     Returns exactly what testing every sample would: runs of samples are skipped only
@@ -159,8 +230,11 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
     inv_step = 1.0 / step
     k = 2
     # quick accept near the cell: the ray rises faster than the local horizon
+    near_done = False
     if kz * res > hloc:
         k = 2 * HORIZON_RADIUS + 1
+        near_done = True
+    far_tested = False
     nlev = mip_shape.shape[0]
     npy, npx = mip_shape[0, 0], mip_shape[0, 1]
     lev = 0
@@ -171,6 +245,12 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
         z = lz + kz * s
         if dz >= 0.0 and z >= zclear:
             return True
+        if not far_tested and (near_done or k >= 2 * HORIZON_RADIUS + 1):
+            # far-field quick accept: the ray rises faster than the terrain within reach
+            far_tested = True
+            if kz * res > hfar:
+                k = max(k, 2 * far_cells + 1)
+                continue
         fx = fx0 + ax * s
         fy = fy0 + ay * s
         pi = int(math.floor(fx))
@@ -290,7 +370,8 @@ def observe_cell(elev, normals, occ, prm, j, i, px, py, pz, R, zclear):
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if prm[P_OCCL] != 0.0:
         mip, mip_off, mip_shape, hloc = occ
-        if not line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc[j, i], zclear):
+        if not line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc[j, i, 0], zclear,
+                                   hloc[j, i, 1], int(hloc[j, i, 2])):
             return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     alpha = math.acos(min(cosa, 1.0))
     w = math.exp(-alpha * alpha / prm[P_TWOSK2])

@@ -121,7 +121,8 @@ class InformationMap:
         self._elev = np.ascontiguousarray(elev)
         self._normals = np.ascontiguousarray(np.nan_to_num(terrain.normals, nan=0.0))
         mip, mip_off, mip_shape = K.build_occlusion_tables(elev)
-        hloc = K.local_horizon(self._elev, np.ascontiguousarray(terrain.roi_mask), K.HORIZON_RADIUS)
+        hloc = K.horizon_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), mip, mip_off, mip_shape,
+                                terrain.resolution)
         self._occ = (mip, mip_off, mip_shape, hloc)
         self._zblk = K.build_roi_elevation_blocks(elev[j0:j1, i0:i1], self._roi_w)
         prm = np.zeros(K.N_PARAMS)
