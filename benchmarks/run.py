@@ -1,33 +1,49 @@
-"""``make bench``: speed of the hot paths, with ratios against the reference measured in
-the same run. Medians over repeats after warm-up (the machine is noisy)."""
+"""``make bench`` / ``fisherview bench``: speed of the hot paths on this machine.
+
+Every number is a median over repeats after warm-up, with min and max, and the ratio
+against the straightforward implementation measured in the same run. The machine is
+small and noisy: compare ratios, not absolute times, across machines.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 
 import fisherview as fv  # noqa: E402
-import reference as ref  # noqa: E402
 
 
-def timed(fn, repeats):
-    out = []
+def timed(fn, repeats, warmup=1):
+    for _ in range(warmup):
+        fn()
+    ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        out.append(time.perf_counter() - t0)
-    return out
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), min(ts), max(ts)
 
 
-def candidates(terrain, n, rng, agl=100.0):
+def fmt(name, med, lo, hi, unit="ms", extra=""):
+    k = 1e3 if unit == "ms" else 1.0
+    return f"{name:58s} {med * k:10.1f} {unit}  (min {lo * k:.1f}, max {hi * k:.1f}){extra}"
+
+
+def nadir_candidates(terrain, n, rng, agl=100.0):
     x0, y0, x1, y1 = terrain.roi_bounds
     x, y = rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)
     P = np.stack([x, y, terrain.height_at(x, y) + agl], axis=1)
@@ -35,45 +51,262 @@ def candidates(terrain, n, rng, agl=100.0):
     return P, R
 
 
-def bench_gains(results, repeats, occlusion=True):
-    terrain = fv.Terrain.synthetic("valley", resolution=5.0)
-    imap = fv.InformationMap(terrain, fv.PAPER_CAMERA, occlusion=occlusion)
+def make_planner(res, maneuvers="7", depth=3, terrain=None):
+    from fisherview.planners.active import ActivePlanner, ActivePlannerConfig
+    from fisherview.safety import SafetyChecker, SafetyLimits
+    from fisherview.utilities import make_utility
+    from fisherview.vehicle import FixedWing
+    t = terrain or fv.Terrain.synthetic("valley", resolution=res)
+    imap = fv.InformationMap(t, fv.PAPER_CAMERA)
     rng = np.random.default_rng(0)
-    imap.add(candidates(terrain, 40, rng))
-    imap.gains_arrays(*candidates(terrain, 50, rng))  # warm-up / compile
-    sets = [candidates(terrain, 2000, rng) for _ in range(repeats)]
+    imap.add(nadir_candidates(t, 20, rng))
+    pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
+                       ActivePlannerConfig(depth=depth, maneuvers=maneuvers))
+    x0, y0, x1, y1 = t.roi_bounds
+    xs, ys = x0 + 0.3 * (x1 - x0), y0 + 0.3 * (y1 - y0)
+    state = np.array([xs, ys, float(t.height_at(xs, ys)) + 100.0, 0.7])
+    return pl, state, imap
+
+
+def cycle(pl, state):
+    SP, SR, feas, ends, worst, safe = pl.tree(state)
+    return pl.leaf_gains(SP, SR, feas)
+
+
+def bench_cycle(results, res, repeats, naive=True, key=None):
+    pl, state, imap = make_planner(res)
+    med, lo, hi = timed(lambda: cycle(pl, state), repeats)
+    SP, SR, feas, ends, worst, safe = pl.tree(state)
+    n_views = int(feas.sum()) * SP.shape[1]
+    P, R = SP[feas].reshape(-1, 3), SR[feas].reshape(-1, 3, 3)
+    updates = int(imap.observations((P, R)).n_cells().sum())
+    line = fmt(f"planning cycle, paper tree (7^3), valley {res:g} m, 100 m AGL", med, lo, hi)
+    extra = {}
+    if naive:
+        t0 = time.perf_counter()
+        slow = pl.leaf_gains_naive(SP, SR, feas)
+        tn = time.perf_counter() - t0
+        fast = pl.leaf_gains(SP, SR, feas)
+        ok = np.isfinite(slow)
+        assert np.allclose(fast[ok], slow[ok], rtol=1e-9, atol=1e-15), "fast and naive planning disagree"
+        line += f"; naive per-sequence {tn * 1e3:.0f} ms -> x{tn / med:.1f}"
+        extra["naive_ms"] = tn * 1e3
+        extra["ratio"] = tn / med
+    print(line + f"; {n_views} distinct views, {updates / 1e6:.2f} M cell-view updates "
+          f"({updates / med / 1e6:.1f} M/s)")
+    key = key or f"cycle_ms_{res:g}m"
+    results[key] = med * 1e3
+    results[key + "_min"], results[key + "_max"] = lo * 1e3, hi * 1e3
+    if "ratio" in extra:
+        results[key + "_ratio_vs_naive"] = extra["ratio"]
+    results[key + "_updates_per_s"] = updates / med
+    return med, updates
+
+
+def bench_nbv_step(results, res, repeats):
+    import reference as ref
+    t = fv.Terrain.synthetic("valley", resolution=res)
+    imap = fv.InformationMap(t, fv.PAPER_CAMERA)
+    from fisherview.nbv import nbv_candidates
+    P, R, agl = nbv_candidates(t, 100, seed=0)
+    obs = imap.observations((P, R))
+    imap.add_observed(obs, [0, 1, 2, 3, 4])
+    med, lo, hi = timed(lambda: imap.gains_observed(obs), repeats)
+    m2, _, _ = timed(lambda: imap.gains_arrays(P, R), max(3, repeats // 2))
+    line = fmt(f"greedy NBV step, 100 candidates, valley {res:g} m", med, lo, hi)
+    line += f"; recomputing visibility each step {m2 * 1e3:.1f} ms -> x{m2 / med:.1f}"
+    key = f"nbv_step_ms_{res:g}m"
+    results[key] = med * 1e3
+    results[key + "_ratio_vs_naive"] = m2 / med
+    if res >= 5:
+        views = [fv.Viewpoint(P[k], R[k]) for k in range(2)]
+        t0 = time.perf_counter()
+        for v in views:
+            ref.information(t, fv.PAPER_CAMERA, [v])
+        tr = (time.perf_counter() - t0) / 2 * 100
+        line += f"; per-cell oracle (extrapolated from 2 views) {tr:.0f} s -> x{tr / med:,.0f}"
+        results[key + "_ratio_vs_oracle"] = tr / med
+    print(line)
+
+
+def bench_gains(results, repeats):
+    import reference as ref
+    t = fv.Terrain.synthetic("valley", resolution=5.0)
+    imap = fv.InformationMap(t, fv.PAPER_CAMERA)
+    rng = np.random.default_rng(0)
+    imap.add(nadir_candidates(t, 40, rng))
+    sets = [nadir_candidates(t, 2000, rng) for _ in range(repeats + 1)]
     it = iter(sets)
-    ts = timed(lambda: imap.gains_arrays(*next(it)), repeats)  # new candidates every time
-    med = statistics.median(ts)
-    # reference: the per-cell oracle on a few candidates, per-candidate time extrapolated
+    med, lo, hi = timed(lambda: imap.gains_arrays(*next(it)), repeats)
     P, R = sets[0]
-    views = [fv.Viewpoint(P[k], R[k]) for k in range(3)]
-    base = None
     t0 = time.perf_counter()
-    for v in views:
-        ref.information(terrain.with_roi(terrain.roi_mask), fv.PAPER_CAMERA, [v], occlusion=occlusion)
-    t_ref = (time.perf_counter() - t0) / len(views) * 2000
-    tag = "occl" if occlusion else "noocc"
-    results[f"gains2000_ms_{tag}"] = med * 1e3
-    results[f"gains2000_ms_{tag}_min"] = min(ts) * 1e3
-    results[f"gains2000_ms_{tag}_max"] = max(ts) * 1e3
-    results[f"gains2000_{tag}_ratio_vs_reference"] = t_ref / med
-    print(f"gains, 2000 single-view candidates, valley 5 m, 100 m AGL, occlusion={occlusion}: "
-          f"median {med * 1e3:.1f} ms (min {min(ts) * 1e3:.1f}, max {max(ts) * 1e3:.1f}, n={repeats}); "
-          f"reference (per-cell oracle, extrapolated from 3 views) {t_ref:.1f} s -> x{t_ref / med:,.0f}; "
-          f"target <= 100 ms")
+    for k in range(2):
+        ref.information(t, fv.PAPER_CAMERA, [fv.Viewpoint(P[k], R[k])])
+    tr = (time.perf_counter() - t0) / 2 * 2000
+    print(fmt("gains, 2000 new single-view candidates, valley 5 m", med, lo, hi)
+          + f"; per-cell oracle (extrapolated) {tr:.0f} s -> x{tr / med:,.0f}")
+    results["gains2000_ms_5m"] = med * 1e3
+    results["gains2000_ms_5m_ratio_vs_oracle"] = tr / med
+
+
+def bench_fast_evaluator(results, repeats):
+    from fisherview.evaluation import FastEvaluator
+    truth = fv.Terrain.synthetic("valley", resolution=1.0)
+    ev = FastEvaluator(truth, fv.PAPER_CAMERA)
+    rng = np.random.default_rng(1)
+    P, R = nadir_candidates(truth, 100, rng)
+    ev.reconstruct(P, R)  # warm-up (and z-buffers)
+    ev._depth_views = None
+    med, lo, hi = timed(lambda: (setattr(ev, "_depth_views", None), ev.evaluate(P, R)), max(2, repeats // 3), 0)
+    print(fmt(f"fast evaluator, 100 views, valley 1 m ({len(ev.landmarks) / 1e3:.0f} k landmarks)", med, lo, hi,
+              "s"))
+    results["fast_eval_100_views_1m_s"] = med
+
+
+def bench_colmap(results):
+    from fisherview.evaluation.colmap import ColmapPipeline
+    truth = fv.Terrain.synthetic("valley", resolution=2.0)
+    cam = fv.PAPER_CAMERA
+    x0, y0, x1, y1 = truth.roi_bounds
+    xs = np.linspace(x0 + 120, x1 - 120, 2)
+    ys = np.linspace(y0 + 100, y0 + 220, 3)
+    P = np.array([[x, y, float(truth.height_at(x, y)) + 100] for x in xs for y in ys])
+    R = np.stack([fv.Viewpoint.nadir(p, 90).world_from_camera for p in P])
+    with tempfile.TemporaryDirectory() as d:
+        pipe = ColmapPipeline(Path(d), truth, cam)
+        t0 = time.perf_counter()
+        pipe.render(P, R)
+        t1 = time.perf_counter()
+        pipe.features_and_matches(P, R)
+        t2 = time.perf_counter()
+        mets, err, pts = pipe.evaluate(P, R, len(P))
+        t3 = time.perf_counter()
+    n = len(P)
+    print(f"{'COLMAP path per image, 1440 x 1080, valley':58s} render {(t1 - t0) / n:.2f} s, SIFT+matching "
+          f"{(t2 - t1) / n:.2f} s, triangulation+surface {(t3 - t2) / n:.2f} s ({len(pts)} points from {n} images)")
+    results["colmap_render_s_per_image"] = (t1 - t0) / n
+    results["colmap_sift_match_s_per_image"] = (t2 - t1) / n
+    results["colmap_triangulate_s_per_image"] = (t3 - t2) / n
+
+
+def terrain_of_area(area_km2, res):
+    from fisherview.terrain import synthetic_height
+    side = math.sqrt(area_km2) * 1000.0
+    margin = 400.0
+    n = int(math.ceil((side + 2 * margin) / res))
+    c = (np.arange(n) + 0.5) * res - (side + 2 * margin) / 2
+    X, Y = np.meshgrid(c, c)
+    Z = synthetic_height("valley", X * 382 / max(side, 382), Y * 412 / max(side, 412))
+    roi = (np.abs(X) <= side / 2) & (np.abs(Y) <= side / 2)
+    return fv.Terrain(Z, res, 562000.0, 5183000.0, roi, "EPSG:32632")
+
+
+def bench_scaling(results, out_dir):
+    rows = []
+    for area in (0.04, 0.16, 1.0, 4.0):
+        t = terrain_of_area(area, 5.0)
+        t0 = time.perf_counter()
+        pl, state, imap = make_planner(5.0, terrain=t)
+        setup = time.perf_counter() - t0
+        med, _, _ = timed(lambda: cycle(pl, state), 3)
+        rows.append(("area_km2", area, med * 1e3, setup))
+    for res in (10.0, 5.0, 2.0):
+        pl, state, imap = make_planner(res)
+        med, _, _ = timed(lambda: cycle(pl, state), 3)
+        rows.append(("cell_m", res, med * 1e3, 0.0))
+    for depth in (2, 3, 4):
+        pl, state, imap = make_planner(5.0, depth=depth)
+        med, _, _ = timed(lambda: cycle(pl, state), 2 if depth == 4 else 3)
+        rows.append(("depth", depth, med * 1e3, 0.0))
+    print("scaling of the planning cycle (paper maneuvers, 5 m unless varied):")
+    for kind, v, ms, setup in rows:
+        print(f"  {kind:9s} {v:>6g}: cycle {ms:8.1f} ms" + (f", map setup {setup:.2f} s" if setup else ""))
+    results["scaling"] = [{"vary": k, "value": v, "cycle_ms": ms, "setup_s": s} for k, v, ms, s in rows]
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+        for ax, kind, label in zip(axes, ("area_km2", "cell_m", "depth"), ("ROI area (km²)", "cell size (m)",
+                                                                          "tree depth")):
+            pts = [(v, ms) for k, v, ms, _ in rows if k == kind]
+            ax.plot(*zip(*pts), "o-")
+            ax.set_xlabel(label)
+            ax.set_ylabel("cycle (ms)")
+            ax.grid(alpha=0.3)
+            if kind == "depth":
+                ax.set_yscale("log")
+        fig.tight_layout()
+        fig.savefig(out_dir / "scaling.png", dpi=100)
+    except Exception as exc:  # noqa: BLE001 - the plot is a bonus
+        print(f"  (no plot: {exc})")
+
+
+MEM_SCRIPT = r"""
+import resource, sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+from run import terrain_of_area, make_planner, cycle
+t = terrain_of_area(4.0, 1.0)
+pl, state, imap = make_planner(1.0, terrain=t)
+cycle(pl, state)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024)
+"""
+
+
+def bench_memory(results):
+    p = subprocess.run([sys.executable, "-c", MEM_SCRIPT, str(Path(__file__).parent)], capture_output=True, text=True,
+                       timeout=3000)
+    if p.returncode != 0:
+        print(f"memory benchmark failed: {p.stderr.strip().splitlines()[-1] if p.stderr else p.returncode}")
+        return
+    gib = float(p.stdout.strip().splitlines()[-1])
+    print(f"{'peak memory, 2 km x 2 km ROI at 1 m, one planning cycle':58s} {gib:10.2f} GiB (target <= 2 GiB)")
+    results["memory_gib_4km2_1m"] = gib
+
+
+def peak_estimate(results):
+    # one cell-view update: ~60 flops of projection/incidence/information + ~70 for the
+    # eigenvalue (acos/cos/sqrt counted as ~20 each), scalar double precision
+    flops = 130
+    try:
+        mhz = max(float(l.split(":")[1]) for l in open("/proc/cpuinfo") if l.startswith("cpu MHz"))
+    except Exception:  # noqa: BLE001
+        mhz = 2500.0
+    cores = os.cpu_count() or 2
+    for simd, label in ((1, "scalar"), (8, "AVX-512 doubles")):
+        peak = cores * mhz * 1e6 * simd * 2 / flops  # 2 = one FMA per cycle
+        print(f"  estimated limit ({label}): {cores} cores x {mhz:.0f} MHz x {simd} x 2 flop/cycle / {flops} flop "
+              f"= {peak / 1e6:,.0f} M updates/s")
+        results[f"peak_updates_per_s_{label.split()[0].lower()}"] = peak
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser()
-    p.add_argument("--json", action="store_true")
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--json", action="store_true", help="print the results as JSON at the end")
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--quick", action="store_true", help="skip the slow parts (1 m cycle naive, COLMAP, memory)")
+    p.add_argument("--out", default=str(ROOT / "bench-output"))
     a = p.parse_args(argv)
-    results = {}
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
     import numba
-    print(f"numba threads: {numba.get_num_threads()}")
-    bench_gains(results, a.repeats, occlusion=True)
-    bench_gains(results, a.repeats, occlusion=False)
+    results = {"numba_threads": numba.get_num_threads()}
+    print(f"fisherview bench: {numba.get_num_threads()} numba threads, {os.cpu_count()} cores")
+    bench_cycle(results, 5.0, a.repeats)
+    bench_cycle(results, 1.0, max(3, a.repeats // 2), naive=not a.quick)
+    bench_nbv_step(results, 5.0, a.repeats)
+    bench_nbv_step(results, 1.0, max(3, a.repeats // 2))
+    bench_gains(results, a.repeats)
+    bench_fast_evaluator(results, a.repeats)
+    if not a.quick:
+        bench_colmap(results)
+    bench_scaling(results, out)
+    if not a.quick:
+        bench_memory(results)
+    print("cell-view updates per second:")
+    print(f"  measured (5 m cycle): {results['cycle_ms_5m_updates_per_s'] / 1e6:,.1f} M/s")
+    peak_estimate(results)
+    (out / "bench.json").write_text(json.dumps(results, indent=2))
     if a.json:
         print(json.dumps(results, indent=2))
     return 0

@@ -137,7 +137,8 @@ def test_tree_gains_equal_naive_per_sequence_scoring():
     st_ = np.array([x0 + 100, y0 + 100, float(t.height_at(x0 + 100, y0 + 100)) + 100, 0.5])
     imap.add([fv.Viewpoint.nadir((x0 + 150, y0 + 150, st_[2]))])
     SP, SR, feas, ends, worst, safe = pl.tree(st_)
-    fast = pl.leaf_gains(SP, SR, feas)
+    for _ in range(3):  # repeated calls reuse the working copies and stamps
+        fast = pl.leaf_gains(SP, SR, feas)
     slow = pl.leaf_gains_naive(SP, SR, feas)
     ok = np.isfinite(slow)
     assert ok.sum() > 20

@@ -887,7 +887,7 @@ def _tree_undo(bc, F, log_cell, log_F, log_b, lev, n, wnx):
 
 @nb.njit(parallel=True, **_JIT)
 def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasible, M, D, total_area,
-               work_F, work_b, stamps, log_cell, log_F, log_b):
+               work_F, work_b, stamps, log_cell, log_F, log_b, counters):
     """Gains (eq. 15) of every leaf sequence of a full M-ary planning tree of depth D.
 
     Segment ids: level l (0-based) holds M^(l+1) segments starting at sum_{i<=l-1} M^(i+1);
@@ -896,7 +896,9 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
     ``feasible[sid]`` False prunes the subtree (gain -inf). Work is shared along prefixes:
     each segment's views are applied once, on per-thread working copies of the map
     (``work_F`` (T, wny, wnx, 6), ``work_b`` (T, wny, wnx), which must equal the map and
-    are restored on return), with undo logs per level.
+    are restored on return), with undo logs per level. ``counters`` (T,) int64 persist the
+    stamp numbering across calls (stamps of earlier calls must never be mistaken for the
+    current node's).
     """
     n_leaf = M ** D
     out = np.full(n_leaf, -np.inf)
@@ -919,7 +921,7 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
         nd = np.zeros(D, dtype=np.int64)
         nlog = np.zeros(D, dtype=np.int64)
         cum = np.zeros(D + 1)
-        sid_id = np.int64(t) * np.int64(1 << 40)
+        sid_id = counters[t]
         for r in range(t, M, T):
             applied = 0
             for leaf in range(per_root):
@@ -964,4 +966,5 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
             for l in range(applied - 1, -1, -1):
                 _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
                 nlog[l] = 0
+        counters[t] = sid_id
     return out

@@ -163,6 +163,15 @@ def cmd_export(args):
     return 0
 
 
+def cmd_bench(args):
+    import runpy
+    here = Path(__file__).resolve().parents[2] / "benchmarks" / "run.py"
+    if not here.is_file():
+        raise InputError("the benchmarks are part of the source tree (benchmarks/run.py); run from a checkout")
+    mod = runpy.run_path(str(here))
+    return mod["main"]((["--json"] if args.json else []) + (["--quick"] if args.quick else []))
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -242,6 +251,11 @@ def build_parser():
     s = sub.add_parser("cameras", help="list the bundled camera presets with their ground sampling distance")
     s.add_argument("--agl", type=float, default=100.0, help="height above ground for the GSD, m (default 100)")
     s.set_defaults(func=cmd_cameras)
+
+    s = sub.add_parser("bench", help="speed benchmarks (same as make bench)")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--quick", action="store_true")
+    s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

@@ -191,7 +191,8 @@ class ActivePlanner:
         D = self.config.depth
         if self._work is None:
             self._work = dict(F=np.repeat(imap._info[None], T, axis=0), b=np.repeat(imap._bcache[None], T, axis=0),
-                              stamp=np.full((T,) + imap._bcache.shape, -1, dtype=np.int64))
+                              stamp=np.full((T,) + imap._bcache.shape, -1, dtype=np.int64),
+                              counters=np.zeros(T, dtype=np.int64))
         if cap > self._cap or "lc" not in self._work:
             self._cap = max(self._cap, int(cap * 1.25) + 16)
             self._work["lc"] = np.zeros((T, D, self._cap), dtype=np.int64)
@@ -236,7 +237,8 @@ class ActivePlanner:
             self._ensure_work(cap)
             w = self._work
             return K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
-                                feas, M, D, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"])
+                                feas, M, D, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"],
+                                w["counters"])
         return self.leaf_gains_naive(SP, SR, feas)
 
     def leaf_gains_naive(self, SP, SR, feas):
