@@ -204,3 +204,39 @@ def test_survey_bad_input(tmp_path, args, words):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], p.stderr
     assert not (tmp_path / "r" / "views.csv").exists()
+
+
+def test_sigterm_then_rerun_resumes_to_the_same_result(tmp_path):
+    import os
+    import signal
+    import time
+    args = ["survey", "--planner", "active", "--duration", "120", "--depth", "2", *SMALL, "--complete-fraction", "2"]
+    ref_run = run_cli(*args, "--out", tmp_path / "ref")
+    assert ref_run.returncode == 0, ref_run.stderr
+    out = tmp_path / "int"
+    proc = subprocess.Popen([sys.executable, "-m", "fisherview.cli", *args, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = out / "checkpoint.npz"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if ck.is_file():
+            import numpy as _np
+            try:
+                if int(_np.load(ck)["cyc"]) >= 4:
+                    break
+            except Exception:
+                pass
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and err.strip().startswith("error: interrupted")
+    assert not (out / "views.csv").exists() and ck.is_file()
+    leftovers = [p.name for p in out.iterdir() if p.name.startswith(".tmp-")]
+    assert not leftovers
+    again = run_cli(*args, "--out", out)
+    assert again.returncode == 0, again.stderr
+    assert "resuming the interrupted flight at cycle" in again.stderr
+    for f in ("views.csv", "trajectory.csv", "progress.csv", "summary.json"):
+        assert (out / f).read_bytes() == (tmp_path / "ref" / f).read_bytes(), f
+    assert not ck.exists()

@@ -264,7 +264,19 @@ def build_parser():
     return p
 
 
+def _sigterm_as_interrupt():
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        pass
+
+
 def main(argv=None) -> int:
+    _sigterm_as_interrupt()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -274,7 +286,7 @@ def main(argv=None) -> int:
         print(f"error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+        print("error: interrupted; finished files are complete, rerun the same command to resume", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0

@@ -108,7 +108,29 @@ def _rpy(Rc):
     return rpy_from_world_from_body(Rc @ BODY_FROM_CAMERA.T)
 
 
-def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cycle=None):
+def _save_checkpoint(path, cyc, t, state, traj, views_P, views_R, views_t, modes, previous):
+    """Everything needed to continue the flight exactly, written atomically."""
+    import os
+    import tempfile
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, cyc=cyc, t=t, state=state, traj=np.array(traj, dtype=float).reshape(-1, 7),
+                 P=np.concatenate(views_P) if views_P else np.zeros((0, 3)),
+                 R=np.concatenate(views_R) if views_R else np.zeros((0, 3, 3)),
+                 vt=np.concatenate(views_t) if views_t else np.zeros(0),
+                 modes=np.array(modes, dtype="U16"),
+                 previous=np.array([[m.omega, m.climb] for m in previous], dtype=float).reshape(-1, 2))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cycle=None, checkpoint=None):
+    """Fly the active survey; with ``checkpoint`` (a path) the state is saved after every
+    cycle and an existing checkpoint of the same run is continued exactly."""
+    from ..vehicle import Maneuver, sample_poses
     pc = ActivePlannerConfig(**cfg["active"])
     planner = ActivePlanner(utility, vehicle, safety, pc, wind)
     state = start_state(terrain, cfg["start"]["corner"], cfg["start"]["agl_m"])
@@ -119,16 +141,37 @@ def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cy
     traj, views_P, views_R, views_t, modes = [], [], [], [], []
     target = cfg["complete"]
     n_cycles = int(math.ceil(cfg["duration_s"] / pc.segment_s))
-    for cyc in range(n_cycles):
+    first = 0
+    if checkpoint is not None and checkpoint.is_file():
+        ck = np.load(checkpoint)
+        first, t, state = int(ck["cyc"]), float(ck["t"]), ck["state"].copy()
+        traj = [tuple(r) for r in ck["traj"]]
+        nv = len(planner.view_times)
+        P0, R0, t0 = ck["P"], ck["R"], ck["vt"]
+        for k in range(0, len(P0), nv):  # replay the committed images in their original batches
+            planner.commit(P0[k:k + nv], R0[k:k + nv])
+            views_P.append(P0[k:k + nv])
+            views_R.append(R0[k:k + nv])
+            views_t.append(t0[k:k + nv])
+        modes = [str(m) for m in ck["modes"]]
+        import sys
+        print(f"note: resuming the interrupted flight at cycle {first} (t = {t:.0f} s)", file=sys.stderr)
+        planner.previous = [Maneuver(float(o), float(c)) for o, c in ck["previous"]]
+        if on_cycle:
+            for c in range(first):
+                on_cycle(None, None, None)
+    done = imap.fraction_below(target["bound_m"]) >= target["fraction"] and first > 0
+    for cyc in range(first, n_cycles):
+        if done:
+            break
         plan = planner.plan(state)
         m = plan.maneuvers[0]
         path = sample_segment(state[0], state[1], state[2], state[3], m.omega, m.climb, vehicle.airspeed_mps,
                               wind[0], wind[1], pc.segment_s, safety.step_m)
         tt = np.linspace(0.0, pc.segment_s, len(path))
         roll, pitch = (0.0, 0.0) if pc.gimbal else (vehicle.bank_rad(m.omega), math.asin(m.climb / vehicle.airspeed_mps))
-        for k in range(len(path) - (0 if cyc == n_cycles - 1 else 1)):
+        for k in range(len(path) - 1):
             traj.append((t + tt[k], path[k, 0], path[k, 1], path[k, 2], roll, pitch, path[k, 3]))
-        from ..vehicle import Maneuver, sample_poses
         P, R, _ = sample_poses(state, m, vehicle, planner.view_times, wind, pc.gimbal)
         planner.commit(P, R)
         views_P.append(P)
@@ -137,10 +180,13 @@ def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cy
         modes.append(plan.mode)
         state = path[-1].copy()
         t += pc.segment_s
+        done = imap.fraction_below(target["bound_m"]) >= target["fraction"]
+        if checkpoint is not None:
+            _save_checkpoint(checkpoint, cyc + 1, t, state, traj, views_P, views_R, views_t, modes, planner.previous)
         if on_cycle:
             on_cycle(t, len(views_P) * len(planner.view_times), plan)
-        if imap.fraction_below(target["bound_m"]) >= target["fraction"]:
-            break
+    last = state
+    traj.append((t, last[0], last[1], last[2], traj[-1][4] if traj else 0.0, traj[-1][5] if traj else 0.0, last[3]))
     return traj, np.concatenate(views_P), np.concatenate(views_R), np.concatenate(views_t), modes
 
 
@@ -229,6 +275,9 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
     status = prepare_run_dir(out, cfg, overwrite)
     if status == "same" and (out / "summary.json").is_file():
         return {"status": "complete", **json.loads((out / "summary.json").read_text())}
+    if status == "new":
+        (out / "checkpoint.npz").unlink(missing_ok=True)
+    write_config(out / "config.yaml", cfg)
     info = cfg["information"]
     imap = InformationMap(terrain, camera, info["criterion"], info["sigma_max"], info["sigma_k_deg"], info["occlusion"])
     safety = SafetyChecker(terrain, limits)
@@ -237,7 +286,7 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
         n_cyc = int(math.ceil(cfg["duration_s"] / cfg["active"]["segment_s"]))
         with progress("active survey", n_cyc, show_progress) as advance:
             traj, P, R, vt, modes = fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind,
-                                               on_cycle=lambda t, n, plan: advance())
+                                               on_cycle=lambda t, n, plan: advance(), checkpoint=out / "checkpoint.npz")
         extra = {"modes": {m: modes.count(m) for m in set(modes)}}
     else:
         with progress("coverage survey", int(cfg["duration_s"]), show_progress) as advance:
@@ -303,6 +352,7 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
         from ..viz import plot_error_map
         from ..scenario import truth_terrain
         plot_error_map(truth_terrain(cfg), err, out / "error_map.png")
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     write_config(out / "config.yaml", cfg)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    (out / "checkpoint.npz").unlink(missing_ok=True)
     return {"status": "done", **summary}
