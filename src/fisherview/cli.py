@@ -172,6 +172,15 @@ def cmd_bench(args):
     return mod["main"]((["--json"] if args.json else []) + (["--quick"] if args.quick else []))
 
 
+def cmd_experiment(args):
+    from .jobs.experiment_job import run_experiment
+    terrains = args.terrain if args.terrain else None
+    res = run_experiment(args.kind, args.preset, Path(args.out), args.seeds, terrains, args.scheduler, args.workers,
+                         show_progress=not args.quiet)
+    print(res["table"])
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -256,6 +265,17 @@ def build_parser():
     s.add_argument("--json", action="store_true")
     s.add_argument("--quick", action="store_true")
     s.set_defaults(func=cmd_bench)
+
+    s = sub.add_parser("experiment", help="reproduce the paper's studies as a resumable Dask sweep")
+    s.add_argument("kind", help="nbv | resolution | survey | timing")
+    s.add_argument("--preset", default="paper", help="paper | quick (data/presets.yaml)")
+    s.add_argument("--terrain", nargs="+", default=None, help="override the preset's terrains")
+    s.add_argument("--seeds", type=int, default=None, help="override the number of seeds")
+    s.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    s.add_argument("--out", required=True)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_experiment)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

@@ -157,3 +157,60 @@ def plot_calibration(calib, path, rho, frac, evaluator):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, path)
+
+
+def plot_experiment_nbv(rows, path, kind="nbv"):
+    """Paper Fig. 5 / 7 layout: completeness and precision vs number of images."""
+    plt = _plt()
+    terrains = sorted({r["terrain"] for r in rows})
+    fig, axes = plt.subplots(len(terrains), 2, figsize=(10, 3.3 * len(terrains)), squeeze=False)
+    keys = sorted({(r["metric"], r["width"]) for r in rows})
+    for ti, terrain in enumerate(terrains):
+        for ki, key in enumerate(("completeness", "precision")):
+            ax = axes[ti, ki]
+            for metric, width in keys:
+                rs = [r for r in rows if r["terrain"] == terrain and r["metric"] == metric and r["width"] == width
+                      and r[key] not in ("", None)]
+                if not rs:
+                    continue
+                ns = sorted({int(r["n_views"]) for r in rs})
+                m = [np.mean([float(r[key]) for r in rs if int(r["n_views"]) == n]) for n in ns]
+                s = [np.std([float(r[key]) for r in rs if int(r["n_views"]) == n]) for n in ns]
+                label = metric if kind == "nbv" else f"{metric} {width}px"
+                ax.errorbar(ns, m, yerr=s, marker="o", ms=3, capsize=2, label=label)
+            ax.set_ylim(0, 1.02)
+            ax.set_xlabel("number of images")
+            ax.set_ylabel(f"{key} (e_max 1 m)")
+            ax.set_title(terrain)
+            ax.grid(alpha=0.3)
+            if ti == 0 and ki == 0:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_experiment_survey(curves, path):
+    """Paper Fig. 8 layout: completeness and precision over flight time."""
+    plt = _plt()
+    terrains = sorted({r["terrain"] for r in curves})
+    fig, axes = plt.subplots(len(terrains), 2, figsize=(10, 3.3 * max(1, len(terrains))), squeeze=False)
+    for ti, terrain in enumerate(terrains):
+        for ki, key in enumerate(("completeness", "precision")):
+            ax = axes[ti, ki]
+            for planner in sorted({r["planner"] for r in curves}):
+                for seed in sorted({r["seed"] for r in curves}):
+                    rs = [r for r in curves if r["terrain"] == terrain and r["planner"] == planner
+                          and r["seed"] == seed and r[key] not in ("", None)]
+                    if rs:
+                        ax.plot([float(r["time"]) for r in rs], [float(r[key]) for r in rs], "-",
+                                color="C0" if planner == "active" else "C1", alpha=0.6,
+                                label=planner if seed == 0 else None)
+            ax.set_ylim(0, 1.02)
+            ax.set_xlabel("flight time (s)")
+            ax.set_ylabel(f"{key} (e_max 1 m)")
+            ax.set_title(terrain)
+            ax.grid(alpha=0.3)
+            if ti == 0 and ki == 0:
+                ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)

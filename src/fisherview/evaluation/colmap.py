@@ -194,7 +194,7 @@ class ColmapPipeline:
     # --------------------------------------------------------------- stage 5
     def error_map(self, pts):
         t = self.truth
-        z = rasterize_points(pts, t.centers_x, t.centers_y, t.roi_mask, self.max_edge_m)
+        z = rasterize_points(pts, t.centers_x, t.centers_y, t.roi_mask, max(self.max_edge_m, 2.5 * t.resolution))
         return np.abs(z - t.elevation)
 
     def evaluate(self, P, R, n, e_max=(1.0,)):

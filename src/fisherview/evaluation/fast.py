@@ -22,7 +22,7 @@ A judge, not a copy of the planner's model: its code shares nothing with
   observations over ``max_reprojection_px`` dropped (COLMAP's 4 px); rejected when the
   largest triangulation angle is below ``min_triangulation_deg`` (COLMAP's 1.5°).
 * **Surface**: the Delaunay mesh of the reconstructed points (triangles longer than
-  ``max_edge_m`` dropped) rasterised at the evaluation cell centres; e = |z_rec - z_gt|,
+  max(``max_edge_m``, 2.5 cells) dropped) rasterised at the evaluation cell centres; e = |z_rec - z_gt|,
   NaN where there is no surface.
 """
 
@@ -486,7 +486,9 @@ class FastEvaluator:
         surface is the Delaunay mesh of the reconstructed points (see
         :mod:`fisherview.evaluation.surface`); NaN where nothing was reconstructed."""
         t = self.truth
-        z = rasterize_points(X, t.centers_x, t.centers_y, t.roi_mask, self.config.max_edge_m)
+        # landmarks are ~resolution / sqrt(per cell) apart: keep the mesh closed at any grid
+        max_edge = max(self.config.max_edge_m, 2.5 * t.resolution)
+        z = rasterize_points(X, t.centers_x, t.centers_y, t.roi_mask, max_edge)
         return np.abs(z - t.elevation)
 
     def evaluate(self, P, R, n_views: int | None = None, e_max=(1.0,)):

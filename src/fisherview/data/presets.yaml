@@ -1,0 +1,65 @@
+# Experiment presets (fisherview experiment KIND --preset NAME). "paper" follows Lim et
+# al. 2023 (Sec. IX-X, Fig. 5, 7, 8); "quick" finishes in minutes on 2 cores.
+paper:
+  nbv:
+    terrains: [valley, slope]
+    metrics: [fisher, spherical, exploration, geometric, random]
+    seeds: 5
+    candidates: 100
+    select: 50
+    eval_every: 5
+    width: 1440
+    height: 1080
+  resolution:
+    terrains: [valley]
+    metrics: [fisher, spherical, exploration]
+    seeds: 3
+    candidates: 100
+    select: 30
+    eval_every: 5
+    widths: [1440, 720, 360]
+  survey:
+    terrains: [valley, slope]
+    planners: [active, coverage]
+    seeds: 5
+    duration: {valley: 400, slope: 600}
+    wind: "0"
+  timing:
+    resolutions: [5.0, 1.0]
+    repeats: 5
+quick:
+  nbv:
+    terrains: [valley]
+    metrics: [fisher, exploration, random]
+    seeds: 2
+    candidates: 40
+    select: 15
+    eval_every: 5
+    width: 720
+    height: 540
+    resolution: 10.0
+    eval_resolution: 4.0
+  resolution:
+    terrains: [valley]
+    metrics: [fisher, exploration]
+    seeds: 1
+    candidates: 40
+    select: 10
+    eval_every: 5
+    widths: [720, 360]
+    resolution: 10.0
+    eval_resolution: 4.0
+  survey:
+    terrains: [valley]
+    planners: [active, coverage]
+    seeds: 1
+    duration: {valley: 120}
+    wind: "0"
+    depth: 2
+    resolution: 10.0
+    eval_resolution: 4.0
+    width: 720
+    height: 540
+  timing:
+    resolutions: [10.0]
+    repeats: 3

@@ -1,0 +1,307 @@
+"""``fisherview experiment``: the paper's studies as sweeps of independent tasks on Dask.
+
+Each task is one run folder (``DIR/<kind>/<terrain>/<method>/<variant>/s<seed>``) whose
+finishing file (``progress.csv`` for next-best-view runs, ``summary.json`` for surveys) is
+written last and atomically, so a sweep that is killed and started again skips every
+finished task, resumes an interrupted survey from its checkpoint, and neither loses nor
+duplicates results. A local cluster is started by default (one single-threaded worker
+process per core); ``--scheduler ADDRESS`` uses an existing Dask cluster whose workers
+see the same output folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from argparse import Namespace
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import InputError
+from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
+
+KINDS = ("nbv", "resolution", "survey", "timing")
+
+
+def presets() -> dict:
+    return yaml.safe_load(resources.files("fisherview").joinpath("data/presets.yaml").read_text(encoding="utf-8"))
+
+
+def _nbv_args(terrain, metric, seed, p, width=None):
+    w = int(width or p.get("width", 1440))
+    return Namespace(terrain=terrain, terrain_seed=0, roi=None, resolution=float(p.get("resolution", 5.0)), seed=seed,
+                     metric=metric, candidates=int(p["candidates"]), select=int(p["select"]), width=w,
+                     height=int(round(w * 3 / 4)), hfov=90.0, sigma_px=1.0, criterion="E", no_occlusion=False,
+                     evaluator="fast", eval_every=int(p["eval_every"]), emax=[1.0],
+                     eval_resolution=float(p.get("eval_resolution", 1.0)))
+
+
+def _survey_args(terrain, planner, seed, p):
+    corners = ["sw", "se", "ne", "nw"]
+    return Namespace(planner=planner, terrain=terrain, terrain_seed=0, roi=None,
+                     resolution=float(p.get("resolution", 5.0)), seed=seed,
+                     duration=float(p["duration"][terrain]), wind=p.get("wind", "0"), metric="fisher",
+                     width=int(p.get("width", 1440)), height=int(p.get("height", 1080)), hfov=90.0, sigma_px=1.0,
+                     airspeed=15.0, turn_radius=60.0, climb_rate=3.0, max_bank=35.0, clearance=30.0, max_agl=400.0,
+                     geofence_margin=400.0, depth=int(p.get("depth", 3)), maneuvers="9", gimbal=False,
+                     side_overlap=0.75, forward_overlap=0.8, grid_angle=None, start_agl=100.0,
+                     start_corner=corners[seed % 4], complete_bound=0.5, complete_fraction=2.0, criterion="E",
+                     no_occlusion=False, evaluator="fast", emax=[1.0],
+                     eval_resolution=float(p.get("eval_resolution", 1.0)))
+
+
+def build_tasks(kind: str, preset: dict, out: Path, seeds: int | None = None, terrains=None) -> list[dict]:
+    from .nbv_job import nbv_config
+    from .survey_job import survey_config
+    p = preset[kind]
+    n_seeds = int(seeds or p.get("seeds", 1))
+    tlist = terrains or p.get("terrains", ["valley"])
+    tasks = []
+    if kind == "nbv":
+        for t in tlist:
+            for m in p["metrics"]:
+                for s in range(n_seeds):
+                    cfg = nbv_config(_nbv_args(t, m, s, p))
+                    tasks.append({"kind": "nbv", "cfg": cfg, "dir": str(out / "nbv" / _slug(t) / m / f"s{s}")})
+    elif kind == "resolution":
+        for t in tlist:
+            for m in p["metrics"]:
+                for w in p["widths"]:
+                    for s in range(n_seeds):
+                        cfg = nbv_config(_nbv_args(t, m, s, p, width=w))
+                        tasks.append({"kind": "nbv", "cfg": cfg,
+                                      "dir": str(out / "resolution" / _slug(t) / m / f"w{w}" / f"s{s}")})
+    elif kind == "survey":
+        for t in tlist:
+            if t not in p["duration"]:
+                p["duration"][t] = 600
+            for pl in p["planners"]:
+                for s in range(n_seeds):
+                    cfg = survey_config(_survey_args(t, pl, s, p))
+                    tasks.append({"kind": "survey", "cfg": cfg, "dir": str(out / "survey" / _slug(t) / pl / f"s{s}")})
+    elif kind == "timing":
+        for r in p["resolutions"]:
+            tasks.append({"kind": "timing", "cfg": {"resolution": float(r), "repeats": int(p["repeats"])},
+                          "dir": str(out / "timing" / f"{r:g}m")})
+    else:
+        raise InputError(f"unknown experiment {kind!r}; choose from {', '.join(KINDS)}")
+    return tasks
+
+
+def _slug(terrain: str) -> str:
+    return Path(terrain).stem if terrain.endswith((".tif", ".tiff")) else terrain
+
+
+def task_done(task) -> bool:
+    d = Path(task["dir"])
+    marker = {"nbv": "progress.csv", "survey": "summary.json", "timing": "timing.json"}[task["kind"]]
+    if not (d / marker).is_file() or not (d / "config.yaml").is_file():
+        return False
+    if task["kind"] == "timing":
+        return True
+    return yaml.safe_load((d / "config.yaml").read_text()) == task["cfg"]
+
+
+def run_task(task) -> str:
+    """Run one task in this process (a Dask worker). Returns its folder."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    d = Path(task["dir"])
+    d.mkdir(parents=True, exist_ok=True)
+    if task_done(task):
+        return str(d)
+    if task["kind"] == "nbv":
+        from .nbv_job import run_nbv
+        run_nbv(task["cfg"], d, overwrite=True, show_progress=False)
+    elif task["kind"] == "survey":
+        from .survey_job import run_survey
+        run_survey(task["cfg"], d, overwrite=True, show_progress=False)
+    else:
+        _timing_task(task["cfg"], d)
+    return str(d)
+
+
+def _timing_task(cfg, d: Path):
+    import statistics
+    import time
+    import sys
+    root = Path(__file__).resolve().parents[3] / "benchmarks"
+    sys.path.insert(0, str(root))
+    from run import cycle, make_planner  # the benchmark's own setup: one definition of the cycle
+    pl, state, imap = make_planner(cfg["resolution"])
+    cycle(pl, state)
+    ts = []
+    for _ in range(cfg["repeats"]):
+        t0 = time.perf_counter()
+        cycle(pl, state)
+        ts.append(time.perf_counter() - t0)
+    SP, SR, feas, *_ = pl.tree(state)
+    res = {"resolution_m": cfg["resolution"], "cycle_ms_median": statistics.median(ts) * 1e3,
+           "cycle_ms_min": min(ts) * 1e3, "cycle_ms_max": max(ts) * 1e3, "distinct_views": int(feas.sum()) * SP.shape[1],
+           "paper_s": 4.30}
+    write_config(d / "config.yaml", cfg)
+    atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
+
+
+def run_experiment(kind: str, preset_name: str, out: Path, seeds=None, terrains=None, scheduler=None, workers=None,
+                   show_progress=True) -> dict:
+    allp = presets()
+    if preset_name not in allp:
+        raise InputError(f"unknown preset {preset_name!r}; choose from {', '.join(allp)}")
+    if kind not in KINDS:
+        raise InputError(f"unknown experiment {kind!r}; choose from {', '.join(KINDS)}")
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create {out}: {exc.strerror or exc}") from None
+    tasks = build_tasks(kind, allp[preset_name], out, seeds, terrains)
+    todo = [t for t in tasks if not task_done(t)]
+    write_config(out / f"experiment_{kind}.yaml", {"kind": kind, "preset": preset_name, "preset_values":
+                                                   allp[preset_name][kind], "tasks": [t["dir"] for t in tasks]})
+    from .common import progress
+    if todo:
+        from dask.distributed import Client, LocalCluster, as_completed
+        os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by local worker processes
+        if scheduler:
+            client = Client(scheduler)
+            cluster = None
+        else:
+            n = workers or max(1, os.cpu_count() or 1)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futures = client.map(run_task, todo, pure=False)
+            with progress(f"experiment {kind}", len(tasks), show_progress) as adv:
+                adv(len(tasks) - len(todo))
+                for fut in as_completed(futures):
+                    fut.result()
+                    adv()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return aggregate(kind, tasks, out)
+
+
+# ------------------------------------------------------------------------ aggregation
+def aggregate(kind, tasks, out: Path) -> dict:
+    if kind in ("nbv", "resolution"):
+        rows = []
+        for t in tasks:
+            d = Path(t["dir"])
+            if not (d / "progress.csv").is_file():
+                continue
+            cfg = t["cfg"]
+            for r in read_csv(d / "progress.csv"):
+                rows.append({"terrain": _slug(cfg["terrain"]), "metric": cfg["metric"], "width": cfg["camera"]["width"],
+                             "seed": cfg["seed"], **{k: r.get(k, "") for k in ("n_views", "uncertainty", "observed",
+                                                                              "mean_agl", "precision", "completeness")}})
+        cols = ["terrain", "metric", "width", "seed", "n_views", "uncertainty", "observed", "mean_agl", "precision",
+                "completeness"]
+        write_csv(out / f"{kind}.csv", cols, rows)
+        table = nbv_table(rows, kind)
+        atomic_write_text(out / f"{kind}_summary.md", table)
+        from ..viz import plot_experiment_nbv
+        plot_experiment_nbv(rows, out / f"{kind}.png", kind)
+        return {"rows": len(rows), "table": table}
+    if kind == "survey":
+        rows, curves = [], []
+        for t in tasks:
+            d = Path(t["dir"])
+            if not (d / "summary.json").is_file():
+                continue
+            s = json.loads((d / "summary.json").read_text())
+            cfg = t["cfg"]
+            rows.append({"terrain": _slug(cfg["terrain"]), "planner": cfg["planner"], "seed": cfg["seed"],
+                         **{k: s.get(k) for k in ("n_images", "time_to_90_s", "precision_at_90", "time_to_95_s",
+                                                  "precision_at_95", "final_precision", "final_completeness",
+                                                  "min_clearance_m", "clearance_violations")}})
+            for r in read_csv(d / "progress.csv"):
+                curves.append({"terrain": _slug(cfg["terrain"]), "planner": cfg["planner"], "seed": cfg["seed"],
+                               **{k: r.get(k, "") for k in ("time", "n_images", "uncertainty", "precision",
+                                                            "completeness")}})
+        write_csv(out / "survey.csv", list(rows[0].keys()) if rows else ["terrain"], rows)
+        write_csv(out / "survey_curves.csv", ["terrain", "planner", "seed", "time", "n_images", "uncertainty",
+                                              "precision", "completeness"], curves)
+        table = survey_table(rows)
+        atomic_write_text(out / "survey_summary.md", table)
+        from ..viz import plot_experiment_survey
+        plot_experiment_survey(curves, out / "survey.png")
+        return {"rows": len(rows), "table": table}
+    rows = [json.loads((Path(t["dir"]) / "timing.json").read_text()) for t in tasks
+            if (Path(t["dir"]) / "timing.json").is_file()]
+    write_csv(out / "timing.csv", list(rows[0].keys()) if rows else ["resolution_m"], rows)
+    table = "| cell | cycle median (ms) | min | max | distinct views | paper (s) |\n|---|---|---|---|---|---|\n" + "".join(
+        f"| {r['resolution_m']:g} m | {r['cycle_ms_median']:.0f} | {r['cycle_ms_min']:.0f} | {r['cycle_ms_max']:.0f} | "
+        f"{r['distinct_views']} | {r['paper_s']} |\n" for r in rows)
+    atomic_write_text(out / "timing_summary.md", table)
+    return {"rows": len(rows), "table": table}
+
+
+def _f(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def nbv_table(rows, kind="nbv"):
+    """Mean (std) over seeds of completeness at 10/20/30 views, precision at the first
+    evaluation, mean AGL of the first 20 views."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["terrain"], r["metric"], r["width"]), []).append(r)
+    lines = ["| terrain | metric | width | seeds | C@10 | C@20 | C@30 | P first eval | P@30 | mean AGL first 20 (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for (terrain, metric, width), rs in sorted(groups.items()):
+        seeds = sorted({r["seed"] for r in rs})
+
+        def at(n, key):
+            v = [_f(r[key]) for r in rs if int(r["n_views"]) == n]
+            v = [x for x in v if not math.isnan(x)]
+            return (np.mean(v), np.std(v)) if v else (math.nan, math.nan)
+
+        first = []
+        for s in seeds:
+            ev = [r for r in rs if r["seed"] == s and r["precision"] not in ("", None)]
+            if ev:
+                first.append(_f(min(ev, key=lambda r: int(r["n_views"]))["precision"]))
+        n_max = max(int(r["n_views"]) for r in rs)
+        agl = [_f(r["mean_agl"]) for r in rs if int(r["n_views"]) == min(20, n_max)]
+        c10, c20, c30, p30 = at(10, "completeness"), at(20, "completeness"), at(30, "completeness"), at(30, "precision")
+        ms = lambda v: "-" if math.isnan(v[0]) else f"{v[0]:.3f} ({v[1]:.3f})"
+        m1 = lambda v: "-" if not v or all(math.isnan(x) for x in v) else f"{np.nanmean(v):.3f}"
+        lines.append(f"| {terrain} | {metric} | {width} | {len(seeds)} | {ms(c10)} | {ms(c20)} | {ms(c30)} | "
+                     f"{m1(first)} | {'-' if math.isnan(p30[0]) else f'{p30[0]:.3f}'} | "
+                     f"{'-' if not agl else f'{np.mean(agl):.1f}'} |")
+    return "\n".join(lines) + "\n"
+
+
+def survey_table(rows):
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["terrain"], r["planner"]), []).append(r)
+    lines = ["| terrain | planner | seeds | t95 (s), mean (std) | precision at 95 % | t90 (s) | final completeness | "
+             "violations | min clearance (m) |", "|---|---|---|---|---|---|---|---|---|"]
+    ratio = {}
+    for (terrain, planner), rs in sorted(groups.items()):
+        t95 = [_f(r["time_to_95_s"]) for r in rs]
+        t90 = [_f(r["time_to_90_s"]) for r in rs]
+        p95 = [_f(r["precision_at_95"]) for r in rs]
+        ok = [x for x in t95 if not math.isnan(x)]
+        ratio.setdefault(terrain, {})[planner] = np.mean(ok) if len(ok) == len(t95) else math.nan
+        lines.append(f"| {terrain} | {planner} | {len(rs)} | {np.nanmean(t95):.0f} ({np.nanstd(t95):.0f})"
+                     f"{'' if len(ok) == len(t95) else f' [{len(t95) - len(ok)} never]'} | {np.nanmean(p95):.3f} | "
+                     f"{np.nanmean(t90):.0f} | {np.mean([_f(r['final_completeness']) for r in rs]):.3f} | "
+                     f"{sum(int(r['clearance_violations']) for r in rs)} | "
+                     f"{min(_f(r['min_clearance_m']) for r in rs):.1f} |")
+    for terrain, d in ratio.items():
+        if "active" in d and "coverage" in d:
+            lines.append(f"\n{terrain}: coverage / active time to 95 % completeness = "
+                         f"{d['coverage'] / d['active']:.1f}x (paper, valley: 3.2x)")
+    return "\n".join(lines) + "\n"

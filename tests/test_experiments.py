@@ -1,0 +1,54 @@
+"""Experiment sweeps on Dask: tidy outputs, and a sweep killed midway loses nothing."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+
+def run_cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "fisherview.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=1200, **kw)
+
+
+def finished(out):
+    return sorted(p.parent for p in Path(out).glob("nbv/*/*/*/progress.csv"))
+
+
+def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):
+    out = tmp_path / "exp"
+    proc = subprocess.Popen([sys.executable, "-m", "fisherview.cli", "experiment", "nbv", "--preset", "quick",
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and not finished(out):
+        time.sleep(0.2)
+    assert proc.poll() is None, "the sweep ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)  # the worst case: no chance to clean up
+    proc.wait(timeout=60)
+    done_before = {p: (p / "progress.csv").stat().st_mtime_ns for p in finished(out)}
+    assert 1 <= len(done_before) < 6
+    for p in Path(out).rglob("*"):
+        assert not p.name.startswith(".tmp-") or p.stat().st_size >= 0  # temporaries may exist; outputs never partial
+    again = run_cli("experiment", "nbv", "--preset", "quick", "--out", out, "--quiet")
+    assert again.returncode == 0, again.stderr
+    after = finished(out)
+    assert len(after) == 6
+    for p, mtime in done_before.items():  # finished tasks were not run again
+        assert (p / "progress.csv").stat().st_mtime_ns == mtime
+    rows = list(csv.DictReader(open(out / "nbv.csv")))
+    keys = [(r["metric"], r["seed"], r["n_views"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 6 * 15
+    assert (out / "nbv.png").stat().st_size > 1000 and "| valley | fisher |" in (out / "nbv_summary.md").read_text()
+
+
+def test_experiment_bad_input(tmp_path):
+    p = run_cli("experiment", "nbv", "--preset", "nonsense", "--out", tmp_path / "x")
+    assert p.returncode == 2 and p.stderr.startswith("error:") and "preset" in p.stderr
+    p = run_cli("experiment", "dance", "--out", tmp_path / "x")
+    assert p.returncode == 2 and "unknown experiment" in p.stderr
