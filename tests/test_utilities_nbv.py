@@ -184,3 +184,14 @@ def test_nbv_cli_writes_run_and_is_byte_identical(tmp_path):
     # a different configuration in the same folder needs --overwrite
     d = run_cli(*args[:-1], "--seed", "5", "--quiet", "--out", tmp_path / "a")
     assert d.returncode == 2 and "--overwrite" in d.stderr
+
+
+def test_first_fisher_step_breaks_the_zero_gain_tie_by_coverage():
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(360, 270, 90.0)
+    P, R, agl = nbv_candidates(t, 30, seed=2)
+    imap = fv.InformationMap(t, cam)
+    obs = imap.observations((P, R))
+    assert np.all(imap.gains_observed(obs) == 0)  # one view never lowers an E-bound
+    res = greedy_select(make_utility("fisher", imap), imap, obs, agl, 1)
+    assert res.order[0] == int(np.argmax(obs.n_cells()))

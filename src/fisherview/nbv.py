@@ -61,8 +61,10 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
 
     ``report_map`` is the InformationMap whose uncertainty and coverage are reported
     (for the fisher utility, the utility's own map). ``evaluate(order)`` returns a dict
-    of extra columns (precision, completeness, ...) every ``eval_every`` views. Ties go
-    to the lowest candidate index, so the result is deterministic.
+    of extra columns (precision, completeness, ...) every ``eval_every`` views. Exact
+    ties (e.g. the first Fisher step, where no single view lowers any bound) go to the
+    candidate that observes the most ROI cells, then to the lowest index, so the result
+    is deterministic.
     """
     n = len(obs)
     if k > n:
@@ -75,10 +77,12 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
         raise InputError(f"only {int(available.sum())} of {n} candidates see the region of interest; "
                          f"cannot select {k}")
     same = getattr(utility, "imap", None) is report_map and utility.name in ("fisher", "random")
+    coverage = obs.n_cells()
     for step in range(k):
         g = np.asarray(utility.gains(obs), dtype=np.float64)
         g = np.where(available, np.nan_to_num(g, nan=-np.inf), -np.inf)
-        best = int(np.argmax(g))
+        top = np.flatnonzero(g >= g.max() - 1e-12 * max(abs(g.max()), 1e-300))
+        best = int(top[np.argmax(coverage[top])])
         available[best] = False
         utility.commit(obs, [best])
         if not same:

@@ -305,3 +305,19 @@ def survey_table(rows):
             lines.append(f"\n{terrain}: coverage / active time to 95 % completeness = "
                          f"{d['coverage'] / d['active']:.1f}x (paper, valley: 3.2x)")
     return "\n".join(lines) + "\n"
+
+
+def discover(kind: str, root: Path) -> list[dict]:
+    """Tasks (kind, cfg, dir) of the finished runs found under ``root/kind`` (each run's
+    own config.yaml), so any folder of runs can be summarised."""
+    marker = {"nbv": "progress.csv", "resolution": "progress.csv", "survey": "summary.json",
+              "timing": "timing.json"}[kind]
+    tasks = []
+    for m in sorted(Path(root, kind).rglob(marker)):
+        cfg = yaml.safe_load((m.parent / "config.yaml").read_text())
+        tasks.append({"kind": "nbv" if kind == "resolution" else kind, "cfg": cfg, "dir": str(m.parent)})
+    return tasks
+
+
+def summarize(kind: str, root: Path) -> dict:
+    return aggregate(kind, discover(kind, Path(root)), Path(root))
