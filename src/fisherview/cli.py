@@ -181,6 +181,13 @@ def cmd_experiment(args):
     return 0
 
 
+def cmd_report(args):
+    from .report import build_report
+    out = build_report(Path(args.dir))
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="fisherview", description="Fisher-information based planning for aerial photogrammetry.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -276,6 +283,10 @@ def build_parser():
     s.add_argument("--out", required=True)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_experiment)
+
+    s = sub.add_parser("report", help="one self-contained interactive HTML page of a run or experiment folder")
+    s.add_argument("dir")
+    s.set_defaults(func=cmd_report)
 
     s = sub.add_parser("demo", help="the main job on the built-in valley, pictures in OUT")
     s.add_argument("--out", default="demo-output")

@@ -35,7 +35,8 @@ def save_figure(fig, path) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
+        from .io.runs import publish
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

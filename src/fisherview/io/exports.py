@@ -241,6 +241,11 @@ def export_run(run_dir, fmt: str, out, home=None) -> Path:
                 _geotiffs(tmp, run_dir, cfg, P, R, terrain, camera)
             if out.exists():
                 shutil.rmtree(out) if out.is_dir() else out.unlink()
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o777 & ~mask)
+            for f in tmp.iterdir():
+                os.chmod(f, 0o666 & ~mask)
             os.replace(tmp, out)
         finally:
             if tmp.exists():

@@ -160,7 +160,8 @@ def write_grid_geotiff(path, terrain: Terrain, values: np.ndarray, description: 
             dst.write(arr, 1)
             if description:
                 dst.set_band_description(1, description)
-        os.replace(tmp, path)
+        from .runs import publish
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

@@ -23,13 +23,22 @@ __all__ = ["atomic_write_text", "write_csv", "read_csv", "write_config", "read_c
            "format_value"]
 
 
+def publish(tmp, path) -> Path:
+    """Give a finished temporary file the usual permissions (umask) and rename it."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, path)
+    return Path(path)
+
+
 def atomic_write_text(path, text: str) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
-        os.replace(tmp, path)
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

@@ -127,7 +127,8 @@ def _save_error(run_dir, evaluator, err):
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npy", dir=run_dir)
     os.close(fd)
     np.save(tmp, err)
-    os.replace(tmp, Path(run_dir) / f"error_{evaluator}.npy")
+    from ..io.runs import publish
+    publish(tmp, Path(run_dir) / f"error_{evaluator}.npy")
 
 
 def _row(n, m):

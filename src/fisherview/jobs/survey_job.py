@@ -121,7 +121,8 @@ def _save_checkpoint(path, cyc, t, state, traj, views_P, views_R, views_t, modes
                  vt=np.concatenate(views_t) if views_t else np.zeros(0),
                  modes=np.array(modes, dtype="U16"),
                  previous=np.array([[m.omega, m.climb] for m in previous], dtype=float).reshape(-1, 2))
-        os.replace(tmp, path)
+        from ..io.runs import publish
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
@@ -351,7 +352,9 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
     if err is not None:
         from ..viz import plot_error_map
         from ..scenario import truth_terrain
+        from .evaluate_job import _save_error
         plot_error_map(truth_terrain(cfg), err, out / "error_map.png")
+        _save_error(out, "fast", err)
     write_config(out / "config.yaml", cfg)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     (out / "checkpoint.npz").unlink(missing_ok=True)
