@@ -93,6 +93,34 @@ def start_state(terrain, corner: str, agl: float):
     return np.array([x, y, ground + agl, psi])
 
 
+def safe_start(planner, terrain, corner, agl):
+    """The requested ROI corner, or the first point inwards along the diagonal (steps of
+    one turn radius, up to half the diagonal) from which a loiter circle is safe."""
+    import sys
+    state = start_state(terrain, corner, agl)
+    x0, y0, x1, y1 = terrain.roi_bounds
+    c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    d = c - state[:2]
+    dist = float(np.hypot(*d))
+    step = planner.vehicle.min_turn_radius_m
+    k = 0
+    while True:
+        moved = min(k * step, dist / 2)
+        p = state[:2] + d / max(dist, 1e-9) * moved
+        ground = float(terrain.height_at(*p))
+        cand = np.array([p[0], p[1], ground + agl, state[3]])
+        if math.isfinite(ground) and planner.loiter_is_safe(cand):
+            if k:
+                print(f"note: the {corner} corner leaves no room for a safe loiter; starting {moved:.0f} m inwards",
+                      file=sys.stderr)
+            return cand
+        if moved >= dist / 2:
+            raise InputError(f"no safe start near the {corner} corner at {agl:g} m above ground (no loiter circle "
+                             f"fits within the clearance, height and geofence limits): raise --start-agl, widen "
+                             f"--geofence-margin or choose another corner")
+        k += 1
+
+
 def _pose_rows(P, R, t, terrain):
     rows = []
     for k in range(len(P)):
@@ -134,10 +162,7 @@ def fly_active(cfg, terrain, camera, imap, utility, vehicle, safety, wind, on_cy
     from ..vehicle import Maneuver, sample_poses
     pc = ActivePlannerConfig(**cfg["active"])
     planner = ActivePlanner(utility, vehicle, safety, pc, wind)
-    state = start_state(terrain, cfg["start"]["corner"], cfg["start"]["agl_m"])
-    if not planner.loiter_is_safe(state):
-        raise InputError(f"the start ({cfg['start']['corner']} corner, {cfg['start']['agl_m']:g} m above ground) "
-                         f"has no safe loiter circle within the limits: raise --start-agl or choose another corner")
+    state = safe_start(planner, terrain, cfg["start"]["corner"], cfg["start"]["agl_m"])
     t = 0.0
     traj, views_P, views_R, views_t, modes = [], [], [], [], []
     target = cfg["complete"]
