@@ -237,6 +237,16 @@ def _pair_quality(ax, ay, az, da, ca, bx, by, bz, db, cb):
     return tri * min(100.0 / max(da, db), 1.0) * ca * cb
 
 
+@nb.njit(inline="always", **_JIT)
+def _pair_sum(dirs, dists, cosinc, e, mem, n, c):
+    """Σ pair quality of observation e with the n remembered views of cell c."""
+    add = 0.0
+    for m in range(n):
+        add += _pair_quality(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], cosinc[e],
+                             mem[c, m, 0], mem[c, m, 1], mem[c, m, 2], mem[c, m, 3], mem[c, m, 4])
+    return add
+
+
 @nb.njit(parallel=True, **_JIT)
 def _geometric_gains(offsets, cells, dirs, dists, cosinc, area, mem, nmem, qsum):
     n = offsets.shape[0] - 1
@@ -245,10 +255,7 @@ def _geometric_gains(offsets, cells, dirs, dists, cosinc, area, mem, nmem, qsum)
         g = 0.0
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            add = 0.0
-            for m in range(nmem[c]):
-                add += _pair_quality(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], cosinc[e],
-                                     mem[c, m, 0], mem[c, m, 1], mem[c, m, 2], mem[c, m, 3], mem[c, m, 4])
+            add = _pair_sum(dirs, dists, cosinc, e, mem, nmem[c], c)
             g += area[c] * (math.exp(-qsum[c]) - math.exp(-(qsum[c] + add)))
         out[k] = g
     return out
@@ -260,11 +267,7 @@ def _geometric_commit(offsets, cells, dirs, dists, cosinc, mem, nmem, qsum, sel)
         k = sel[q]
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            add = 0.0
-            for m in range(nmem[c]):
-                add += _pair_quality(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], cosinc[e],
-                                     mem[c, m, 0], mem[c, m, 1], mem[c, m, 2], mem[c, m, 3], mem[c, m, 4])
-            qsum[c] += add
+            qsum[c] += _pair_sum(dirs, dists, cosinc, e, mem, nmem[c], c)
             if nmem[c] < mem.shape[1]:
                 m = nmem[c]
                 mem[c, m, 0] = dirs[e, 0]

@@ -221,6 +221,18 @@ def _solve3(A, b):
     return x, y, z
 
 
+@nb.njit(inline="always", **_JIT)
+def _residual(P, R, k, X, Y, Z, f, cx0, cy0, u, v):
+    """Camera coordinates of (X, Y, Z) in view k and its reprojection residual (px)."""
+    dx, dy, dz = X - P[k, 0], Y - P[k, 1], Z - P[k, 2]
+    c0 = R[k, 0, 0] * dx + R[k, 1, 0] * dy + R[k, 2, 0] * dz
+    c1 = R[k, 0, 1] * dx + R[k, 1, 1] * dy + R[k, 2, 1] * dz
+    c2 = R[k, 0, 2] * dx + R[k, 1, 2] * dy + R[k, 2, 2] * dz
+    if c2 <= 1e-6:
+        return c0, c1, c2, 0.0, 0.0
+    return c0, c1, c2, f * c0 / c2 + cx0 - u, f * c1 / c2 + cy0 - v
+
+
 @nb.njit(**_JIT)
 def triangulate(P, R, idx, m, uv, f, cx0, cy0, iters, max_reproj, min_tri_cos):
     """Triangulate one track: views ``idx[:m]`` with pixel observations ``uv[:m]``.
@@ -260,14 +272,9 @@ def triangulate(P, R, idx, m, uv, f, cx0, cy0, iters, max_reproj, min_tri_cos):
                 if not use[q]:
                     continue
                 k = idx[q]
-                dx, dy, dz = X - P[k, 0], Y - P[k, 1], Z - P[k, 2]
-                c0 = R[k, 0, 0] * dx + R[k, 1, 0] * dy + R[k, 2, 0] * dz
-                c1 = R[k, 0, 1] * dx + R[k, 1, 1] * dy + R[k, 2, 1] * dz
-                c2 = R[k, 0, 2] * dx + R[k, 1, 2] * dy + R[k, 2, 2] * dz
+                c0, c1, c2, ru, rv = _residual(P, R, k, X, Y, Z, f, cx0, cy0, uv[q, 0], uv[q, 1])
                 if c2 <= 1e-6:
                     return False, 0.0, 0.0, 0.0, 0
-                ru = f * c0 / c2 + cx0 - uv[q, 0]
-                rv = f * c1 / c2 + cy0 - uv[q, 1]
                 # d(u, v)/d(camera point) then through R^T
                 ju = np.empty(3)
                 jv = np.empty(3)
@@ -292,15 +299,9 @@ def triangulate(P, R, idx, m, uv, f, cx0, cy0, iters, max_reproj, min_tri_cos):
         for q in range(m):
             if not use[q]:
                 continue
-            k = idx[q]
-            dx, dy, dz = X - P[k, 0], Y - P[k, 1], Z - P[k, 2]
-            c0 = R[k, 0, 0] * dx + R[k, 1, 0] * dy + R[k, 2, 0] * dz
-            c1 = R[k, 0, 1] * dx + R[k, 1, 1] * dy + R[k, 2, 1] * dz
-            c2 = R[k, 0, 2] * dx + R[k, 1, 2] * dy + R[k, 2, 2] * dz
+            c0, c1, c2, ru, rv = _residual(P, R, idx[q], X, Y, Z, f, cx0, cy0, uv[q, 0], uv[q, 1])
             if c2 <= 1e-6:
                 return False, 0.0, 0.0, 0.0, 0
-            ru = f * c0 / c2 + cx0 - uv[q, 0]
-            rv = f * c1 / c2 + cy0 - uv[q, 1]
             if ru * ru + rv * rv > max_reproj * max_reproj:
                 use[q] = False
                 dropped = True
