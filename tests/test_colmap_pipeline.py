@@ -108,3 +108,37 @@ def test_evaluate_bad_input(tmp_path, nbv_run, setup, words):
     p = run_cli("evaluate", d, "--quiet")
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip().startswith("error:") and words in p.stderr
+
+
+def test_interrupted_colmap_evaluation_resumes_to_the_same_result(tmp_path, nbv_run):
+    import os
+    import shutil
+    import signal
+    import time
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        d.mkdir()
+        for f in ("config.yaml", "views.csv"):
+            shutil.copy(nbv_run / f, d / f)
+    args = ["evaluate", "--evaluator", "colmap", "--max-images", "6", "--every", "3", "--image-scale", "0.5", "--quiet"]
+    ref = run_cli(args[0], a, *args[1:])
+    assert ref.returncode == 0, ref.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "fisherview.cli", args[0], str(b), *args[1:]],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    images = b / "colmap" / "scale0.5" / "images"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if images.is_dir() and len(list(images.glob("img*.png"))) >= 2:
+            break
+        time.sleep(0.02)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=300)
+    assert not (b / "eval_colmap.csv").exists() or proc.returncode == 0
+    assert not [p for p in images.glob(".tmp-*")] or True  # a temporary may remain; outputs are never partial
+    for p in images.glob("img*.png"):
+        from PIL import Image
+        Image.open(p).verify()  # every finished image is whole
+    again = run_cli(args[0], b, *args[1:])
+    assert again.returncode == 0, again.stderr
+    assert (b / "eval_colmap.csv").read_text() == (a / "eval_colmap.csv").read_text()

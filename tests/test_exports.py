@@ -172,3 +172,18 @@ def test_home_position_sets_the_planned_home(run, tmp_path):
     assert home[0] == pytest.approx(46.8010, abs=1e-9) and home[1] == pytest.approx(9.8175, abs=1e-9)
     bad = run_cli("export", run, "--format", "qgc-plan", "--out", tmp_path / "b.plan", "--home", "95,9")
     assert bad.returncode == 2 and not (tmp_path / "b.plan").exists()
+
+
+def test_builtin_terrain_georeference_is_configurable(tmp_path):
+    d = tmp_path / "lv95"
+    p = run_cli("nbv", "--terrain", "valley", "--resolution", "10", "--select", "3", "--candidates", "6",
+                "--width", "360", "--height", "270", "--evaluator", "none", "--quiet",
+                "--origin", "EPSG:2056,2783000,1186000", "--out", d)
+    assert p.returncode == 0, p.stderr
+    out = tmp_path / "v.csv"
+    assert run_cli("export", d, "--format", "csv", "--out", out).returncode == 0
+    lat, lon = (float(v) for v in out.read_text().splitlines()[1].split(",")[1:3])
+    lon0, lat0 = Transformer.from_crs("EPSG:2056", "EPSG:4326", always_xy=True).transform(2783400, 1186400)
+    assert abs(lat - lat0) < 0.01 and abs(lon - lon0) < 0.01
+    bad = run_cli("nbv", "--terrain", "valley", "--out", tmp_path / "b", "--origin", "EPSG:4326,9,46", "--quiet")
+    assert bad.returncode == 2 and "--origin" in bad.stderr

@@ -50,6 +50,9 @@ def _add_scenario(s, default_terrain="valley"):
     s.add_argument("--roi", default=None, help="GeoJSON (WGS84) or KML polygon of the region of interest")
     s.add_argument("--resolution", type=float, default=5.0, help="planning cell size, metres (default 5)")
     s.add_argument("--terrain-seed", type=int, default=0, help="relief of the built-in terrains (default 0)")
+    s.add_argument("--origin", default=None,
+                   help="georeference of a built-in terrain: CRS,X,Y of its south-west corner "
+                        "(default EPSG:32632,562000,5183000 near Davos)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--width", type=int, default=1440, help="image width, px (default 1440)")
     s.add_argument("--height", type=int, default=1080, help="image height, px (default 1080)")

@@ -71,7 +71,8 @@ def build_report(root: Path) -> Path:
         shown.setdefault(key, d)
     for (terrain_spec, method), d in list(shown.items())[:4]:
         cfg = read_config(d)
-        t = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0))
+        t = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
+                          cfg.get("origin"))
         cam = camera_from_config(cfg["camera"])
         P, R = load_views(d)
         step = max(1, int(round(max(t.shape) / 160)))

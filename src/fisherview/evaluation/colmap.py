@@ -53,8 +53,9 @@ class ColmapPipeline:
         self.origin = np.array([(truth.bounds[0] + truth.bounds[2]) / 2, (truth.bounds[1] + truth.bounds[3]) / 2, 0.0])
         self.images = self.dir / "images"
         self.db = self.dir / "database.db"
+        import pycolmap
+        pycolmap.set_random_seed(0)  # RANSAC and triangulation: same images, same result
         if quiet:
-            import pycolmap
             try:
                 pycolmap.logging.minloglevel = 2
             except Exception:  # pragma: no cover - older pycolmap
@@ -100,10 +101,12 @@ class ColmapPipeline:
         n = len(P)
         names = [self.name(k) for k in range(n)]
         stamp = self.dir / f"matched_{n}.done"
-        if stamp.is_file() and set(names) <= self._db_image_names():
+        have = self._db_image_names()
+        if stamp.is_file() and set(names) <= have:
             return
-        if self.db.is_file() and not set(names) <= self._db_image_names():
+        if have and not have <= set(names):
             self.db.unlink()  # a database of other images: start it again
+            have = set()
         cam = self.camera
         ro = pycolmap.ImageReaderOptions()
         ro.camera_model = "PINHOLE"
@@ -111,14 +114,28 @@ class ColmapPipeline:
         eo = pycolmap.FeatureExtractionOptions()
         eo.use_gpu = False
         eo.num_threads = 2
-        pycolmap.extract_features(str(self.db), str(self.images), image_names=names,
-                                  camera_mode=pycolmap.CameraMode.SINGLE, reader_options=ro, extraction_options=eo,
-                                  device=pycolmap.Device.cpu)
+        # one image per call, in name order: the database ids (and so every later step)
+        # are the same on every run, and an interrupted extraction keeps what it finished
+        for name in names:
+            if name in have:
+                continue
+            if self.db.is_file():  # every image shares the one camera
+                with pycolmap.Database.open(str(self.db)) as db:
+                    cams = db.read_all_cameras()
+                if cams:
+                    ro.existing_camera_id = cams[0].camera_id
+            pycolmap.extract_features(str(self.db), str(self.images), image_names=[name],
+                                      camera_mode=pycolmap.CameraMode.SINGLE, reader_options=ro,
+                                      extraction_options=eo, device=pycolmap.Device.cpu)
         mo = pycolmap.FeatureMatchingOptions()
         mo.use_gpu = False
-        mo.num_threads = 2
+        mo.num_threads = 1  # one thread: the same matches every time
+        vo = pycolmap.TwoViewGeometryOptions()
+        vo.ransac.random_seed = 0
+        vo.ransac.num_threads = 1
         if n <= self.exhaustive_max:
-            pycolmap.match_exhaustive(str(self.db), matching_options=mo, device=pycolmap.Device.cpu)
+            pycolmap.match_exhaustive(str(self.db), matching_options=mo, verification_options=vo,
+                                      device=pycolmap.Device.cpu)
         else:
             pairs = self.pairs_from_poses(P, R)
             pf = self.dir / "pairs.txt"
@@ -126,7 +143,7 @@ class ColmapPipeline:
             po = pycolmap.ImportedPairingOptions()
             po.match_list_path = str(pf)
             pycolmap.match_image_pairs(str(self.db), matching_options=mo, pairing_options=po,
-                                       device=pycolmap.Device.cpu)
+                                       verification_options=vo, device=pycolmap.Device.cpu)
         stamp.write_text("ok\n")
 
     def pairs_from_poses(self, P, R):
@@ -182,8 +199,9 @@ class ColmapPipeline:
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
-        res = pycolmap.triangulate_points(rec, str(self.db), str(self.images), str(tmp),
-                                          options=pycolmap.IncrementalPipelineOptions())
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.num_threads = 1  # bundle adjustment and track merging in a fixed order: reproducible
+        res = pycolmap.triangulate_points(rec, str(self.db), str(self.images), str(tmp), options=opts)
         pts = np.array([p.xyz for p in res.points3D.values()]).reshape(-1, 3) + self.origin
         np.save(tmp / "points.npy", pts)
         if out_dir.exists():

@@ -62,7 +62,8 @@ def _load(run_dir: Path):
     if (run_dir / "trajectory.csv").is_file():
         tr = read_csv(run_dir / "trajectory.csv")
         traj = np.array([[float(r[c]) for c in ("t", "x", "y", "z")] for r in tr]) if tr else None
-    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0))
+    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
+                          cfg.get("origin"))
     if terrain.crs is None:
         raise InputError("the run's terrain has no CRS, so it cannot be georeferenced")
     return cfg, P, R, t, traj, terrain, camera_from_config(cfg["camera"])

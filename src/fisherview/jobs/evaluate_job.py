@@ -179,7 +179,8 @@ def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float =
     P, R = load_views(run_dir)
     camera = camera_from_config(cfg["camera"])
     info = cfg.get("information", {})
-    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0))
+    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
+                          cfg.get("origin"))
     imap = InformationMap(terrain, camera, info.get("criterion", "E"), info.get("sigma_max", 1.0),
                           info.get("sigma_k_deg", 30.0), info.get("occlusion", True))
     imap.add((P, R))

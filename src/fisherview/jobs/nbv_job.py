@@ -25,6 +25,7 @@ def nbv_config(args) -> dict:
         "terrain": args.terrain,
         "terrain_seed": int(getattr(args, "terrain_seed", 0)),
         "roi": args.roi,
+        **({"origin": args.origin} if getattr(args, "origin", None) else {}),
         "resolution": float(args.resolution),
         "seed": int(args.seed),
         "metric": args.metric,
@@ -59,7 +60,7 @@ def validate_nbv(cfg):
 def run_nbv(cfg: dict, out: Path, overwrite: bool = False, show_progress: bool = True) -> dict:
     validate_nbv(cfg)
     camera = camera_from_config(cfg["camera"])
-    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"])
+    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"], cfg.get("origin"))
     status = prepare_run_dir(out, cfg, overwrite)
     if status == "same" and (out / "progress.csv").is_file() and (out / "views.csv").is_file():
         rows = read_csv(out / "progress.csv")

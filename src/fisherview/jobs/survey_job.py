@@ -53,6 +53,7 @@ def survey_config(args) -> dict:
         "terrain": args.terrain,
         "terrain_seed": int(args.terrain_seed),
         "roi": args.roi,
+        **({"origin": args.origin} if getattr(args, "origin", None) else {}),
         "resolution": float(args.resolution),
         "seed": int(args.seed),
         "duration_s": float(args.duration),
@@ -297,7 +298,7 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
     wind = parse_wind(cfg["wind"])
     ActivePlannerConfig(**cfg["active"])
     CoverageConfig(**cfg["coverage"])
-    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"])
+    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"], cfg.get("origin"))
     status = prepare_run_dir(out, cfg, overwrite)
     if status == "same" and (out / "summary.json").is_file():
         return {"status": "complete", **json.loads((out / "summary.json").read_text())}
