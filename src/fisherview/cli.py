@@ -19,6 +19,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_info(args):
+    import numpy as np
+
     from .terrain import Terrain
     t = Terrain.from_geotiff(args.dem, resolution=args.resolution, roi=args.roi)
     xmin, ymin, xmax, ymax = t.bounds
@@ -32,7 +34,7 @@ def cmd_info(args):
         f"resolution:     {t.resolution:g} m",
         f"bounds:         x {xmin:.1f} .. {xmax:.1f}, y {ymin:.1f} .. {ymax:.1f} (m)",
         f"elevation:      {zlo:.1f} .. {zhi:.1f} m",
-        f"valid cells:    {int(t.roi_mask.size - (~(t.elevation == t.elevation)).sum())} of {t.roi_mask.size}",
+        f"valid cells:    {int(np.isfinite(t.elevation).sum())} of {t.roi_mask.size}",
         f"ROI area:       {t.roi_area_m2 / 1e4:.2f} ha ({int(t.roi_mask.sum())} cells)",
     ]
     print("\n".join(lines))

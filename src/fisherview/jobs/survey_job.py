@@ -296,7 +296,7 @@ def run_survey(cfg: dict, out: Path, overwrite: bool = False, show_progress: boo
     camera = camera_from_config(cfg["camera"])
     limits = SafetyLimits(**cfg["safety"])
     wind = parse_wind(cfg["wind"])
-    ActivePlannerConfig(**cfg["active"])
+    ActivePlannerConfig(**cfg["active"])   # validate both planners' options before any work
     CoverageConfig(**cfg["coverage"])
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"], cfg.get("origin"))
     status = prepare_run_dir(out, cfg, overwrite)
