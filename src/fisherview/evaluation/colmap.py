@@ -159,7 +159,8 @@ class ColmapPipeline:
             s = max(h, 10.0) / max(-d[2], 0.2)
             g.append(P[k, :2] + s * d[:2])
         g = np.array(g)
-        hgt = np.maximum(P[:, 2] - np.nanmin(t.elevation), 10.0)
+        ground = t.height_at(P[:, 0], P[:, 1])
+        hgt = np.maximum(P[:, 2] - np.where(np.isfinite(ground), ground, np.nanmean(t.elevation)), 10.0)
         reach = np.hypot(*cam.footprint_m(1.0)) * hgt
         pairs = []
         for a in range(len(P)):
