@@ -142,3 +142,43 @@ def test_interrupted_colmap_evaluation_resumes_to_the_same_result(tmp_path, nbv_
     again = run_cli(args[0], b, *args[1:])
     assert again.returncode == 0, again.stderr
     assert (b / "eval_colmap.csv").read_text() == (a / "eval_colmap.csv").read_text()
+
+
+def test_orthophoto_in_another_crs_is_reprojected_to_the_dem_grid(tmp_path):
+    import rasterio
+    from rasterio.transform import from_origin
+    from fisherview.jobs.evaluate_job import _ortho_for
+    from pyproj import Transformer
+    truth = fv.Terrain.flat((600000, 5200000, 601000, 5201000), 10.0, crs="EPSG:32632")
+    tf = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
+    lon0, lat0 = tf.transform(599900, 5201100)
+    lon1, lat1 = tf.transform(601100, 5199900)
+    w, h = 200, 200
+    rgb = np.zeros((3, h, w), dtype=np.uint8)
+    rgb[0] = 200  # a red orthophoto
+    p = tmp_path / "ortho.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=w, height=h, count=3, dtype="uint8", crs="EPSG:4326",
+                       transform=from_origin(lon0, lat0, (lon1 - lon0) / w, (lat0 - lat1) / h)) as dst:
+        dst.write(rgb)
+    img, bounds = _ortho_for({"terrain": "x.tif", "ortho": str(p)}, truth)
+    assert img.shape == truth.shape + (3,) and bounds == truth.bounds
+    assert np.all(img[..., 0] == 200) and np.all(img[..., 1] == 0)
+    bad = tmp_path / "gray.tif"
+    with rasterio.open(bad, "w", driver="GTiff", width=4, height=4, count=1, dtype="uint8", crs="EPSG:4326",
+                       transform=from_origin(lon0, lat0, 0.01, 0.01)) as dst:
+        dst.write(np.zeros((1, 4, 4), np.uint8))
+    with pytest.raises(fv.InputError, match="3 colour bands"):
+        _ortho_for({"terrain": "x.tif", "ortho": str(bad)}, truth)
+
+
+def test_rendering_unavailable_names_the_missing_package(monkeypatch):
+    import builtins
+    real = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name == "moderngl":
+            raise ImportError("no moderngl")
+        return real(name, *a, **k)
+    monkeypatch.setattr(builtins, "__import__", fake)
+    ok, why = rendering_available()
+    assert not ok and "moderngl" in why and "make install" in why
