@@ -909,7 +909,6 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
     for l in range(D):
         p *= M
         level_off[l + 1] = level_off[l] + p
-    per_root = M ** (D - 1)
     for t in prange(T):
         F = work_F[t]
         bc = work_b[t]
@@ -922,49 +921,51 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
         nlog = np.zeros(D, dtype=np.int64)
         cum = np.zeros(D + 1)
         sid_id = counters[t]
-        for r in range(t, M, T):
-            applied = 0
-            for leaf in range(per_root):
-                nd[0] = r
-                rem = leaf
-                for l in range(D - 1, 0, -1):
-                    nd[l] = rem % M
-                    rem //= M
-                first = 0
-                if leaf > 0:
-                    first = D
-                    for l in range(D):
-                        if nd[l] != digits[l]:
-                            first = l
-                            break
-                for l in range(applied - 1, first - 1, -1):
-                    _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
-                    nlog[l] = 0
-                applied = min(applied, first)
+        # leaves in lexicographic order; a thread takes every T-th (root, child) pair, so
+        # the work is balanced and each thread still applies each prefix once
+        unit = M ** (D - 2) if D >= 2 else 1
+        applied = 0
+        started = False
+        for leaf in range(n_leaf):
+            if (leaf // unit) % T != t:
+                continue
+            rem = leaf
+            for l in range(D - 1, -1, -1):
+                nd[l] = rem % M
+                rem //= M
+            first = 0
+            if started:
+                first = D
                 for l in range(D):
-                    digits[l] = nd[l]
-                ok = True
-                for l in range(applied, D):
-                    idx = 0
-                    for i in range(l + 1):
-                        idx = idx * M + digits[i]
-                    sid = level_off[l] + idx
-                    if not feasible[sid]:
-                        ok = False
+                    if nd[l] != digits[l]:
+                        first = l
                         break
-                    sid_id += 1
-                    g, n = _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, bc, F,
-                                       stamp, sid_id, lc, lF, lb, l)
-                    nlog[l] = n
-                    cum[l + 1] = cum[l] + g
-                    applied = l + 1
-                if ok:
-                    idx = 0
-                    for i in range(D):
-                        idx = idx * M + digits[i]
-                    out[idx] = cum[D] / total_area
-            for l in range(applied - 1, -1, -1):
+            started = True
+            for l in range(applied - 1, first - 1, -1):
                 _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
                 nlog[l] = 0
+            applied = min(applied, first)
+            for l in range(D):
+                digits[l] = nd[l]
+            ok = True
+            for l in range(applied, D):
+                idx = 0
+                for i in range(l + 1):
+                    idx = idx * M + digits[i]
+                sid = level_off[l] + idx
+                if not feasible[sid]:
+                    ok = False
+                    break
+                sid_id += 1
+                g, n = _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, bc, F,
+                                   stamp, sid_id, lc, lF, lb, l)
+                nlog[l] = n
+                cum[l + 1] = cum[l] + g
+                applied = l + 1
+            if ok:
+                out[leaf] = cum[D] / total_area
+        for l in range(applied - 1, -1, -1):
+            _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
+            nlog[l] = 0
         counters[t] = sid_id
     return out

@@ -70,7 +70,7 @@ def _camera_R(roll, pitch, yaw, BC):
     return Rz @ Ry @ Rx @ BC
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, step_m, upper, elev, fence, x0, y0,
                res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb):
     """All segments of the tree: view poses, feasibility, end states; leaf terminal safety."""
@@ -95,7 +95,7 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
     prev_off = 0
     count = 1
     for l in range(D):
-        for q in range(count * M):
+        for q in nb.prange(count * M):
             parent = q // M
             m = q % M
             sid = off + q
@@ -138,7 +138,7 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
     # terminal safety of the leaves: a safe loiter circle from the end state
     n_leaf = count
     safe = np.zeros(n_leaf, dtype=np.bool_)
-    for q in range(n_leaf):
+    for q in nb.prange(n_leaf):
         sid = prev_off + q
         if feas[sid]:
             safe[q] = loiter_ok(ends[sid, 0], ends[sid, 1], ends[sid, 2], ends[sid, 3], v, wx, wy, step_m, upper, elev,
