@@ -33,9 +33,8 @@ import numpy as np
 from numba import prange
 
 # indices into the float parameter vector
-P_X0, P_Y0, P_RES, P_ZMAX, P_ZLO, P_ZHI, P_TANH, P_TANV, P_INVS2, P_TWOSK2, P_OCCL, P_RANGE, \
-    P_UNUSED, P_SMAX, P_CRIT = range(15)
-N_PARAMS = 15
+P_X0, P_Y0, P_RES, P_ZLO, P_ZHI, P_TANH, P_TANV, P_INVS2, P_TWOSK2, P_OCCL, P_RANGE, P_SMAX, P_CRIT = range(13)
+N_PARAMS = 13
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 

@@ -129,7 +129,6 @@ class InformationMap:
         prm[K.P_X0] = terrain.x0
         prm[K.P_Y0] = terrain.y0
         prm[K.P_RES] = terrain.resolution
-        prm[K.P_ZMAX] = float(np.nanmax(elev))
         prm[K.P_ZLO] = float(roi_z.min())
         prm[K.P_ZHI] = float(roi_z.max())
         prm[K.P_TANH] = camera.tan_half_h
