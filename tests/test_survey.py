@@ -230,7 +230,7 @@ def test_sigterm_then_rerun_resumes_to_the_same_result(tmp_path):
     assert proc.poll() is None, "the run finished before it could be interrupted"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and err.strip().startswith("error: interrupted")
+    assert proc.returncode == 130 and err.strip().startswith("error: interrupted"), (proc.returncode, err[-2000:])
     assert not (out / "views.csv").exists() and ck.is_file()
     leftovers = [p.name for p in out.iterdir() if p.name.startswith(".tmp-")]
     assert not leftovers

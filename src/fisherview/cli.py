@@ -300,10 +300,14 @@ def build_parser():
     return p
 
 
+_INTERRUPTED = []
+
+
 def _sigterm_as_interrupt():
     import signal
 
     def handler(signum, frame):
+        _INTERRUPTED.append(signum)
         raise KeyboardInterrupt
     try:
         signal.signal(signal.SIGTERM, handler)
@@ -324,6 +328,14 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted; finished files are complete, rerun the same command to resume", file=sys.stderr)
         return 130
+    except Exception:
+        # an interrupt that arrived inside a library (e.g. while Numba compiles) may come
+        # back wrapped in another exception: it is still an interruption, not a crash
+        if _INTERRUPTED:
+            print("error: interrupted; finished files are complete, rerun the same command to resume",
+                  file=sys.stderr)
+            return 130
+        raise
     except BrokenPipeError:
         return 0
 
