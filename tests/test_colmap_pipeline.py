@@ -1,6 +1,5 @@
 """The real photogrammetry path, CI-sized: render -> SIFT -> match -> triangulate."""
 
-import json
 import subprocess
 import sys
 
@@ -111,7 +110,6 @@ def test_evaluate_bad_input(tmp_path, nbv_run, setup, words):
 
 
 def test_interrupted_colmap_evaluation_resumes_to_the_same_result(tmp_path, nbv_run):
-    import os
     import shutil
     import signal
     import time

@@ -4,7 +4,6 @@ import shutil
 import subprocess
 import sys
 
-import pytest
 
 SMALL = ["--terrain", "valley", "--resolution", "10", "--width", "360", "--height", "270", "--eval-resolution", "4",
          "--quiet"]

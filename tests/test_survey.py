@@ -207,7 +207,6 @@ def test_survey_bad_input(tmp_path, args, words):
 
 
 def test_sigterm_then_rerun_resumes_to_the_same_result(tmp_path):
-    import os
     import signal
     import time
     args = ["survey", "--planner", "active", "--duration", "120", "--depth", "2", *SMALL, "--complete-fraction", "2"]

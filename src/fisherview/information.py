@@ -8,7 +8,7 @@ Cramér-Rao bound (metres) says how precisely photogrammetry can triangulate it.
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numba
 import numpy as np

@@ -15,7 +15,6 @@ work already done is skipped):
 
 from __future__ import annotations
 
-import math
 import shutil
 from pathlib import Path
 

@@ -54,7 +54,6 @@ def read_dem(path, resolution: float | None = None, roi=None) -> Terrain:
     roi : shapely polygon in the working CRS, or a GeoJSON / KML file path; None = all
         valid cells
     """
-    import rasterio
     from rasterio.crs import CRS
     from rasterio.errors import RasterioError
     from rasterio.warp import Resampling, reproject, transform_bounds

@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 from contextlib import contextmanager
 
-import numpy as np
 
 
 @contextmanager

@@ -11,7 +11,6 @@ see the same output folder.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os

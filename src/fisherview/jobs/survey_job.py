@@ -16,13 +16,13 @@ import numpy as np
 from ..camera import BODY_FROM_CAMERA, quaternion_from_matrix, world_from_body
 from ..errors import InputError
 from ..information import InformationMap
-from ..io.runs import atomic_write_text, prepare_run_dir, read_csv, write_config, write_csv
+from ..io.runs import atomic_write_text, prepare_run_dir, write_config, write_csv
 from ..planners.active import ActivePlanner, ActivePlannerConfig
 from ..planners.coverage import CoverageConfig, plan_coverage
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import camera_from_config, terrain_from_spec
 from ..utilities import UTILITIES, make_utility
-from ..vehicle import G, FixedWing, sample_segment
+from ..vehicle import FixedWing, sample_segment
 from .common import evaluation_columns, make_fast_evaluator, metrics_row, progress
 
 VIEW_COLUMNS = ["t", "x", "y", "z", "qw", "qx", "qy", "qz", "agl", "roll_deg", "pitch_deg", "yaw_deg"]

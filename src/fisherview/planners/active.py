@@ -24,7 +24,7 @@ from .. import _kernels as K
 from ..camera import BODY_FROM_CAMERA
 from ..errors import InputError
 from ..safety import SafetyChecker, _path_ok
-from ..vehicle import G, FixedWing, Maneuver, _propagate, maneuver_set, sample_segment
+from ..vehicle import FixedWing, Maneuver, _propagate, maneuver_set, sample_segment
 
 __all__ = ["ActivePlannerConfig", "ActivePlanner", "PlanResult"]
 
