@@ -282,3 +282,61 @@ def test_cached_observations_give_the_same_gains_and_commits(small_camera):
     b.add_observed(obs, [2, 5])
     np.testing.assert_allclose(b.bounds(), a.bounds(), rtol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(b.counts(), a.counts())
+
+
+# ------------------------------------------------------------ libm-free arithmetic
+def test_polynomial_acos_and_cos_are_within_an_ulp_or_two():
+    import numba as nb
+
+    from fisherview import _kernels as K
+
+    @nb.njit
+    def run(f_id, x, out):
+        for i in range(x.shape[0]):
+            out[i] = K._acos(x[i]) if f_id == 0 else K._cos_small(x[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([np.linspace(-1, 1, 200001), rng.uniform(-1, 1, 100000), 1 - np.logspace(-16, -1, 500),
+                        -1 + np.logspace(-16, -1, 500), [-1.0, -0.5, 0.0, 0.5, 1.0]])
+    out = np.empty_like(x)
+    run(0, x, out)
+    assert np.max(np.abs(out - np.arccos(x))) <= 2 * np.spacing(np.pi)
+    u = np.linspace(-1.1, 1.1, 100001)
+    out = np.empty_like(u)
+    run(1, u, out)
+    assert np.max(np.abs(out - np.cos(u))) <= 4 * np.spacing(1.0)
+
+
+@pytest.mark.parametrize("sigma_k_deg", [25.0, 30.0, 60.0, 1e6])
+def test_weight_polynomial_matches_the_exact_weight(sigma_k_deg):
+    from fisherview import _kernels as K
+    sk = math.radians(sigma_k_deg)
+    coef = K.weight_series(sk)
+    assert coef is not None
+    c = np.random.default_rng(1).uniform(0, 1, 50000)
+    want = np.exp(-np.arccos(c) ** 2 / (2 * sk * sk))
+    np.testing.assert_allclose(K._estrin_np(coef, c), want, rtol=1e-12)
+
+
+def test_narrow_incidence_kernel_falls_back_to_exact_weights_and_both_paths_agree(small_camera):
+    """sigma_k = 10° has no accurate degree-16 polynomial: the exact acos/exp path runs,
+    and it matches the oracle; at 30° the polynomial and exact paths agree to 1e-12."""
+    from fisherview import _kernels as K
+    assert K.weight_series(math.radians(10.0)) is None
+    terrain = hills_terrain(3)
+    views = random_views(terrain, 6, seed=33)
+    narrow = fv.InformationMap(terrain, small_camera, sigma_k_deg=10.0)
+    assert narrow._prm[K.P_WPOLY] == 0.0
+    narrow.add(views)
+    F, _ = ref.information(terrain, small_camera, views, sigma_k_deg=10.0)
+    roi = terrain.roi_mask
+    np.testing.assert_allclose(narrow.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
+    poly = fv.InformationMap(terrain, small_camera)
+    exact = fv.InformationMap(terrain, small_camera)
+    assert poly._prm[K.P_WPOLY] == 1.0
+    exact._prm[K.P_WPOLY] = 0.0
+    poly.add(views[:3])
+    exact.add(views[:3])
+    np.testing.assert_allclose(poly.information()[roi], exact.information()[roi], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(poly.gains([[v] for v in views[3:]]), exact.gains([[v] for v in views[3:]]),
+                               rtol=1e-12)

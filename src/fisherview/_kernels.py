@@ -34,7 +34,12 @@ from numba import prange
 
 # indices into the float parameter vector
 P_X0, P_Y0, P_RES, P_ZLO, P_ZHI, P_TANH, P_TANV, P_INVS2, P_TWOSK2, P_OCCL, P_RANGE, P_SMAX, P_CRIT = range(13)
-N_PARAMS = 13
+#: P_WPOLY != 0: the incidence weight is evaluated with the Chebyshev series in
+#: prm[P_WC:P_WC + W_DEG + 1] (see :func:`weight_series`), else with acos and exp
+P_WPOLY = 13
+P_WC = 14
+W_DEG = 16
+N_PARAMS = P_WC + W_DEG + 1
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -285,6 +290,42 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
             lev -= 1
 
 
+# fdlibm's rational approximation of asin on [0, 1/2] (e_acos.c), accurate to 1 ulp; as
+# straight-line code (no libm call) it is cheaper than math.acos and can run in SIMD lanes
+_PS0, _PS1, _PS2 = 1.66666666666666657415e-01, -3.25565818622400915405e-01, 2.01212532134862925881e-01
+_PS3, _PS4, _PS5 = -4.00555345006794114027e-02, 7.91534994289814532176e-04, 3.47933107596021167570e-05
+_QS1, _QS2 = -2.40339491173441421878e+00, 2.02094576023350569471e+00
+_QS3, _QS4 = -6.88283971605453293030e-01, 7.70381505559019352791e-02
+_PIO2_HI, _PIO2_LO = 1.57079632679489655800e+00, 6.12323399573676603587e-17
+PI_3 = math.pi / 3.0
+_COS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(10))
+
+
+@nb.njit(inline="always", **_JIT)
+def _acos(x):
+    """acos(x) for x in [-1, 1], within 1 ulp (tests compare it with math.acos)."""
+    ax = abs(x)
+    small = ax < 0.5
+    z = x * x if small else 0.5 * (1.0 - ax)
+    p = z * (_PS0 + z * (_PS1 + z * (_PS2 + z * (_PS3 + z * (_PS4 + z * _PS5)))))
+    q = 1.0 + z * (_QS1 + z * (_QS2 + z * (_QS3 + z * _QS4)))
+    r = p / q
+    s = math.sqrt(z)
+    if small:
+        return _PIO2_HI - (x - (_PIO2_LO - x * r))
+    if x > 0.0:
+        return 2.0 * (s + s * r)
+    return math.pi - 2.0 * (s + (r * s - _PIO2_LO))
+
+
+@nb.njit(inline="always", **_JIT)
+def _cos_small(u):
+    """cos(u) for |u| <= 1.1 by its Taylor series to u^18 (truncation < 1e-17)."""
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = _COS
+    v = u * u
+    return c0 + v * (c1 + v * (c2 + v * (c3 + v * (c4 + v * (c5 + v * (c6 + v * (c7 + v * (c8 + v * c9))))))))
+
+
 @nb.njit(inline="always", **_JIT)
 def bound_from_info(a, b, c, d, e, f, crit, smax):
     """Cramér-Rao bound (metres) of the symmetric matrix [[a b c][b d e][c e f]]."""
@@ -310,13 +351,9 @@ def bound_from_info(a, b, c, d, e, f, crit, smax):
             ip = 1.0 / p
             # det((A - qI)/p) / 2
             r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
-            if r <= -1.0:
-                phi = math.pi / 3.0
-            elif r >= 1.0:
-                phi = 0.0
-            else:
-                phi = math.acos(r) / 3.0
-            lam = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+            # λ_min = q + 2 p cos(acos(r)/3 + 2π/3) = q - 2 p cos(π/3 - acos(r)/3)
+            phi = _acos(min(max(r, -1.0), 1.0)) / 3.0
+            lam = q - 2.0 * p * _cos_small(PI_3 - phi)
         if not (lam > 0.0):
             return smax
         val = 1.0 / math.sqrt(lam)
@@ -338,48 +375,145 @@ def bound_from_info(a, b, c, d, e, f, crit, smax):
     return val
 
 
-@nb.njit(inline="always", **_JIT)
-def observe_cell(elev, normals, occ, prm, j, i, px, py, pz, R, zclear):
-    """Visibility and information of grid cell (j, i) seen from P with rotation R.
+def weight_series(sigma_k_rad: float, tol: float = 1e-12):
+    """Power-basis coefficients a_0..a_W_DEG in c = cos α of a polynomial equal to the
+    incidence weight w(c) = exp(-α² / (2 σ_k²)) on c in [0, 1] to ``tol`` (relative), as
+    :func:`observe_row` evaluates it; None when no such polynomial of degree W_DEG exists.
 
-    Returns (seen, w, f_xx, f_xy, f_xz, f_yy, f_yz, f_zz); f = 0 when not seen.
+    w is analytic in c on [0, 1] (α² is an even function of α, so a function of
+    cos α, singular only at c = -1), so its Chebyshev interpolant converges fast and its
+    power-basis coefficients stay small (their sum is about 1, so Estrin's scheme is
+    stable); it replaces two libm calls per cell by arithmetic the compiler vectorises.
+    Narrow σ_k (below about 24°, tiny weights at grazing angles) fail the check and
+    keep acos/exp.
     """
+    from numpy.polynomial import Chebyshev, Polynomial
+
+    def exact(c):
+        return np.exp(-np.arccos(np.clip(c, -1.0, 1.0)) ** 2 / (2.0 * sigma_k_rad ** 2))
+
+    cheb = Chebyshev.interpolate(exact, W_DEG, domain=[0.0, 1.0])
+    coef = cheb.convert(kind=Polynomial, domain=[0.0, 1.0], window=[0.0, 1.0]).coef
+    coef = np.concatenate([coef, np.zeros(W_DEG + 1 - len(coef))])
+    c = np.concatenate([np.linspace(0.0, 1.0, 20001), np.cos(np.linspace(0.0, np.pi / 2, 20001)), [1.0, 0.0]])
+    want = exact(c)
+    got = _estrin_np(coef, c)
+    with np.errstate(all="ignore"):
+        err = np.abs(got - want) / want
+    if not np.all(np.isfinite(got)) or not (np.max(err) <= tol):
+        return None
+    return coef
+
+
+def _estrin_np(a, c):
+    """Degree-16 polynomial by Estrin's scheme, in :func:`observe_row`'s operation order."""
+    c2 = c * c
+    c4 = c2 * c2
+    c8 = c4 * c4
+    c16 = c8 * c8
+    e = [a[2 * q] + a[2 * q + 1] * c for q in range(8)]
+    f = [e[2 * q] + e[2 * q + 1] * c2 for q in range(4)]
+    g = [f[0] + f[1] * c4, f[2] + f[3] * c4]
+    return (g[0] + g[1] * c8) + a[16] * c16
+
+
+@nb.njit(**_JIT)
+def observe_row(elev, normals, roi_w, prm, j, jj, a, b, wi0, px, py, pz, R, W, ID):
+    """Visibility tests without the line of sight, for window cells [a, b) of window row
+    ``jj`` (grid row ``j``), seen from P with rotation R: ``W[ii]`` = incidence weight
+    when the cell is in the ROI, inside the image, facing the camera and within range,
+    else -1; ``ID[ii]`` = 1 / |L - P|. Branch-free, so it runs in SIMD lanes.
+    ``normals`` is planar, (3, ny, nx)."""
+    res = prm[P_RES]
+    x0 = prm[P_X0]
+    dy = (prm[P_Y0] + (j + 0.5) * res) - py
+    tanh = prm[P_TANH]
+    tanv = prm[P_TANV]
+    rng = prm[P_RANGE]
+    rng2 = rng * rng
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    erow = elev[j]
+    n0 = normals[0, j]
+    n1 = normals[1, j]
+    n2 = normals[2, j]
+    rrow = roi_w[jj]
+    if prm[P_WPOLY] != 0.0:
+        a0, a1, a2, a3 = prm[P_WC], prm[P_WC + 1], prm[P_WC + 2], prm[P_WC + 3]
+        a4, a5, a6, a7 = prm[P_WC + 4], prm[P_WC + 5], prm[P_WC + 6], prm[P_WC + 7]
+        a8, a9, a10, a11 = prm[P_WC + 8], prm[P_WC + 9], prm[P_WC + 10], prm[P_WC + 11]
+        a12, a13, a14, a15, a16 = prm[P_WC + 12], prm[P_WC + 13], prm[P_WC + 14], prm[P_WC + 15], prm[P_WC + 16]
+        for ii in range(a, b):
+            i = ii + wi0
+            dx = (x0 + (i + 0.5) * res) - px
+            dz = erow[i] - pz
+            cz = r02 * dx + r12 * dy + r22 * dz
+            cx = r00 * dx + r10 * dy + r20 * dz
+            cy = r01 * dx + r11 * dy + r21 * dz
+            d2 = dx * dx + dy * dy + dz * dz
+            idist = 1.0 / math.sqrt(d2)
+            cosa = -(n0[i] * dx + n1[i] * dy + n2[i] * dz) * idist
+            ok = (rrow[ii] & (cz > 0.0) & (abs(cx) <= cz * tanh) & (abs(cy) <= cz * tanv) & (cosa > 0.0)
+                  & (d2 <= rng2))
+            c = min(cosa, 1.0)
+            c2 = c * c
+            c4 = c2 * c2
+            c8 = c4 * c4
+            c16 = c8 * c8
+            f0 = (a0 + a1 * c) + (a2 + a3 * c) * c2
+            f1 = (a4 + a5 * c) + (a6 + a7 * c) * c2
+            f2 = (a8 + a9 * c) + (a10 + a11 * c) * c2
+            f3 = (a12 + a13 * c) + (a14 + a15 * c) * c2
+            w = ((f0 + f1 * c4) + (f2 + f3 * c4) * c8) + a16 * c16
+            W[ii] = w if ok else -1.0
+            ID[ii] = idist
+    else:
+        for ii in range(a, b):
+            i = ii + wi0
+            dx = (x0 + (i + 0.5) * res) - px
+            dz = erow[i] - pz
+            cz = r02 * dx + r12 * dy + r22 * dz
+            cx = r00 * dx + r10 * dy + r20 * dz
+            cy = r01 * dx + r11 * dy + r21 * dz
+            d2 = dx * dx + dy * dy + dz * dz
+            idist = 1.0 / math.sqrt(d2)
+            cosa = -(n0[i] * dx + n1[i] * dy + n2[i] * dz) * idist
+            ok = (rrow[ii] & (cz > 0.0) & (abs(cx) <= cz * tanh) & (abs(cy) <= cz * tanv) & (cosa > 0.0)
+                  & (d2 <= rng2))
+            W[ii] = -1.0
+            ID[ii] = idist
+            if ok:
+                alpha = math.acos(min(cosa, 1.0))
+                W[ii] = math.exp(-alpha * alpha / prm[P_TWOSK2])
+
+
+@nb.njit(inline="always", **_JIT)
+def cell_clear(elev, occ, prm, j, i, px, py, pz, zclear):
+    """Line of sight from grid cell (j, i) to P (True when occlusion is off)."""
+    if prm[P_OCCL] == 0.0:
+        return True
+    mip, mip_off, mip_shape, hloc = occ
     res = prm[P_RES]
     lx = prm[P_X0] + (i + 0.5) * res
     ly = prm[P_Y0] + (j + 0.5) * res
-    lz = elev[j, i]
-    dx = lx - px
-    dy = ly - py
-    dz = lz - pz
-    cz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-    if not (cz > 0.0):
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-    if abs(cx) > cz * prm[P_TANH]:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-    if abs(cy) > cz * prm[P_TANV]:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    d2 = dx * dx + dy * dy + dz * dz
-    dist = math.sqrt(d2)
-    if dist > prm[P_RANGE]:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    cosa = -(normals[j, i, 0] * dx + normals[j, i, 1] * dy + normals[j, i, 2] * dz) / dist
-    if not (cosa > 0.0):
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if prm[P_OCCL] != 0.0:
-        mip, mip_off, mip_shape, hloc = occ
-        if not line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc[j, i, 0], zclear,
-                                   hloc[j, i, 1], int(hloc[j, i, 2])):
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    alpha = math.acos(min(cosa, 1.0))
-    w = math.exp(-alpha * alpha / prm[P_TWOSK2])
-    s = w * prm[P_INVS2] / d2
-    ux = dx / dist
-    uy = dy / dist
-    uz = dz / dist
-    return (True, w, s * (1.0 - ux * ux), -s * ux * uy, -s * ux * uz,
-            s * (1.0 - uy * uy), -s * uy * uz, s * (1.0 - uz * uz))
+    return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, elev[j, i], px, py, pz, hloc[j, i, 0],
+                               zclear, hloc[j, i, 1], int(hloc[j, i, 2]))
+
+
+@nb.njit(inline="always", **_JIT)
+def cell_info(elev, prm, j, i, px, py, pz, w, idist):
+    """The 6 unique entries of w / (σ² d²) (I - u uᵀ) of grid cell (j, i) seen from P."""
+    res = prm[P_RES]
+    dx = (prm[P_X0] + (i + 0.5) * res) - px
+    dy = (prm[P_Y0] + (j + 0.5) * res) - py
+    dz = elev[j, i] - pz
+    s = w * prm[P_INVS2] * idist * idist
+    ux = dx * idist
+    uy = dy * idist
+    uz = dz * idist
+    return (s * (1.0 - ux * ux), -s * ux * uy, -s * ux * uz, s * (1.0 - uy * uy), -s * uy * uz,
+            s * (1.0 - uz * uz))
 
 
 ZBLOCK = 8  # window cells per block of the ROI elevation range table
@@ -526,7 +660,8 @@ def row_span(pts, npts, y, prm, win, i0, i1):
 
 
 # Each kernel below walks the same way over the cells a view may observe:
-#   npts, j0, j1, i0, i1 = footprint(...); for each row: row_span(...); observe_cell(...)
+#   npts, j0, j1, i0, i1 = footprint(...); for each row: row_span(...), observe_row(...) (SIMD),
+#   then per cell that passed: cell_clear(...) (line of sight), cell_info(...)
 # (written out in every kernel: Numba generators and callbacks cost 30 % here).
 
 
@@ -572,18 +707,19 @@ def gains_single(elev, normals, occ, roi_w, zblk, area_w, bcache, info, prm, win
         px, py, pz = P[k, 0], P[k, 1], P[k, 2]
         Rk = R[k]
         pts = np.empty((9, 2))
+        W = np.empty(win[3])
+        ID = np.empty(win[3])
         npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         g = 0.0
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if not roi_w[jj, ii]:
+                w = W[ii]
+                if w < 0.0 or not cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
                     continue
-                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                             px, py, pz, Rk, zc)
-                if not ok:
-                    continue
+                f0, f1, f2, f3, f4, f5 = cell_info(elev, prm, jj + wj0, ii + wi0, px, py, pz, w, ID[ii])
                 F = info[jj, ii]
                 b_new = bound_from_info(F[0] + f0, F[1] + f1, F[2] + f2, F[3] + f3, F[4] + f4, F[5] + f5,
                                         crit, smax)
@@ -609,6 +745,8 @@ def gains_sets(elev, normals, occ, roi_w, zblk, area_w, bcache, info, prm, win, 
         stamp = np.full((wny, wnx), -1, dtype=np.int64)
         touched = np.empty(wny * wnx, dtype=np.int64)
         pts = np.empty((9, 2))
+        W = np.empty(win[3])
+        ID = np.empty(win[3])
         for s in range(t * per, min((t + 1) * per, n_sets)):
             nt = 0
             for k in range(offsets[s], offsets[s + 1]):
@@ -618,13 +756,12 @@ def gains_sets(elev, normals, occ, roi_w, zblk, area_w, bcache, info, prm, win, 
                 zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
                 for jj in range(j0, j1):
                     a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+                    observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
                     for ii in range(a, b):
-                        if not roi_w[jj, ii]:
+                        w = W[ii]
+                        if w < 0.0 or not cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
                             continue
-                        ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                                     px, py, pz, Rk, zc)
-                        if not ok:
-                            continue
+                        f0, f1, f2, f3, f4, f5 = cell_info(elev, prm, jj + wj0, ii + wi0, px, py, pz, w, ID[ii])
                         S = scratch[jj, ii]
                         if stamp[jj, ii] != s:
                             stamp[jj, ii] = s
@@ -659,6 +796,8 @@ def add_views(elev, normals, occ, roi_w, zblk, bcache, info, counts, prm, win, P
     wj0, wi0, wny, wnx = win[0], win[1], win[2], win[3]
     touched = np.zeros((wny, wnx), dtype=np.bool_)
     pts = np.empty((9, 2))
+    W = np.empty(win[3])
+    ID = np.empty(win[3])
     for k in range(P.shape[0]):
         px, py, pz = P[k, 0], P[k, 1], P[k, 2]
         Rk = R[k]
@@ -666,13 +805,12 @@ def add_views(elev, normals, occ, roi_w, zblk, bcache, info, counts, prm, win, P
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if not roi_w[jj, ii]:
+                w = W[ii]
+                if w < 0.0 or not cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
                     continue
-                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                             px, py, pz, Rk, zc)
-                if not ok:
-                    continue
+                f0, f1, f2, f3, f4, f5 = cell_info(elev, prm, jj + wj0, ii + wi0, px, py, pz, w, ID[ii])
                 F = info[jj, ii]
                 F[0] += f0
                 F[1] += f1
@@ -700,16 +838,16 @@ def observation_weights(elev, normals, occ, roi_w, zblk, prm, win, P, R):
         px, py, pz = P[k, 0], P[k, 1], P[k, 2]
         Rk = R[k]
         pts = np.empty((9, 2))
+        W = np.empty(win[3])
+        ID = np.empty(win[3])
         npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if roi_w[jj, ii]:
-                    ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                                 px, py, pz, Rk, zc)
-                    if ok:
-                        out[k, jj, ii] = w
+                if W[ii] >= 0.0 and cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
+                    out[k, jj, ii] = W[ii]
     return out
 
 
@@ -724,17 +862,17 @@ def count_observations(elev, normals, occ, roi_w, zblk, prm, win, P, R):
         px, py, pz = P[k, 0], P[k, 1], P[k, 2]
         Rk = R[k]
         pts = np.empty((9, 2))
+        W = np.empty(win[3])
+        ID = np.empty(win[3])
         npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         c = 0
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if roi_w[jj, ii]:
-                    ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                                 px, py, pz, Rk, zc)
-                    if ok:
-                        c += 1
+                if W[ii] >= 0.0 and cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
+                    c += 1
         out[k] = c
     return out
 
@@ -752,18 +890,19 @@ def collect_observations(elev, normals, occ, roi_w, zblk, prm, win, P, R, offset
         px, py, pz = P[k, 0], P[k, 1], P[k, 2]
         Rk = R[k]
         pts = np.empty((9, 2))
+        W = np.empty(win[3])
+        ID = np.empty(win[3])
         npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], px, py, pz, Rk, pts)
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         e = offsets[k]
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * res, prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if not roi_w[jj, ii]:
+                w = W[ii]
+                if w < 0.0 or not cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
                     continue
-                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                             px, py, pz, Rk, zc)
-                if not ok:
-                    continue
+                f0, f1, f2, f3, f4, f5 = cell_info(elev, prm, jj + wj0, ii + wi0, px, py, pz, w, ID[ii])
                 cells[e] = jj * wnx + ii
                 weights[e] = w
                 info6[e, 0] = f0
@@ -831,6 +970,8 @@ def _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, 
     wj0, wi0, wnx = win[0], win[1], win[3]
     n = 0
     pts = np.empty((9, 2))
+    W = np.empty(win[3])
+    ID = np.empty(win[3])
     for v in range(SP.shape[1]):
         px, py, pz = SP[sid, v, 0], SP[sid, v, 1], SP[sid, v, 2]
         Rk = SR[sid, v]
@@ -838,13 +979,12 @@ def _tree_apply(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, sid, 
         zc = view_zclear(occ, prm, win, px, py, j0, j1, i0, i1)
         for jj in range(j0, j1):
             a, b = row_span(pts, npts, prm[P_Y0] + (jj + wj0 + 0.5) * prm[P_RES], prm, win, i0, i1)
+            observe_row(elev, normals, roi_w, prm, jj + wj0, jj, a, b, wi0, px, py, pz, Rk, W, ID)
             for ii in range(a, b):
-                if not roi_w[jj, ii]:
+                w = W[ii]
+                if w < 0.0 or not cell_clear(elev, occ, prm, jj + wj0, ii + wi0, px, py, pz, zc):
                     continue
-                ok, w, f0, f1, f2, f3, f4, f5 = observe_cell(elev, normals, occ, prm, jj + wj0, ii + wi0,
-                                                             px, py, pz, Rk, zc)
-                if not ok:
-                    continue
+                f0, f1, f2, f3, f4, f5 = cell_info(elev, prm, jj + wj0, ii + wi0, px, py, pz, w, ID[ii])
                 Fc = F[jj, ii]
                 if stamp[jj, ii] != stamp_id:
                     stamp[jj, ii] = stamp_id

@@ -119,7 +119,8 @@ class InformationMap:
         elev = terrain.elevation
         roi_z = elev[terrain.roi_mask]
         self._elev = np.ascontiguousarray(elev)
-        self._normals = np.ascontiguousarray(np.nan_to_num(terrain.normals, nan=0.0))
+        # planar (3, ny, nx): the kernels read one component of a row at a time (SIMD)
+        self._normals = np.ascontiguousarray(np.moveaxis(np.nan_to_num(terrain.normals, nan=0.0), -1, 0))
         mip, mip_off, mip_shape = K.build_occlusion_tables(elev)
         hloc = K.horizon_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), mip, mip_off, mip_shape,
                                 terrain.resolution)
@@ -139,6 +140,10 @@ class InformationMap:
         prm[K.P_RANGE] = np.inf if max_range is None else float(max_range)
         prm[K.P_SMAX] = self.sigma_max
         prm[K.P_CRIT] = CRITERIA[criterion]
+        coef = K.weight_series(math.radians(sigma_k_deg))
+        if coef is not None:
+            prm[K.P_WPOLY] = 1.0
+            prm[K.P_WC:K.P_WC + len(coef)] = coef
         self._prm = prm
         self.reset()
 

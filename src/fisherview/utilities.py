@@ -154,7 +154,7 @@ class SphericalUtility(_Base):
         super().__init__(imap)
         self.S = hemisphere_directions(n_dirs)
         wny, wnx = (int(v) for v in imap._win[2:])
-        nrm = imap._normals[imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx].reshape(-1, 3)
+        nrm = np.moveaxis(imap._normals[:, imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx], 0, -1).reshape(-1, 3)
         self.weight = np.ascontiguousarray((2 * math.pi / n_dirs) * np.maximum(0.0, nrm @ self.S.T))
         self.weight[~imap._roi_w.ravel()] = 0.0
         self.covered = np.zeros((wny * wnx, n_dirs), dtype=np.bool_)
@@ -291,7 +291,7 @@ class GeometricUtility(_Base):
         self.mem = np.zeros((n, GEO_SLOTS, 5))
         self.nmem = np.zeros(n, dtype=np.int64)
         self.qsum = np.zeros(n)
-        nrm = imap._normals[imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx].reshape(-1, 3)
+        nrm = np.moveaxis(imap._normals[:, imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx], 0, -1).reshape(-1, 3)
         self._nrm = np.ascontiguousarray(nrm)
 
     def _cosinc(self, obs):
