@@ -237,9 +237,10 @@ def test_bad_parameters_are_input_errors():
         imap.add((np.array([[np.nan, 0, 0]]), np.eye(3)[None]))
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
-    """The skipping walk (local horizon + max-mip) must give exactly the naive answer."""
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
+    """Every skip (sector near horizon, ladder, max-mip walk, resumed walk) must give
+    exactly the naive answer, on terrain with spires and thin walls."""
     from fisherview import _kernels as K
     t0 = hills_terrain(seed, ny=40, nx=44, nan_cells=6)
     rng = np.random.default_rng(seed)
@@ -248,23 +249,65 @@ def test_line_of_sight_kernel_matches_reference_on_many_segments(seed):
     spiky[:, 7::9] += 12.0  # thin walls: blocking decided by one or two samples
     t = fv.Terrain(spiky, t0.resolution, t0.x0, t0.y0)
     mip, off, shp = K.build_occlusion_tables(t.elevation)
-    hloc = K.horizon_tables(t.elevation, np.ascontiguousarray(np.isfinite(t.elevation)), mip, off, shp, t.resolution)
+    roi = np.ascontiguousarray(np.isfinite(t.elevation))
+    win = np.array([0, 0, t.shape[0], t.shape[1]], dtype=np.int64)
+    hsec = K.horizon_tables(t.elevation, roi, win)
+    hfar, far_m = K.far_tables(t.elevation, roi, win, mip, off, shp, t.resolution)
+    occ = (mip, off, shp, hsec, win[:2].copy(), hfar, float(far_m))
     prm = np.zeros(K.N_PARAMS)
     prm[K.P_X0], prm[K.P_Y0], prm[K.P_RES] = t.x0, t.y0, t.resolution
     zmax = float(np.nanmax(t.elevation))
-    n_blocked = 0
-    for _ in range(3000):
+    n_blocked = n_far = 0
+    for n in range(4000):
         j, i = rng.integers(0, t.shape[0]), rng.integers(0, t.shape[1])
         if not np.isfinite(t.elevation[j, i]):
             continue
         L = np.array([t.centers_x[i], t.centers_y[j], t.elevation[j, i]])
-        P = L + [rng.uniform(-250, 250), rng.uniform(-250, 250), rng.uniform(-20, 80)]
+        reach = 250 if n % 2 else 60
+        P = L + [rng.uniform(-reach, reach), rng.uniform(-reach, reach), rng.uniform(-20, 80)]
+        if n % 7 == 0:  # exactly along an axis or a diagonal: sector boundaries
+            d = rng.uniform(5, 120) * np.array([[1, 0], [0, 1], [1, 1], [-1, 1], [-1, -1]][n % 5])
+            P = L + [d[0], d[1], rng.uniform(-5, 60)]
         want = ref.line_of_sight_clear(t, L, P)
-        got = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, hloc[j, i, 0], zmax, hloc[j, i, 1],
-                                    int(hloc[j, i, 2]))
+        got = K.segment_clear(t.elevation, occ, prm, j, i, *P, zmax)
         assert got == want, (L, P)
+        walk = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, np.inf, zmax)
+        assert walk == want, (L, P)
         n_blocked += not want
-    assert 100 < n_blocked < 2900, "the sample should mix blocked and clear segments"
+        n_far += np.hypot(*(P - L)[:2]) > 8 * t.resolution
+    assert 100 < n_blocked < 3500, "the sample should mix blocked and clear segments"
+    assert n_far > 1000
+
+
+def test_sector_near_horizon_bounds_the_terrain_in_each_direction():
+    """H_s really bounds (h - h_cell) / s for every sample a ray of sector s takes."""
+    from fisherview import _kernels as K
+    t = hills_terrain(4, ny=30, nx=30, nan_cells=3)
+    roi = np.ascontiguousarray(np.isfinite(t.elevation))
+    win = np.array([0, 0, 30, 30], dtype=np.int64)
+    hsec = K.horizon_tables(t.elevation, roi, win)
+    rng = np.random.default_rng(4)
+    res = t.resolution
+    n_tight = 0
+    for _ in range(3000):
+        j, i = rng.integers(2, 28), rng.integers(2, 28)
+        if not roi[j, i]:
+            continue
+        ang = rng.uniform(0, 2 * np.pi) if rng.uniform() < 0.8 else rng.integers(0, 8) * np.pi / 4
+        dx, dy = np.cos(ang), np.sin(ang)
+        sec = K.ray_sector(dx, dy)
+        frac = (np.arctan2(dy, dx) % (2 * np.pi)) / (np.pi / 4)
+        if abs(frac - round(frac)) > 1e-9:
+            assert sec == int(frac) % 8
+        for k in range(2, 2 * K.HORIZON_RADIUS + 1):
+            s = 0.5 * k
+            h = ref.bilinear(t.elevation, i + dx * s, j + dy * s)
+            if not np.isfinite(h):
+                continue
+            slope = (h - t.elevation[j, i]) / s
+            assert slope <= hsec[sec, j, i] * (1 + 1e-12) + 1e-12
+            n_tight += slope > 0.5 * hsec[sec, j, i] > 0
+    assert n_tight > 50, "the bound should not be trivially loose"
 
 
 def test_cached_observations_give_the_same_gains_and_commits(small_camera):

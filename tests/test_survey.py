@@ -149,6 +149,49 @@ def test_tree_gains_equal_naive_per_sequence_scoring():
     np.testing.assert_array_equal(pl._work["b"][0], imap._bcache)
 
 
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_tree_gains_do_not_depend_on_how_units_are_shared_out(depth):
+    """Any assignment of (root, child) units to threads gives the same leaf gains, and
+    the balancer gives every unit a valid thread."""
+    from fisherview import _kernels as K
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    imap = fv.InformationMap(t, fv.Camera(360, 270, 90.0))
+    pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
+                       ActivePlannerConfig(depth=depth, maneuvers="5"))
+    x0, y0, x1, y1 = t.roi_bounds
+    st_ = np.array([x0 + 120, y0 + 90, float(t.height_at(x0 + 120, y0 + 90)) + 100, 0.3])
+    imap.add([fv.Viewpoint.nadir((x0 + 150, y0 + 150, st_[2])), fv.Viewpoint.nadir((x0 + 190, y0 + 150, st_[2]))])
+    SP, SR, feas, ends, worst, safe = pl.tree(st_)
+    want = pl.leaf_gains(SP, SR, feas)
+    boxes = K.segment_boxes(imap._prm, imap._win, imap._zblk, SP, SR, feas)
+    T = pl._work["F"].shape[0]
+    units = K.balance_units(boxes, 5, depth, T)
+    assert len(units) == (5 if depth == 1 else 25) and units.min() >= 0 and units.max() < T
+    w = pl._work
+    for assign in (np.zeros_like(units) + (T - 1), (np.arange(len(units)) * 7) % T, units[::-1].copy()):
+        got = K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
+                           feas, 5, depth, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"],
+                           w["counters"], assign)
+        np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
+        ok = np.isfinite(want)
+        np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-15)
+
+
+def test_unit_balancer_evens_out_loads():
+    from fisherview import _kernels as K
+    rng = np.random.default_rng(0)
+    M, D, T = 7, 3, 2
+    cost = rng.integers(0, 1000, sum(M ** (l + 1) for l in range(D)))
+    units = K.balance_units(cost, M, D, T)
+    off1, off2 = M, M + M * M
+    load = np.zeros(T)
+    for t in range(T):
+        mine = np.flatnonzero(units == t)
+        load[t] += sum(cost[r] for r in set(mine // M))
+        load[t] += cost[off1 + mine].sum() + sum(cost[off2 + u * M: off2 + (u + 1) * M].sum() for u in mine)
+    assert load.max() / load.mean() < 1.05
+
+
 def test_coverage_plan_spacing_and_height():
     t = fv.Terrain.synthetic("valley", resolution=5.0)
     plan = plan_coverage(t, fv.PAPER_CAMERA, FixedWing())

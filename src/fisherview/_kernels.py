@@ -75,85 +75,119 @@ def build_occlusion_tables(elevation: np.ndarray):
     return mip, offsets, shapes
 
 
-#: radius (patches) of the local-horizon quick accept
+#: radius (patches) of the near-horizon quick accept
 HORIZON_RADIUS = 4
+#: azimuth sectors of the near horizon (45° each, counter-clockwise from east)
+N_SECTORS = 8
 
 
-def horizon_tables(elev, roi, mip, mip_off, mip_shape, res):
-    """(ny, nx, 3): near horizon (HORIZON_RADIUS cells), far horizon, far reach (cells)."""
-    near = _local_horizon(elev, roi, HORIZON_RADIUS)
+def _sector_stencil(radius: int):
+    """Patches within ``radius`` cells of a cell node, each with its distance (cells, at
+    least 1) and the bit mask of the azimuth sectors its box touches (widened by 1e-7 rad,
+    so a ray on a sector boundary sees the patches of both sides)."""
+    offs, dists, masks = [], [], []
+    width = 2.0 * math.pi / N_SECTORS
+    for oj in range(-radius, radius):
+        for oi in range(-radius, radius):
+            x0, x1, y0, y1 = float(oi), oi + 1.0, float(oj), oj + 1.0
+            dx = x0 if x0 > 0 else (-x1 if x1 < 0 else 0.0)
+            dy = y0 if y0 > 0 else (-y1 if y1 < 0 else 0.0)
+            d = math.hypot(dx, dy)
+            if d > radius:
+                continue
+            corners = [(x, y) for x in (x0, x1) for y in (y0, y1) if (x, y) != (0.0, 0.0)]
+            ac = math.atan2((y0 + y1) / 2, (x0 + x1) / 2)
+            rel = [(math.atan2(y, x) - ac + math.pi) % (2 * math.pi) - math.pi for x, y in corners]
+            lo, hi = ac + min(rel) - 1e-7, ac + max(rel) + 1e-7
+            mask = 0
+            for k in range(math.floor(lo / width), math.floor(hi / width) + 1):
+                mask |= 1 << (k % N_SECTORS)
+            offs.append((oj, oi))
+            dists.append(max(1.0, d))
+            masks.append(mask)
+    return np.array(offs, dtype=np.int64), np.array(dists), np.array(masks, dtype=np.int64)
+
+
+def horizon_tables(elev, roi, win):
+    """(N_SECTORS, wny, wnx) float32 near horizons of the ROI window cells (module doc),
+    rounded up; +inf outside the ROI."""
+    offs, dists, masks = _sector_stencil(HORIZON_RADIUS)
+    return _sector_horizon(elev, roi, int(win[0]), int(win[1]), int(win[2]), int(win[3]), offs, dists, masks)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _sector_horizon(elev, roi, wj0, wi0, wny, wnx, offs, dists, masks):
+    """Per ROI cell and azimuth sector s: H_s = max(0, max over the patches p of the
+    stencil touching s of (max height of p - h_cell) / max(1, dist(cell, p))), cell units.
+
+    A line-of-sight sample at horizontal distance s_c (cells, 1 <= s_c <= HORIZON_RADIUS)
+    in sector s lies in such a patch, so terrain there is <= h_cell + H_s s_c: a ray of
+    sector s rising faster than H_s per cell is clear out to HORIZON_RADIUS."""
+    ny, nx = elev.shape
+    out = np.full((N_SECTORS, wny, wnx), np.inf, dtype=np.float32)
+    for jj in prange(wny):
+        H = np.zeros(N_SECTORS)
+        for ii in range(wnx):
+            j = jj + wj0
+            i = ii + wi0
+            if not roi[j, i]:
+                continue
+            hc = elev[j, i]
+            for s in range(N_SECTORS):
+                H[s] = 0.0
+            for e in range(offs.shape[0]):
+                pj = j + offs[e, 0]
+                pi = i + offs[e, 1]
+                if pj < 0 or pi < 0 or pj >= ny - 1 or pi >= nx - 1:
+                    continue
+                m = max(max(elev[pj, pi], elev[pj, pi + 1]), max(elev[pj + 1, pi], elev[pj + 1, pi + 1]))
+                if not (m > -np.inf):  # NaN corner: never blocks
+                    continue
+                v = (m - hc) / dists[e]
+                mk = masks[e]
+                for s in range(N_SECTORS):
+                    if (mk >> s) & 1 and v > H[s]:
+                        H[s] = v
+            for s in range(N_SECTORS):
+                x = np.float32(H[s])
+                if np.float64(x) < H[s]:
+                    x = np.nextafter(x, np.float32(np.inf))
+                out[s, jj, ii] = x
+    return out
+
+
+#: the far-field quick accept reaches this many metres from the cell
+FAR_RADIUS_M = 160.0
+
+
+def far_tables(elev, roi, win, mip, mip_off, mip_shape, res):
+    """Far horizon of the ROI window cells ((wny, wnx) float32, rounded up, +inf outside
+    the ROI) and its reach (m): see :func:`_far_horizon`."""
     far_cells = max(HORIZON_RADIUS + 1, int(FAR_RADIUS_M / res))
     lev = 0
     while lev + 1 < mip_shape.shape[0] and (1 << (lev + 1)) * 6 <= far_cells:
         lev += 1
-    far = far_horizon(elev, roi, mip, mip_off, mip_shape, lev, float(far_cells), float(HORIZON_RADIUS))
-    out = np.empty(elev.shape + (3,))
-    out[..., 0] = near
-    out[..., 1] = far
-    out[..., 2] = far_cells
-    return np.ascontiguousarray(out)
+    hfar = _far_horizon(elev, roi, int(win[0]), int(win[1]), int(win[2]), int(win[3]), mip, mip_off, mip_shape, lev,
+                        float(far_cells), float(HORIZON_RADIUS))
+    return hfar, far_cells * res
 
 
 @nb.njit(parallel=True, **_JIT)
-def _local_horizon(elev, roi, radius):
-    """Per cell: H = max(0, max over patches p within ``radius`` patches of
-    (max height of p - h_cell) / max(1, dist(cell, p))), distances in cell units.
-
-    Any line-of-sight sample at horizontal distance s (cells, s >= 1, s <= radius)
-    from the cell lies in such a patch, so terrain there is <= h_cell + H s: a ray
-    rising faster than H per cell is clear out to ``radius``. NaN where not in ROI."""
-    ny, nx = elev.shape
-    out = np.full((ny, nx), np.nan)
-    for j in prange(ny):
-        for i in range(nx):
-            if not roi[j, i]:
-                continue
-            hc = elev[j, i]
-            H = 0.0
-            for pj in range(max(0, j - radius), min(ny - 1, j + radius)):
-                dyp = 0.0
-                if pj + 1 < j:
-                    dyp = j - (pj + 1.0)
-                elif pj > j:
-                    dyp = pj - j
-                for pi in range(max(0, i - radius), min(nx - 1, i + radius)):
-                    dxp = 0.0
-                    if pi + 1 < i:
-                        dxp = i - (pi + 1.0)
-                    elif pi > i:
-                        dxp = pi - i
-                    dmin = math.sqrt(dxp * dxp + dyp * dyp)
-                    if dmin > radius:
-                        continue
-                    m = max(max(elev[pj, pi], elev[pj, pi + 1]), max(elev[pj + 1, pi], elev[pj + 1, pi + 1]))
-                    if not (m > -np.inf):  # NaN corner: never blocks
-                        continue
-                    v = (m - hc) / max(1.0, dmin)
-                    if v > H:
-                        H = v
-            out[j, i] = H
-    return out
-
-
-#: far-field quick accept reaches this many metres from the cell
-FAR_RADIUS_M = 160.0
-
-
-@nb.njit(parallel=True, **_JIT)
-def far_horizon(elev, roi, mip, mip_off, mip_shape, lev, radius_cells, near_cells):
-    """Per cell: Hf = max(0, max over level-``lev`` mip blocks b within ``radius_cells``
-    of (max of b - h_cell) / max(near_cells, dist(cell, b))), cell units.
+def _far_horizon(elev, roi, wj0, wi0, wny, wnx, mip, mip_off, mip_shape, lev, radius_cells, near_cells):
+    """Per ROI cell: Hf = max(0, max over level-``lev`` mip blocks b within
+    ``radius_cells`` of (max of b - h_cell) / max(near_cells, dist(cell, b))), cell units.
 
     A line-of-sight sample at distance s (cells) with near_cells <= s <= radius_cells lies
     in such a block (its ring-margin maximum covers the bilinear terrain there), so a ray
     rising faster than Hf per cell is clear on that whole stretch."""
-    ny, nx = elev.shape
-    out = np.full((ny, nx), np.nan)
+    out = np.full((wny, wnx), np.inf, dtype=np.float32)
     size = 1 << lev
     nby, nbx = mip_shape[lev, 0], mip_shape[lev, 1]
     reach = int(radius_cells // size) + 2
-    for j in prange(ny):
-        for i in range(nx):
+    for jj in prange(wny):
+        for ii in range(wnx):
+            j = jj + wj0
+            i = ii + wi0
             if not roi[j, i]:
                 continue
             hc = elev[j, i]
@@ -186,8 +220,23 @@ def far_horizon(elev, roi, mip, mip_off, mip_shape, lev, radius_cells, near_cell
                     v = (m - hc) / max(near_cells, d)
                     if v > H:
                         H = v
-            out[j, i] = H
+            x = np.float32(H)
+            if np.float64(x) < H:
+                x = np.nextafter(x, np.float32(np.inf))
+            out[jj, ii] = x
     return out
+
+
+@nb.njit(inline="always", **_JIT)
+def ray_sector(dx, dy):
+    """Azimuth sector (0..N_SECTORS-1, 45° each from east, counter-clockwise) of (dx, dy)."""
+    if dy >= 0.0:
+        if dx > 0.0:
+            return 0 if dy < dx else 1
+        return 2 if dy > -dx else 3
+    if dx < 0.0:
+        return 4 if -dy < -dx else 5
+    return 6 if -dy > dx else 7
 
 
 @nb.njit(inline="always", **_JIT)
@@ -206,15 +255,79 @@ def _bilinear(elev, fx, fy):
             + (1.0 - tx) * ty * elev[j + 1, i] + tx * ty * elev[j + 1, i + 1])
 
 
+@nb.njit(inline="always", **_JIT)
+def _piece_max(mip, mip_off, mip_shape, xa, xb, ya, yb, lev):
+    """Upper bound of the bilinear terrain over the node-coordinate box spanned by
+    (xa, ya) and (xb, yb), whose extent is at most 2^lev patches per axis: the max of
+    the (at most 2 x 2) level-``lev`` mip blocks that cover it; -inf off the grid."""
+    npy, npx = mip_shape[0, 0], mip_shape[0, 1]
+    xl = min(xa, xb)
+    xh = max(xa, xb)
+    yl = min(ya, yb)
+    yh = max(ya, yb)
+    if not (xh >= 0.0 and yh >= 0.0 and xl < npx and yl < npy):  # off the grid nothing blocks
+        return -np.inf
+    lv = min(lev, mip_shape.shape[0] - 1)
+    o = mip_off[lv]
+    w = mip_shape[lv, 1]
+    a0 = int(max(xl, 0.0)) >> lv
+    a1 = int(min(xh, npx - 1.0)) >> lv
+    b0 = int(max(yl, 0.0)) >> lv
+    b1 = int(min(yh, npy - 1.0)) >> lv
+    return max(max(mip[o + b0 * w + a0], mip[o + b0 * w + a1]), max(mip[o + b1 * w + a0], mip[o + b1 * w + a1]))
+
+
 @nb.njit(**_JIT)
-def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hloc, zclear, hfar=np.inf,
-                        far_cells=0):
+def ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear):
+    """Line of sight of a rising ray (kz >= 0) beyond its first HORIZON_RADIUS cells,
+    exactly (module doc). The ray is cut into pieces of 2^lev cells, each tested against
+    the (at most 2 x 2) level-``lev`` max-mip blocks covering it: a clear piece advances
+    the ray and lets the next piece be twice as long (up to the distance travelled, a
+    geometric ladder); a failing one is retried one level finer, and at single patches its
+    samples are tested one by one."""
+    res = prm[P_RES]
+    step = 0.5 * res
+    inv_step = 1.0 / step
+    # the expressions of line_of_sight_clear (and the reference) for the exact samples
+    ax = dxh / dist / res
+    ay = dyh / dist / res
+    fx0 = (lx - prm[P_X0]) / res - 0.5
+    fy0 = (ly - prm[P_Y0]) / res - 0.5
+    s = HORIZON_RADIUS * res
+    lev = 2  # 2^2 = HORIZON_RADIUS
+    while s < dist:
+        za = lz + kz * s
+        if za >= zclear:
+            return True
+        sb = min(dist, s + (1 << lev) * res)
+        if za >= _piece_max(mip, mip_off, mip_shape, fx0 + ax * s, fx0 + ax * sb, fy0 + ay * s, fy0 + ay * sb, lev):
+            s = sb
+            if (2 << lev) * res <= s:
+                lev += 1
+        elif lev > 0:
+            lev -= 1
+        else:
+            for k in range(max(2, int(s * inv_step)), int(sb * inv_step) + 1):
+                sk = k * step
+                if sk >= dist:
+                    break
+                if lz + kz * sk < _bilinear(elev, fx0 + ax * sk, fy0 + ay * sk):
+                    return False
+            s = sb
+    return True
+
+
+@nb.njit(**_JIT)
+def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hnear, zclear, s_start=0.0,
+                        lev_start=0):
     """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
 
     Returns exactly what testing every sample would: runs of samples are skipped only
-    when they provably lie above the terrain (local horizon ``hloc`` of the start cell,
-    in height per cell; then a max-mip pyramid walk). ``zclear`` is an upper bound of
-    the terrain under the whole segment: a rising ray above it is clear.
+    when they provably lie above the terrain (near horizon ``hnear`` of the start cell in
+    the ray's sector, in height per cell; then a max-mip pyramid walk). ``zclear`` is an
+    upper bound of the terrain under the whole segment: a rising ray above it is clear.
+    ``s_start`` (m) > 0: the samples closer than that are known to be clear; the walk
+    starts there at mip level ``lev_start``.
     """
     res = prm[P_RES]
     dxh = px - lx
@@ -233,15 +346,15 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
     inv_ay = 1.0 / ay if ay != 0.0 else 0.0
     inv_step = 1.0 / step
     k = 2
-    # quick accept near the cell: the ray rises faster than the local horizon
-    near_done = False
-    if kz * res > hloc:
+    lev = 0
+    if s_start > 0.0:
+        k = max(2, int(s_start * inv_step))
+        lev = lev_start
+    elif kz * res > hnear:
+        # the ray rises faster than the near horizon: the first samples are clear
         k = 2 * HORIZON_RADIUS + 1
-        near_done = True
-    far_tested = False
     nlev = mip_shape.shape[0]
     npy, npx = mip_shape[0, 0], mip_shape[0, 1]
-    lev = 0
     while True:
         s = k * step
         if s >= dist:
@@ -249,12 +362,6 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
         z = lz + kz * s
         if dz >= 0.0 and z >= zclear:
             return True
-        if not far_tested and (near_done or k >= 2 * HORIZON_RADIUS + 1):
-            # far-field quick accept: the ray rises faster than the terrain within reach
-            far_tested = True
-            if kz * res > hfar:
-                k = max(k, 2 * far_cells + 1)
-                continue
         fx = fx0 + ax * s
         fy = fy0 + ay * s
         pi = int(math.floor(fx))
@@ -288,6 +395,45 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
                 lev += 1
         else:
             lev -= 1
+
+
+@nb.njit(**_JIT)
+def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
+    """Line of sight from grid cell (j, i) (in the ROI window of the horizon table) to P,
+    exactly as the module doc defines it: the near samples by the near horizon of the
+    ray's sector (or one by one where it is steep), the rest by the far horizon when it
+    suffices, else by the ladder."""
+    mip, mip_off, mip_shape, hsec, hoff, hfar, far_m = occ
+    res = prm[P_RES]
+    lx = prm[P_X0] + (i + 0.5) * res
+    ly = prm[P_Y0] + (j + 0.5) * res
+    lz = elev[j, i]
+    dxh = px - lx
+    dyh = py - ly
+    dist = math.sqrt(dxh * dxh + dyh * dyh)
+    if dist < 1e-9:
+        return True
+    kz = (pz - lz) / dist
+    if kz < 0.0:  # descending ray (camera below the cell): the plain walk
+        return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, np.inf, zclear)
+    hn = np.float64(hsec[ray_sector(dxh, dyh), j - hoff[0], i - hoff[1]])
+    if not (kz * res > hn):
+        # steep terrain near the cell in the ray's sector: its samples one by one (the
+        # expressions of line_of_sight_clear, so the same decisions), then the ladder
+        step = 0.5 * res
+        ax = dxh / dist / res
+        ay = dyh / dist / res
+        fx0 = (lx - prm[P_X0]) / res - 0.5
+        fy0 = (ly - prm[P_Y0]) / res - 0.5
+        for k in range(2, 2 * HORIZON_RADIUS + 1):
+            s = k * step
+            if s >= dist:
+                return True
+            if lz + kz * s < _bilinear(elev, fx0 + ax * s, fy0 + ay * s):
+                return False
+    elif dist <= far_m and kz * res > hfar[j - hoff[0], i - hoff[1]]:
+        return True  # the far horizon covers the rest of the ray
+    return ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear)
 
 
 # fdlibm's rational approximation of asin on [0, 1/2] (e_acos.c), accurate to 1 ulp; as
@@ -493,12 +639,7 @@ def cell_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     """Line of sight from grid cell (j, i) to P (True when occlusion is off)."""
     if prm[P_OCCL] == 0.0:
         return True
-    mip, mip_off, mip_shape, hloc = occ
-    res = prm[P_RES]
-    lx = prm[P_X0] + (i + 0.5) * res
-    ly = prm[P_Y0] + (j + 0.5) * res
-    return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, elev[j, i], px, py, pz, hloc[j, i, 0],
-                               zclear, hloc[j, i, 1], int(hloc[j, i, 2]))
+    return segment_clear(elev, occ, prm, j, i, px, py, pz, zclear)
 
 
 @nb.njit(inline="always", **_JIT)
@@ -669,7 +810,7 @@ def row_span(pts, npts, y, prm, win, i0, i1):
 def view_zclear(occ, prm, win, px, py, j0, j1, i0, i1):
     """Upper bound (m) of the terrain under every line of sight from the window box
     [j0, j1) x [i0, i1) to the camera at (px, py): max-mip query over their xy box."""
-    mip, mip_off, mip_shape, hloc = occ
+    mip, mip_off, mip_shape = occ[0], occ[1], occ[2]
     res = prm[P_RES]
     fpx = (px - prm[P_X0]) / res - 0.5
     fpy = (py - prm[P_Y0]) / res - 0.5
@@ -1026,7 +1167,7 @@ def _tree_undo(bc, F, log_cell, log_F, log_b, lev, n, wnx):
 
 @nb.njit(parallel=True, **_JIT)
 def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasible, M, D, total_area,
-               work_F, work_b, stamps, log_cell, log_F, log_b, counters):
+               work_F, work_b, stamps, log_cell, log_F, log_b, counters, unit_thread):
     """Gains (eq. 15) of every leaf sequence of a full M-ary planning tree of depth D.
 
     Segment ids: level l (0-based) holds M^(l+1) segments starting at sum_{i<=l-1} M^(i+1);
@@ -1037,7 +1178,8 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
     (``work_F`` (T, wny, wnx, 6), ``work_b`` (T, wny, wnx), which must equal the map and
     are restored on return), with undo logs per level. ``counters`` (T,) int64 persist the
     stamp numbering across calls (stamps of earlier calls must never be mistaken for the
-    current node's).
+    current node's). ``unit_thread`` (n_leaf / M^(D-2),) assigns each unit of leaves
+    sharing their first min(D, 2) segments to a thread.
     """
     n_leaf = M ** D
     out = np.full(n_leaf, -np.inf)
@@ -1060,13 +1202,13 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
         nlog = np.zeros(D, dtype=np.int64)
         cum = np.zeros(D + 1)
         sid_id = counters[t]
-        # leaves in lexicographic order; a thread takes every T-th (root, child) pair, so
-        # the work is balanced and each thread still applies each prefix once
+        # leaves in lexicographic order; thread t takes the (root, child) units u with
+        # unit_thread[u] == t (see balance_units), and still applies each prefix once
         unit = M ** (D - 2) if D >= 2 else 1
         applied = 0
         started = False
         for leaf in range(n_leaf):
-            if (leaf // unit) % T != t:
+            if unit_thread[leaf // unit] != t:
                 continue
             rem = leaf
             for l in range(D - 1, -1, -1):
@@ -1107,4 +1249,57 @@ def tree_gains(elev, normals, occ, roi_w, zblk, area_w, prm, win, SP, SR, feasib
             _tree_undo(bc, F, lc, lF, lb, l, nlog[l], wnx)
             nlog[l] = 0
         counters[t] = sid_id
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def segment_boxes(prm, win, zblk, SP, SR, feasible):
+    """Per segment: the summed footprint box sizes (cells) of its views, 0 if infeasible
+    (an upper bound of the cells the segment touches, and a cost estimate)."""
+    n, V = SP.shape[0], SP.shape[1]
+    out = np.zeros(n, dtype=np.int64)
+    for sid in prange(n):
+        if not feasible[sid]:
+            continue
+        pts = np.empty((9, 2))
+        tot = 0
+        for v in range(V):
+            npts, j0, j1, i0, i1 = footprint(prm, win, zblk[0], zblk[1], SP[sid, v, 0], SP[sid, v, 1], SP[sid, v, 2],
+                                             SR[sid, v], pts)
+            tot += max(0, j1 - j0) * max(0, i1 - i0)
+        out[sid] = tot
+    return out
+
+
+def balance_units(seg_cost, M, D, T):
+    """Assign the units of :func:`tree_gains` to T threads, costliest first to the least
+    loaded. A unit is a (root, child) pair (a root when D = 1); its cost is that of its
+    child and descendant segments, plus its root's the first time a thread gets the root.
+    Returns (n_units,) int64 thread ids."""
+    level_off = [0]
+    for l in range(D):
+        level_off.append(level_off[-1] + M ** (l + 1))
+    if D == 1:
+        cost = seg_cost[:M].astype(float)
+        root_of = np.full(M, -1)
+    else:
+        cost = np.zeros(M * M)
+        for u in range(M * M):
+            c = float(seg_cost[level_off[1] + u])
+            for l in range(2, D):
+                per = M ** (l - 1)
+                a = level_off[l] + u * per
+                c += float(seg_cost[a:a + per].sum())
+            cost[u] = c
+        root_of = np.arange(M * M) // M
+    load = np.zeros(T)
+    roots = [set() for _ in range(T)]
+    out = np.zeros(len(cost), dtype=np.int64)
+    for u in np.argsort(-cost, kind="stable"):
+        r = int(root_of[u])
+        extra = np.array([0.0 if (r < 0 or r in roots[t]) else float(seg_cost[r]) for t in range(T)])
+        t = int(np.argmin(load + extra))
+        out[u] = t
+        load[t] += cost[u] + extra[t]
+        roots[t].add(r)
     return out

@@ -232,13 +232,14 @@ class ActivePlanner:
         M, D = len(self.maneuvers), self.config.depth
         imap = self.imap
         if self.utility.name == "fisher":
-            # log capacity: per segment, the footprint boxes of its views
-            cap = self._log_capacity(SP, SR, feas)
-            self._ensure_work(cap)
+            # per segment, the footprint boxes of its views: log capacity and cost estimate
+            boxes = K.segment_boxes(imap._prm, imap._win, imap._zblk, SP, SR, feas)
+            self._ensure_work(min(int(boxes.max(initial=0)), int(imap._roi_w.size)))
             w = self._work
+            units = K.balance_units(boxes, M, D, w["F"].shape[0])
             return K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
                                 feas, M, D, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"],
-                                w["counters"])
+                                w["counters"], units)
         return self.leaf_gains_naive(SP, SR, feas)
 
     def leaf_gains_naive(self, SP, SR, feas):
@@ -270,19 +271,6 @@ class ActivePlanner:
             obs = self.utility.observe((P, R))
             out[good] = self.utility.gains_sets(obs, offsets)
         return out
-
-    def _log_capacity(self, SP, SR, feas):
-        imap = self.imap
-        pts = np.empty((9, 2))
-        cap = 0
-        for sid in np.flatnonzero(feas):
-            tot = 0
-            for v in range(SP.shape[1]):
-                npts, j0, j1, i0, i1 = K.footprint(imap._prm, imap._win, imap._zblk[0], imap._zblk[1], *SP[sid, v],
-                                                   SR[sid, v], pts)
-                tot += max(0, j1 - j0) * max(0, i1 - i0)
-            cap = max(cap, tot)
-        return min(cap, int(imap._roi_w.size))
 
     def loiter_is_safe(self, state) -> bool:
         """Is a loiter circle (see :func:`loiter_ok`) safe from ``state``?"""
