@@ -287,7 +287,6 @@ def test_sector_near_horizon_bounds_the_terrain_in_each_direction():
     win = np.array([0, 0, 30, 30], dtype=np.int64)
     hsec = K.horizon_tables(t.elevation, roi, win)
     rng = np.random.default_rng(4)
-    res = t.resolution
     n_tight = 0
     for _ in range(3000):
         j, i = rng.integers(2, 28), rng.integers(2, 28)

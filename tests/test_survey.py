@@ -218,6 +218,7 @@ def test_survey_cli_outputs_and_determinism(tmp_path, planner):
     a = run_cli(*args, "--out", tmp_path / "a")
     assert a.returncode == 0, a.stderr
     b = run_cli(*args, "--out", tmp_path / "b")
+    assert b.returncode == 0, b.stderr
     for f in ("views.csv", "trajectory.csv", "progress.csv", "config.yaml", "summary.json"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     head = (tmp_path / "a" / "trajectory.csv").read_text().splitlines()[0].split(",")
