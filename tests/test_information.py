@@ -251,9 +251,8 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
     mip, off, shp = K.build_occlusion_tables(t.elevation)
     roi = np.ascontiguousarray(np.isfinite(t.elevation))
     win = np.array([0, 0, t.shape[0], t.shape[1]], dtype=np.int64)
-    hsec = K.horizon_tables(t.elevation, roi, win)
-    hfar, far_m = K.far_tables(t.elevation, roi, win, mip, off, shp, t.resolution)
-    occ = (mip, off, shp, hsec, win[:2].copy(), hfar, float(far_m))
+    hnear, hfar, far_m = K.horizon_tables(t.elevation, roi, win, mip, off, shp, t.resolution)
+    occ = (mip, off, shp, hnear, hfar, win[:2].copy(), float(far_m))
     prm = np.zeros(K.N_PARAMS)
     prm[K.P_X0], prm[K.P_Y0], prm[K.P_RES] = t.x0, t.y0, t.resolution
     zmax = float(np.nanmax(t.elevation))
@@ -279,17 +278,23 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
     assert n_far > 1000
 
 
-def test_sector_near_horizon_bounds_the_terrain_in_each_direction():
-    """H_s really bounds (h - h_cell) / s for every sample a ray of sector s takes."""
+@pytest.mark.parametrize("resolution", [2.0, 5.0])
+def test_sector_horizons_bound_the_terrain_in_each_direction(resolution):
+    """The near and far horizons of sector s really bound (h - h_cell) / s_c for every
+    sample a ray of sector s takes (near: 1 to 4 cells; far: 4 cells to the far reach)."""
     from fisherview import _kernels as K
-    t = hills_terrain(4, ny=30, nx=30, nan_cells=3)
+    t0 = hills_terrain(4, ny=70, nx=70, nan_cells=3)
+    t = fv.Terrain(t0.elevation, resolution, t0.x0, t0.y0)
     roi = np.ascontiguousarray(np.isfinite(t.elevation))
-    win = np.array([0, 0, 30, 30], dtype=np.int64)
-    hsec = K.horizon_tables(t.elevation, roi, win)
+    win = np.array([0, 0, 70, 70], dtype=np.int64)
+    mip, off, shp = K.build_occlusion_tables(t.elevation)
+    hnear, hfar, far_m = K.horizon_tables(t.elevation, roi, win, mip, off, shp, t.resolution)
+    assert hnear.dtype == np.uint16 and hnear.shape == (K.N_SECTORS, 70, 70)
+    far_cells = far_m / t.resolution
     rng = np.random.default_rng(4)
-    n_tight = 0
-    for _ in range(3000):
-        j, i = rng.integers(2, 28), rng.integers(2, 28)
+    n_tight = [0, 0]
+    for _ in range(1500):
+        j, i = rng.integers(0, 70), rng.integers(0, 70)
         if not roi[j, i]:
             continue
         ang = rng.uniform(0, 2 * np.pi) if rng.uniform() < 0.8 else rng.integers(0, 8) * np.pi / 4
@@ -298,15 +303,18 @@ def test_sector_near_horizon_bounds_the_terrain_in_each_direction():
         frac = (np.arctan2(dy, dx) % (2 * np.pi)) / (np.pi / 4)
         if abs(frac - round(frac)) > 1e-9:
             assert sec == int(frac) % 8
-        for k in range(2, 2 * K.HORIZON_RADIUS + 1):
+        for k in range(2, int(2 * far_cells) + 1):
             s = 0.5 * k
             h = ref.bilinear(t.elevation, i + dx * s, j + dy * s)
             if not np.isfinite(h):
                 continue
             slope = (h - t.elevation[j, i]) / s
-            assert slope <= hsec[sec, j, i] * (1 + 1e-12) + 1e-12
-            n_tight += slope > 0.5 * hsec[sec, j, i] > 0
-    assert n_tight > 50, "the bound should not be trivially loose"
+            table = hnear if s <= K.HORIZON_RADIUS else hfar
+            if s == K.HORIZON_RADIUS:
+                assert slope * K.HQ <= hfar[sec, j, i] * (1 + 1e-12) + 1e-9
+            assert slope * K.HQ <= table[sec, j, i] * (1 + 1e-12) + 1e-9
+            n_tight[int(s > K.HORIZON_RADIUS)] += slope * K.HQ > 0.5 * table[sec, j, i] > 0
+    assert min(n_tight) > 50, "the bounds should not be trivially loose"
 
 
 def test_cached_observations_give_the_same_gains_and_commits(small_camera):

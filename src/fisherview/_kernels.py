@@ -26,6 +26,7 @@ Shared definitions (the reference implements exactly these):
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba as nb
@@ -77,56 +78,136 @@ def build_occlusion_tables(elevation: np.ndarray):
 
 #: radius (patches) of the near-horizon quick accept
 HORIZON_RADIUS = 4
-#: azimuth sectors of the near horizon (45° each, counter-clockwise from east)
+#: azimuth sectors of the horizon tables (45° each, counter-clockwise from east)
 N_SECTORS = 8
+#: the far horizon reaches this many metres from the cell
+FAR_RADIUS_M = 160.0
+#: horizon tables hold ceil(H * HQ) as uint16 (H: height per cell), saturating
+HQ = 256.0
 
 
-def _sector_stencil(radius: int):
-    """Patches within ``radius`` cells of a cell node, each with its distance (cells, at
-    least 1) and the bit mask of the azimuth sectors its box touches (widened by 1e-7 rad,
-    so a ray on a sector boundary sees the patches of both sides)."""
-    offs, dists, masks = [], [], []
+def _box_sectors(x0, x1, y0, y1):
+    """Bit mask of the azimuth sectors a closed box (relative to the apex, which it does
+    not contain in its interior) touches, widened by 1e-7 rad so that a ray on a sector
+    boundary sees the boxes of both sides."""
+    if x0 < 0 < x1 and y0 < 0 < y1:
+        return (1 << N_SECTORS) - 1
     width = 2.0 * math.pi / N_SECTORS
+    corners = [(x, y) for x in (x0, x1) for y in (y0, y1) if (x, y) != (0.0, 0.0)]
+    ac = math.atan2((y0 + y1) / 2, (x0 + x1) / 2)
+    rel = [(math.atan2(y, x) - ac + math.pi) % (2 * math.pi) - math.pi for x, y in corners]
+    lo, hi = ac + min(rel) - 1e-7, ac + max(rel) + 1e-7
+    if hi - lo >= math.pi - 1e-6:
+        return (1 << N_SECTORS) - 1
+    mask = 0
+    for k in range(math.floor(lo / width), math.floor(hi / width) + 1):
+        mask |= 1 << (k % N_SECTORS)
+    return mask
+
+
+def _box_dist(x0, x1, y0, y1):
+    dx = x0 if x0 > 0 else (-x1 if x1 < 0 else 0.0)
+    dy = y0 if y0 > 0 else (-y1 if y1 < 0 else 0.0)
+    return math.hypot(dx, dy), math.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
+
+
+@functools.lru_cache(maxsize=8)
+def _near_stencil(radius: int):
+    """Patches within ``radius`` cells of a cell node: offsets, distance (cells, at least
+    1) and sector mask."""
+    offs, dists, masks = [], [], []
     for oj in range(-radius, radius):
         for oi in range(-radius, radius):
             x0, x1, y0, y1 = float(oi), oi + 1.0, float(oj), oj + 1.0
-            dx = x0 if x0 > 0 else (-x1 if x1 < 0 else 0.0)
-            dy = y0 if y0 > 0 else (-y1 if y1 < 0 else 0.0)
-            d = math.hypot(dx, dy)
+            d, _ = _box_dist(x0, x1, y0, y1)
             if d > radius:
                 continue
-            corners = [(x, y) for x in (x0, x1) for y in (y0, y1) if (x, y) != (0.0, 0.0)]
-            ac = math.atan2((y0 + y1) / 2, (x0 + x1) / 2)
-            rel = [(math.atan2(y, x) - ac + math.pi) % (2 * math.pi) - math.pi for x, y in corners]
-            lo, hi = ac + min(rel) - 1e-7, ac + max(rel) + 1e-7
-            mask = 0
-            for k in range(math.floor(lo / width), math.floor(hi / width) + 1):
-                mask |= 1 << (k % N_SECTORS)
             offs.append((oj, oi))
             dists.append(max(1.0, d))
-            masks.append(mask)
+            masks.append(_box_sectors(x0, x1, y0, y1))
     return np.array(offs, dtype=np.int64), np.array(dists), np.array(masks, dtype=np.int64)
 
 
-def horizon_tables(elev, roi, win):
-    """(N_SECTORS, wny, wnx) float32 near horizons of the ROI window cells (module doc),
-    rounded up; +inf outside the ROI."""
-    offs, dists, masks = _sector_stencil(HORIZON_RADIUS)
-    return _sector_horizon(elev, roi, int(win[0]), int(win[1]), int(win[2]), int(win[3]), offs, dists, masks)
+@functools.lru_cache(maxsize=8)
+def _far_stencil(far_cells: int, nlev: int):
+    """Blocks of the far horizon: distance bands [4 * 2^l, 8 * 2^l) cells from
+    HORIZON_RADIUS out to ``far_cells``, band l made of level-l max-mip blocks (each with
+    its ring of one patch), so a block is never large next to the distance. For each band
+    and each position of the cell inside its level-l block, the blocks that reach into
+    the band: offsets, distance (cells, at least HORIZON_RADIUS) and sector mask.
+    Returns (levels, starts, dbj, dbi, dist, mask) with ``starts[b][sub]`` ranges."""
+    levels, starts, dbj, dbi, dist, mask = [], [], [], [], [], []
+    r_lo = float(HORIZON_RADIUS)
+    lev = 0
+    while r_lo < far_cells:
+        r_hi = min(2.0 * r_lo, float(far_cells))
+        lv = min(lev, nlev - 1)
+        size = 1 << lv
+        reach = int(r_hi // size) + 2
+        st = []
+        for oj in range(size):
+            for oi in range(size):
+                st.append(len(dist))
+                for bj in range(-reach, reach + 1):
+                    y0, y1 = bj * size - 1.0 - oj, (bj + 1) * size + 1.0 - oj
+                    for bi in range(-reach, reach + 1):
+                        x0, x1 = bi * size - 1.0 - oi, (bi + 1) * size + 1.0 - oi
+                        dmin, dmax = _box_dist(x0, x1, y0, y1)
+                        last = r_hi >= far_cells
+                        if dmax < r_lo or dmin > r_hi or (dmin == r_hi and not last):
+                            continue
+                        dbj.append(bj)
+                        dbi.append(bi)
+                        dist.append(max(float(HORIZON_RADIUS), dmin))
+                        mask.append(_box_sectors(x0, x1, y0, y1))
+        st.append(len(dist))
+        levels.append(lv)
+        starts.append(np.array(st, dtype=np.int64))
+        r_lo = r_hi
+        lev += 1
+    base = np.cumsum([0] + [len(x) for x in starts[:-1]]).astype(np.int64)
+    return (np.array(levels, dtype=np.int64), base, np.concatenate(starts), np.array(dbj, dtype=np.int64),
+            np.array(dbi, dtype=np.int64), np.array(dist), np.array(mask, dtype=np.int64))
+
+
+def horizon_tables(elev, roi, win, mip, mip_off, mip_shape, res):
+    """Near and far horizons of the ROI window cells per azimuth sector, each
+    (N_SECTORS, wny, wnx) uint16 holding ceil(H * HQ) (H in height per cell, see
+    :func:`_sector_horizons`), and the far reach (m). Outside the ROI: saturated."""
+    far_cells = max(HORIZON_RADIUS + 1, int(FAR_RADIUS_M / res))
+    offs, dists, masks = _near_stencil(HORIZON_RADIUS)
+    levels, base, starts, dbj, dbi, fd, fm = _far_stencil(far_cells, int(mip_shape.shape[0]))
+    near, far = _sector_horizons(elev, roi, int(win[0]), int(win[1]), int(win[2]), int(win[3]), offs, dists, masks,
+                                 mip, mip_off, mip_shape, levels, base, starts, dbj, dbi, fd, fm)
+    return near, far, far_cells * res
+
+
+@nb.njit(inline="always", **_JIT)
+def _quantize_up(h):
+    q = math.ceil(h * HQ * (1.0 + 1e-12))
+    return np.uint16(min(max(q, 0.0), 65535.0))
 
 
 @nb.njit(parallel=True, **_JIT)
-def _sector_horizon(elev, roi, wj0, wi0, wny, wnx, offs, dists, masks):
-    """Per ROI cell and azimuth sector s: H_s = max(0, max over the patches p of the
-    stencil touching s of (max height of p - h_cell) / max(1, dist(cell, p))), cell units.
+def _sector_horizons(elev, roi, wj0, wi0, wny, wnx, offs, dists, masks, mip, mip_off, mip_shape, levels, base, starts,
+                     dbj, dbi, fdist, fmask):
+    """Per ROI cell and azimuth sector s:
 
-    A line-of-sight sample at horizontal distance s_c (cells, 1 <= s_c <= HORIZON_RADIUS)
-    in sector s lies in such a patch, so terrain there is <= h_cell + H_s s_c: a ray of
-    sector s rising faster than H_s per cell is clear out to HORIZON_RADIUS."""
+    * near: H_s = max(0, max over the patches p within HORIZON_RADIUS cells touching s of
+      (max corner height of p - h_cell) / max(1, dist(cell, p))). A line-of-sight sample
+      of a ray of sector s at 1 <= s_c <= HORIZON_RADIUS cells lies in such a patch, so a
+      ray rising faster than H_s per cell is clear out to HORIZON_RADIUS.
+    * far: the same over the blocks of :func:`_far_stencil` (the max-mip value of each
+      covers the bilinear terrain in it, ring included) with distances of at least
+      HORIZON_RADIUS: a ray of sector s rising faster than H_s is clear from
+      HORIZON_RADIUS out to the far reach.
+    """
     ny, nx = elev.shape
-    out = np.full((N_SECTORS, wny, wnx), np.inf, dtype=np.float32)
+    near = np.full((N_SECTORS, wny, wnx), 65535, dtype=np.uint16)
+    far = np.full((N_SECTORS, wny, wnx), 65535, dtype=np.uint16)
     for jj in prange(wny):
         H = np.zeros(N_SECTORS)
+        G = np.zeros(N_SECTORS)
         for ii in range(wnx):
             j = jj + wj0
             i = ii + wi0
@@ -135,6 +216,7 @@ def _sector_horizon(elev, roi, wj0, wi0, wny, wnx, offs, dists, masks):
             hc = elev[j, i]
             for s in range(N_SECTORS):
                 H[s] = 0.0
+                G[s] = 0.0
             for e in range(offs.shape[0]):
                 pj = j + offs[e, 0]
                 pi = i + offs[e, 1]
@@ -148,83 +230,32 @@ def _sector_horizon(elev, roi, wj0, wi0, wny, wnx, offs, dists, masks):
                 for s in range(N_SECTORS):
                     if (mk >> s) & 1 and v > H[s]:
                         H[s] = v
-            for s in range(N_SECTORS):
-                x = np.float32(H[s])
-                if np.float64(x) < H[s]:
-                    x = np.nextafter(x, np.float32(np.inf))
-                out[s, jj, ii] = x
-    return out
-
-
-#: the far-field quick accept reaches this many metres from the cell
-FAR_RADIUS_M = 160.0
-
-
-def far_tables(elev, roi, win, mip, mip_off, mip_shape, res):
-    """Far horizon of the ROI window cells ((wny, wnx) float32, rounded up, +inf outside
-    the ROI) and its reach (m): see :func:`_far_horizon`."""
-    far_cells = max(HORIZON_RADIUS + 1, int(FAR_RADIUS_M / res))
-    lev = 0
-    while lev + 1 < mip_shape.shape[0] and (1 << (lev + 1)) * 6 <= far_cells:
-        lev += 1
-    hfar = _far_horizon(elev, roi, int(win[0]), int(win[1]), int(win[2]), int(win[3]), mip, mip_off, mip_shape, lev,
-                        float(far_cells), float(HORIZON_RADIUS))
-    return hfar, far_cells * res
-
-
-@nb.njit(parallel=True, **_JIT)
-def _far_horizon(elev, roi, wj0, wi0, wny, wnx, mip, mip_off, mip_shape, lev, radius_cells, near_cells):
-    """Per ROI cell: Hf = max(0, max over level-``lev`` mip blocks b within
-    ``radius_cells`` of (max of b - h_cell) / max(near_cells, dist(cell, b))), cell units.
-
-    A line-of-sight sample at distance s (cells) with near_cells <= s <= radius_cells lies
-    in such a block (its ring-margin maximum covers the bilinear terrain there), so a ray
-    rising faster than Hf per cell is clear on that whole stretch."""
-    out = np.full((wny, wnx), np.inf, dtype=np.float32)
-    size = 1 << lev
-    nby, nbx = mip_shape[lev, 0], mip_shape[lev, 1]
-    reach = int(radius_cells // size) + 2
-    for jj in prange(wny):
-        for ii in range(wnx):
-            j = jj + wj0
-            i = ii + wi0
-            if not roi[j, i]:
-                continue
-            hc = elev[j, i]
-            H = 0.0
-            bj0 = j // size
-            bi0 = i // size
-            for bj in range(max(0, bj0 - reach), min(nby, bj0 + reach + 1)):
-                # block bj covers node rows [bj*size, (bj+1)*size] (patch rows + 1)
-                y0 = bj * size - 1.0
-                y1 = (bj + 1) * size + 1.0
-                dy = 0.0
-                if j < y0:
-                    dy = y0 - j
-                elif j > y1:
-                    dy = j - y1
-                for bi in range(max(0, bi0 - reach), min(nbx, bi0 + reach + 1)):
-                    x0 = bi * size - 1.0
-                    x1 = (bi + 1) * size + 1.0
-                    dx = 0.0
-                    if i < x0:
-                        dx = x0 - i
-                    elif i > x1:
-                        dx = i - x1
-                    d = math.sqrt(dx * dx + dy * dy)
-                    if d > radius_cells:
+            for b in range(levels.shape[0]):
+                lv = levels[b]
+                size = 1 << lv
+                o = mip_off[lv]
+                nby = mip_shape[lv, 0]
+                nbx = mip_shape[lv, 1]
+                bj0 = j >> lv
+                bi0 = i >> lv
+                sub = (j - (bj0 << lv)) * size + (i - (bi0 << lv))
+                for e in range(starts[base[b] + sub], starts[base[b] + sub + 1]):
+                    bj = bj0 + dbj[e]
+                    bi = bi0 + dbi[e]
+                    if bj < 0 or bi < 0 or bj >= nby or bi >= nbx:
                         continue
-                    m = mip[mip_off[lev] + bj * nbx + bi]
+                    m = mip[o + bj * nbx + bi]
                     if not (m > -np.inf):
                         continue
-                    v = (m - hc) / max(near_cells, d)
-                    if v > H:
-                        H = v
-            x = np.float32(H)
-            if np.float64(x) < H:
-                x = np.nextafter(x, np.float32(np.inf))
-            out[jj, ii] = x
-    return out
+                    v = (m - hc) / fdist[e]
+                    mk = fmask[e]
+                    for s in range(N_SECTORS):
+                        if (mk >> s) & 1 and v > G[s]:
+                            G[s] = v
+            for s in range(N_SECTORS):
+                near[s, jj, ii] = _quantize_up(H[s])
+                far[s, jj, ii] = _quantize_up(G[s])
+    return near, far
 
 
 @nb.njit(inline="always", **_JIT)
@@ -403,7 +434,7 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     exactly as the module doc defines it: the near samples by the near horizon of the
     ray's sector (or one by one where it is steep), the rest by the far horizon when it
     suffices, else by the ladder."""
-    mip, mip_off, mip_shape, hsec, hoff, hfar, far_m = occ
+    mip, mip_off, mip_shape, hnear, hfar, hoff, far_m = occ
     res = prm[P_RES]
     lx = prm[P_X0] + (i + 0.5) * res
     ly = prm[P_Y0] + (j + 0.5) * res
@@ -416,8 +447,11 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     kz = (pz - lz) / dist
     if kz < 0.0:  # descending ray (camera below the cell): the plain walk
         return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, np.inf, zclear)
-    hn = np.float64(hsec[ray_sector(dxh, dyh), j - hoff[0], i - hoff[1]])
-    if not (kz * res > hn):
+    sec = ray_sector(dxh, dyh)
+    jj = j - hoff[0]
+    ii = i - hoff[1]
+    kq = kz * res * HQ
+    if not (kq > hnear[sec, jj, ii]):
         # steep terrain near the cell in the ray's sector: its samples one by one (the
         # expressions of line_of_sight_clear, so the same decisions), then the ladder
         step = 0.5 * res
@@ -431,7 +465,7 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
                 return True
             if lz + kz * s < _bilinear(elev, fx0 + ax * s, fy0 + ay * s):
                 return False
-    elif dist <= far_m and kz * res > hfar[j - hoff[0], i - hoff[1]]:
+    elif dist <= far_m and kq > hfar[sec, jj, ii]:
         return True  # the far horizon covers the rest of the ray
     return ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear)
 

@@ -122,10 +122,9 @@ class InformationMap:
         # planar (3, ny, nx): the kernels read one component of a row at a time (SIMD)
         self._normals = np.ascontiguousarray(np.moveaxis(np.nan_to_num(terrain.normals, nan=0.0), -1, 0))
         mip, mip_off, mip_shape = K.build_occlusion_tables(elev)
-        hsec = K.horizon_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), self._win)
-        hfar, far_m = K.far_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), self._win, mip, mip_off,
-                                   mip_shape, terrain.resolution)
-        self._occ = (mip, mip_off, mip_shape, hsec, self._win[:2].copy(), hfar, float(far_m))
+        hnear, hfar, far_m = K.horizon_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), self._win, mip,
+                                              mip_off, mip_shape, terrain.resolution)
+        self._occ = (mip, mip_off, mip_shape, hnear, hfar, self._win[:2].copy(), float(far_m))
         self._zblk = K.build_roi_elevation_blocks(elev[j0:j1, i0:i1], self._roi_w)
         prm = np.zeros(K.N_PARAMS)
         prm[K.P_X0] = terrain.x0
