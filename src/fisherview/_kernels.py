@@ -465,7 +465,7 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
                 return True
             if lz + kz * s < _bilinear(elev, fx0 + ax * s, fy0 + ay * s):
                 return False
-    elif dist <= far_m and kq > hfar[sec, jj, ii]:
+    if dist <= far_m and kq > hfar[sec, jj, ii]:
         return True  # the far horizon covers the rest of the ray
     return ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear)
 
