@@ -428,7 +428,7 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
             lev -= 1
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     """Line of sight from grid cell (j, i) (in the ROI window of the horizon table) to P,
     exactly as the module doc defines it: the near samples by the near horizon of the
@@ -453,7 +453,7 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     kq = kz * res * HQ
     if not (kq > hnear[sec, jj, ii]):
         # steep terrain near the cell in the ray's sector: its samples one by one (the
-        # expressions of line_of_sight_clear, so the same decisions), then the ladder
+        # expressions of line_of_sight_clear, so the same decisions)
         step = 0.5 * res
         ax = dxh / dist / res
         ay = dyh / dist / res
