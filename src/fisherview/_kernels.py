@@ -349,16 +349,13 @@ def ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist,
 
 
 @nb.njit(**_JIT)
-def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hnear, zclear, s_start=0.0,
-                        lev_start=0):
+def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hnear, zclear):
     """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
 
     Returns exactly what testing every sample would: runs of samples are skipped only
     when they provably lie above the terrain (near horizon ``hnear`` of the start cell in
     the ray's sector, in height per cell; then a max-mip pyramid walk). ``zclear`` is an
     upper bound of the terrain under the whole segment: a rising ray above it is clear.
-    ``s_start`` (m) > 0: the samples closer than that are known to be clear; the walk
-    starts there at mip level ``lev_start``.
     """
     res = prm[P_RES]
     dxh = px - lx
@@ -378,10 +375,7 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
     inv_step = 1.0 / step
     k = 2
     lev = 0
-    if s_start > 0.0:
-        k = max(2, int(s_start * inv_step))
-        lev = lev_start
-    elif kz * res > hnear:
+    if kz * res > hnear:
         # the ray rises faster than the near horizon: the first samples are clear
         k = 2 * HORIZON_RADIUS + 1
     nlev = mip_shape.shape[0]
