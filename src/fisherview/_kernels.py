@@ -481,8 +481,10 @@ def _acos(x):
     ax = abs(x)
     small = ax < 0.5
     z = x * x if small else 0.5 * (1.0 - ax)
-    p = z * (_PS0 + z * (_PS1 + z * (_PS2 + z * (_PS3 + z * (_PS4 + z * _PS5)))))
-    q = 1.0 + z * (_QS1 + z * (_QS2 + z * (_QS3 + z * _QS4)))
+    z2 = z * z
+    z4 = z2 * z2
+    p = z * (((_PS0 + _PS1 * z) + (_PS2 + _PS3 * z) * z2) + (_PS4 + _PS5 * z) * z4)
+    q = 1.0 + z * ((_QS1 + _QS2 * z) + (_QS3 + _QS4 * z) * z2)
     r = p / q
     s = math.sqrt(z)
     if small:
@@ -497,7 +499,11 @@ def _cos_small(u):
     """cos(u) for |u| <= 1.1 by its Taylor series to u^18 (truncation < 1e-17)."""
     c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = _COS
     v = u * u
-    return c0 + v * (c1 + v * (c2 + v * (c3 + v * (c4 + v * (c5 + v * (c6 + v * (c7 + v * (c8 + v * c9))))))))
+    v2 = v * v
+    v4 = v2 * v2
+    v8 = v4 * v4
+    # Estrin's scheme: a short dependency chain
+    return (((c0 + c1 * v) + (c2 + c3 * v) * v2) + ((c4 + c5 * v) + (c6 + c7 * v) * v2) * v4) + (c8 + c9 * v) * v8
 
 
 @nb.njit(inline="always", **_JIT)
@@ -526,7 +532,7 @@ def bound_from_info(a, b, c, d, e, f, crit, smax):
             # det((A - qI)/p) / 2
             r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
             # λ_min = q + 2 p cos(acos(r)/3 + 2π/3) = q - 2 p cos(π/3 - acos(r)/3)
-            phi = _acos(min(max(r, -1.0), 1.0)) / 3.0
+            phi = _acos(min(max(r, -1.0), 1.0)) * (1.0 / 3.0)
             lam = q - 2.0 * p * _cos_small(PI_3 - phi)
         if not (lam > 0.0):
             return smax
