@@ -335,26 +335,25 @@ def test_cached_observations_give_the_same_gains_and_commits(small_camera):
 
 
 # ------------------------------------------------------------ libm-free arithmetic
-def test_polynomial_acos_and_cos_are_within_an_ulp_or_two():
+def test_eigenvalue_polynomial_matches_the_trigonometric_formula():
+    """cos(π/3 - acos(r)/3), the heart of the closed-form λ_min, is within 3e-15 of libm
+    over [-1, 1] (ends included), and the literal coefficients are a fresh fit's."""
     import numba as nb
 
     from fisherview import _kernels as K
 
     @nb.njit
-    def run(f_id, x, out):
+    def run(x, out):
         for i in range(x.shape[0]):
-            out[i] = K._acos(x[i]) if f_id == 0 else K._cos_small(x[i])
+            out[i] = K._g_of_r(x[i])
 
     rng = np.random.default_rng(0)
     x = np.concatenate([np.linspace(-1, 1, 200001), rng.uniform(-1, 1, 100000), 1 - np.logspace(-16, -1, 500),
                         -1 + np.logspace(-16, -1, 500), [-1.0, -0.5, 0.0, 0.5, 1.0]])
     out = np.empty_like(x)
-    run(0, x, out)
-    assert np.max(np.abs(out - np.arccos(x))) <= 2 * np.spacing(np.pi)
-    u = np.linspace(-1.1, 1.1, 100001)
-    out = np.empty_like(u)
-    run(1, u, out)
-    assert np.max(np.abs(out - np.cos(u))) <= 4 * np.spacing(1.0)
+    run(x, out)
+    assert np.max(np.abs(out - np.cos(np.pi / 3 - np.arccos(x) / 3))) <= 3e-15
+    np.testing.assert_allclose(K._G, K._eig_series(), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("sigma_k_deg", [25.0, 30.0, 60.0, 1e6])

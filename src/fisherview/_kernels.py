@@ -464,46 +464,42 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
     return ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear)
 
 
-# fdlibm's rational approximation of asin on [0, 1/2] (e_acos.c), accurate to 1 ulp; as
-# straight-line code (no libm call) it is cheaper than math.acos and can run in SIMD lanes
-_PS0, _PS1, _PS2 = 1.66666666666666657415e-01, -3.25565818622400915405e-01, 2.01212532134862925881e-01
-_PS3, _PS4, _PS5 = -4.00555345006794114027e-02, 7.91534994289814532176e-04, 3.47933107596021167570e-05
-_QS1, _QS2 = -2.40339491173441421878e+00, 2.02094576023350569471e+00
-_QS3, _QS4 = -6.88283971605453293030e-01, 7.70381505559019352791e-02
-_PIO2_HI, _PIO2_LO = 1.57079632679489655800e+00, 6.12323399573676603587e-17
-PI_3 = math.pi / 3.0
-_COS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(10))
+# λ_min of a symmetric 3x3 matrix by the trigonometric formula needs cos(π/3 - acos(r)/3);
+# as G(sqrt((1 - r)/2)) with G(u) = cos(π/3 - (2/3) asin u), which is analytic on [0, 1],
+# it is one square root and a degree-18 polynomial (no libm call, short dependency chain),
+# within 3e-15 of the libm composition (tests compare them).
+def _eig_series(deg=18):
+    """Power-basis coefficients in u of G(u) = cos(π/3 - (2/3) asin u) on [0, 1]."""
+    from numpy.polynomial import Chebyshev, Polynomial
+    g = lambda u: np.cos(np.pi / 3 - (2.0 / 3.0) * np.arcsin(np.clip(u, 0.0, 1.0)))  # noqa: E731
+    ch = Chebyshev.interpolate(g, deg, domain=[0.0, 1.0])
+    return tuple(float(c) for c in ch.convert(kind=Polynomial, domain=[0.0, 1.0], window=[0.0, 1.0]).coef)
+
+
+#: _eig_series() as fitted once (literal, so results do not depend on the NumPy version)
+_G = (0.5000000000000014, 0.5773502691890748, -0.11111111106537531,
+      0.053458356625799536, -0.03292177828684379, 0.022867890383604622,
+      -0.017067072212667924, 0.013348561564366954, -0.010740179635353054,
+      0.008676163978969652, -0.006744197079617727, 0.004702834283785993,
+      -0.0026305551199536583, 0.0009229752774301335, 4.410978994871417e-05,
+      -0.00028998287100540944, 0.00018175024735300152, -5.5062143426192414e-05,
+      7.027073910361842e-06)
 
 
 @nb.njit(inline="always", **_JIT)
-def _acos(x):
-    """acos(x) for x in [-1, 1], within 1 ulp (tests compare it with math.acos)."""
-    ax = abs(x)
-    small = ax < 0.5
-    z = x * x if small else 0.5 * (1.0 - ax)
-    z2 = z * z
-    z4 = z2 * z2
-    p = z * (((_PS0 + _PS1 * z) + (_PS2 + _PS3 * z) * z2) + (_PS4 + _PS5 * z) * z4)
-    q = 1.0 + z * ((_QS1 + _QS2 * z) + (_QS3 + _QS4 * z) * z2)
-    r = p / q
-    s = math.sqrt(z)
-    if small:
-        return _PIO2_HI - (x - (_PIO2_LO - x * r))
-    if x > 0.0:
-        return 2.0 * (s + s * r)
-    return math.pi - 2.0 * (s + (r * s - _PIO2_LO))
-
-
-@nb.njit(inline="always", **_JIT)
-def _cos_small(u):
-    """cos(u) for |u| <= 1.1 by its Taylor series to u^18 (truncation < 1e-17)."""
-    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = _COS
-    v = u * u
-    v2 = v * v
-    v4 = v2 * v2
-    v8 = v4 * v4
-    # Estrin's scheme: a short dependency chain
-    return (((c0 + c1 * v) + (c2 + c3 * v) * v2) + ((c4 + c5 * v) + (c6 + c7 * v) * v2) * v4) + (c8 + c9 * v) * v8
+def _g_of_r(r):
+    """cos(π/3 - acos(r)/3) for r in [-1, 1], as G(sqrt((1 - r)/2)) (acos r = 2 asin u)."""
+    g0, g1, g2, g3, g4, g5, g6, g7, g8, g9, g10, g11, g12, g13, g14, g15, g16, g17, g18 = _G
+    u = math.sqrt(0.5 * (1.0 - r))
+    u2 = u * u
+    u4 = u2 * u2
+    u8 = u4 * u4
+    u16 = u8 * u8
+    e0 = (g0 + g1 * u) + (g2 + g3 * u) * u2
+    e1 = (g4 + g5 * u) + (g6 + g7 * u) * u2
+    e2 = (g8 + g9 * u) + (g10 + g11 * u) * u2
+    e3 = (g12 + g13 * u) + (g14 + g15 * u) * u2
+    return ((e0 + e1 * u4) + (e2 + e3 * u4) * u8) + ((g16 + g17 * u) + g18 * u2) * u16
 
 
 @nb.njit(inline="always", **_JIT)
@@ -532,8 +528,7 @@ def bound_from_info(a, b, c, d, e, f, crit, smax):
             # det((A - qI)/p) / 2
             r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
             # λ_min = q + 2 p cos(acos(r)/3 + 2π/3) = q - 2 p cos(π/3 - acos(r)/3)
-            phi = _acos(min(max(r, -1.0), 1.0)) * (1.0 / 3.0)
-            lam = q - 2.0 * p * _cos_small(PI_3 - phi)
+            lam = q - 2.0 * p * _g_of_r(min(max(r, -1.0), 1.0))
         if not (lam > 0.0):
             return smax
         val = 1.0 / math.sqrt(lam)
