@@ -592,6 +592,23 @@ def _estrin_np(a, c):
     return (g[0] + g[1] * c8) + a[16] * c16
 
 
+@nb.njit(inline="always", **_JIT)
+def _cell_geometry(erow, n0, n1, n2, rrow, ii, wi0, x0, res, dy, px, pz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                   tanh, tanv, rng2):
+    """(passes the tests of observe_row, cos α, 1 / |L - P|) of window cell ii of a row."""
+    i = ii + wi0
+    dx = (x0 + (i + 0.5) * res) - px
+    dz = erow[i] - pz
+    cz = r02 * dx + r12 * dy + r22 * dz
+    cx = r00 * dx + r10 * dy + r20 * dz
+    cy = r01 * dx + r11 * dy + r21 * dz
+    d2 = dx * dx + dy * dy + dz * dz
+    idist = 1.0 / math.sqrt(d2)
+    cosa = -(n0[i] * dx + n1[i] * dy + n2[i] * dz) * idist
+    ok = rrow[ii] & (cz > 0.0) & (abs(cx) <= cz * tanh) & (abs(cy) <= cz * tanv) & (cosa > 0.0) & (d2 <= rng2)
+    return ok, cosa, idist
+
+
 @nb.njit(**_JIT)
 def observe_row(elev, normals, roi_w, prm, j, jj, a, b, wi0, px, py, pz, R, W, ID):
     """Visibility tests without the line of sight, for window cells [a, b) of window row
@@ -620,17 +637,8 @@ def observe_row(elev, normals, roi_w, prm, j, jj, a, b, wi0, px, py, pz, R, W, I
         a8, a9, a10, a11 = prm[P_WC + 8], prm[P_WC + 9], prm[P_WC + 10], prm[P_WC + 11]
         a12, a13, a14, a15, a16 = prm[P_WC + 12], prm[P_WC + 13], prm[P_WC + 14], prm[P_WC + 15], prm[P_WC + 16]
         for ii in range(a, b):
-            i = ii + wi0
-            dx = (x0 + (i + 0.5) * res) - px
-            dz = erow[i] - pz
-            cz = r02 * dx + r12 * dy + r22 * dz
-            cx = r00 * dx + r10 * dy + r20 * dz
-            cy = r01 * dx + r11 * dy + r21 * dz
-            d2 = dx * dx + dy * dy + dz * dz
-            idist = 1.0 / math.sqrt(d2)
-            cosa = -(n0[i] * dx + n1[i] * dy + n2[i] * dz) * idist
-            ok = (rrow[ii] & (cz > 0.0) & (abs(cx) <= cz * tanh) & (abs(cy) <= cz * tanv) & (cosa > 0.0)
-                  & (d2 <= rng2))
+            ok, cosa, idist = _cell_geometry(erow, n0, n1, n2, rrow, ii, wi0, x0, res, dy, px, pz, r00, r01, r02, r10,
+                                             r11, r12, r20, r21, r22, tanh, tanv, rng2)
             c = min(cosa, 1.0)
             c2 = c * c
             c4 = c2 * c2
@@ -645,17 +653,8 @@ def observe_row(elev, normals, roi_w, prm, j, jj, a, b, wi0, px, py, pz, R, W, I
             ID[ii] = idist
     else:
         for ii in range(a, b):
-            i = ii + wi0
-            dx = (x0 + (i + 0.5) * res) - px
-            dz = erow[i] - pz
-            cz = r02 * dx + r12 * dy + r22 * dz
-            cx = r00 * dx + r10 * dy + r20 * dz
-            cy = r01 * dx + r11 * dy + r21 * dz
-            d2 = dx * dx + dy * dy + dz * dz
-            idist = 1.0 / math.sqrt(d2)
-            cosa = -(n0[i] * dx + n1[i] * dy + n2[i] * dz) * idist
-            ok = (rrow[ii] & (cz > 0.0) & (abs(cx) <= cz * tanh) & (abs(cy) <= cz * tanv) & (cosa > 0.0)
-                  & (d2 <= rng2))
+            ok, cosa, idist = _cell_geometry(erow, n0, n1, n2, rrow, ii, wi0, x0, res, dy, px, pz, r00, r01, r02, r10,
+                                             r11, r12, r20, r21, r22, tanh, tanv, rng2)
             W[ii] = -1.0
             ID[ii] = idist
             if ok:
