@@ -270,7 +270,7 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
         want = ref.line_of_sight_clear(t, L, P)
         got = K.segment_clear(t.elevation, occ, prm, j, i, *P, zmax)
         assert got == want, (L, P)
-        walk = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, np.inf, zmax)
+        walk = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, zmax)
         assert walk == want, (L, P)
         n_blocked += not want
         n_far += np.hypot(*(P - L)[:2]) > 8 * t.resolution

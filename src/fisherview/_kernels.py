@@ -349,13 +349,13 @@ def ladder_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, dxh, dyh, dist,
 
 
 @nb.njit(**_JIT)
-def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, hnear, zclear):
+def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, zclear):
     """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
 
     Returns exactly what testing every sample would: runs of samples are skipped only
-    when they provably lie above the terrain (near horizon ``hnear`` of the start cell in
-    the ray's sector, in height per cell; then a max-mip pyramid walk). ``zclear`` is an
+    when they provably lie above the terrain (a max-mip pyramid walk). ``zclear`` is an
     upper bound of the terrain under the whole segment: a rising ray above it is clear.
+    :func:`segment_clear` uses it for descending rays; rising ones take the ladder.
     """
     res = prm[P_RES]
     dxh = px - lx
@@ -375,9 +375,6 @@ def line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, 
     inv_step = 1.0 / step
     k = 2
     lev = 0
-    if kz * res > hnear:
-        # the ray rises faster than the near horizon: the first samples are clear
-        k = 2 * HORIZON_RADIUS + 1
     nlev = mip_shape.shape[0]
     npy, npx = mip_shape[0, 0], mip_shape[0, 1]
     while True:
@@ -440,7 +437,7 @@ def segment_clear(elev, occ, prm, j, i, px, py, pz, zclear):
         return True
     kz = (pz - lz) / dist
     if kz < 0.0:  # descending ray (camera below the cell): the plain walk
-        return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, np.inf, zclear)
+        return line_of_sight_clear(elev, mip, mip_off, mip_shape, prm, lx, ly, lz, px, py, pz, zclear)
     sec = ray_sector(dxh, dyh)
     jj = j - hoff[0]
     ii = i - hoff[1]

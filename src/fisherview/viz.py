@@ -179,15 +179,20 @@ def plot_experiment_nbv(rows, path, kind="nbv"):
                 s = [np.std([float(r[key]) for r in rs if int(r["n_views"]) == n]) for n in ns]
                 label = metric if kind == "nbv" else f"{metric} {width}px"
                 ax.errorbar(ns, m, yerr=s, marker="o", ms=3, capsize=2, label=label)
-            ax.set_ylim(0, 1.02)
-            ax.set_xlabel("number of images")
-            ax.set_ylabel(f"{key} (e_max 1 m)")
-            ax.set_title(terrain)
-            ax.grid(alpha=0.3)
-            if ti == 0 and ki == 0:
-                ax.legend(fontsize=7)
+            _style_fraction_axis(ax, "number of images", key, terrain, ti == 0 and ki == 0, 7)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _style_fraction_axis(ax, xlabel, key, terrain, legend, fontsize):
+    """A panel of the experiment figures: a fraction (0-1) against ``xlabel``."""
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"{key} (e_max 1 m)")
+    ax.set_title(terrain)
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=fontsize)
 
 
 def plot_experiment_survey(curves, path):
@@ -206,12 +211,6 @@ def plot_experiment_survey(curves, path):
                         ax.plot([float(r["time"]) for r in rs], [float(r[key]) for r in rs], "-",
                                 color="C0" if planner == "active" else "C1", alpha=0.6,
                                 label=planner if seed == 0 else None)
-            ax.set_ylim(0, 1.02)
-            ax.set_xlabel("flight time (s)")
-            ax.set_ylabel(f"{key} (e_max 1 m)")
-            ax.set_title(terrain)
-            ax.grid(alpha=0.3)
-            if ti == 0 and ki == 0:
-                ax.legend(fontsize=8)
+            _style_fraction_axis(ax, "flight time (s)", key, terrain, ti == 0 and ki == 0, 8)
     fig.tight_layout()
     return save_figure(fig, path)
