@@ -29,7 +29,7 @@ def terrains(res):
     for name in ("davosdorf", "sertig", "hinwil"):
         p = DEMS / f"{name}.tif"
         if p.exists():
-            out.append((name, fv.Terrain.from_geotiff(p, resolution=res)))
+            out.append((name, fv.read_terrain(p, resolution=res)))
     return out
 
 

@@ -36,12 +36,12 @@ def assert_one_error_line(proc):
 
 def test_read_real_dem_and_known_centre():
     p = dem("davosdorf.tif")
-    t = fv.Terrain.from_geotiff(p)
+    t = fv.read_terrain(p)
     assert t.crs == "EPSG:21781" and t.resolution == 10.0 and t.shape == (495, 559)
     with rasterio.open(p) as src:
         top = src.read(1)[0, 0]
     assert t.elevation[-1, 0] == pytest.approx(top)  # south-up: file row 0 is our last row
-    t5 = fv.Terrain.from_geotiff(p, resolution=5.0)
+    t5 = fv.read_terrain(p, resolution=5.0)
     assert t5.resolution == 5.0 and abs(t5.shape[0] - 990) <= 1
     from pyproj import Transformer
     cx, cy = (t.bounds[0] + t.bounds[2]) / 2, (t.bounds[1] + t.bounds[3]) / 2
@@ -50,14 +50,14 @@ def test_read_real_dem_and_known_centre():
 
 
 def test_nodata_becomes_nan_and_is_outside_roi():
-    t = fv.Terrain.from_geotiff(dem("sertig.tif"))
+    t = fv.read_terrain(dem("sertig.tif"))
     assert np.isnan(t.elevation).any() or t.roi_mask.all()
     assert not t.roi_mask[np.isnan(t.elevation)].any()
 
 
 def test_geojson_roi_in_wgs84(tmp_path):
     p = dem("davosdorf.tif")
-    t = fv.Terrain.from_geotiff(p)
+    t = fv.read_terrain(p)
     from pyproj import Transformer
     tf = Transformer.from_crs(t.crs, "EPSG:4326", always_xy=True)
     x0, y0, x1, y1 = t.bounds
@@ -66,14 +66,14 @@ def test_geojson_roi_in_wgs84(tmp_path):
     gj = tmp_path / "roi.geojson"
     gj.write_text(json.dumps({"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
-    r = fv.Terrain.from_geotiff(p, roi=gj)
+    r = fv.read_terrain(p, roi=gj)
     assert r.roi_area_m2 == pytest.approx(1e6, rel=0.03)
     kml = tmp_path / "roi.kml"
     coords = " ".join(f"{lon},{lat},0" for lon, lat in ring)
     kml.write_text(f'<?xml version="1.0"?><kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><Polygon>'
                    f'<outerBoundaryIs><LinearRing><coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs>'
                    f'</Polygon></Placemark></kml>')
-    k = fv.Terrain.from_geotiff(p, roi=kml)
+    k = fv.read_terrain(p, roi=kml)
     np.testing.assert_array_equal(k.roi_mask, r.roi_mask)
     out = run_cli("info", p, "--roi", gj)
     assert out.returncode == 0, out.stderr
@@ -83,7 +83,7 @@ def test_geojson_roi_in_wgs84(tmp_path):
 def test_dem_in_degrees_is_reprojected_to_utm(tmp_path):
     y, x = np.mgrid[0:60, 0:80]
     p = write_tif(tmp_path / "deg.tif", 1000 + 2.0 * x + y, crs="EPSG:4326", x0=9.8, y0=46.82, res=0.0002)
-    t = fv.Terrain.from_geotiff(p)
+    t = fv.read_terrain(p)
     assert t.crs == "EPSG:32632" and t.source_crs == "EPSG:4326"
     assert 10 < t.resolution < 25
     out = run_cli("info", p)
@@ -140,5 +140,5 @@ def test_partly_nan_dem_works(tmp_path):
     data = 500 + np.random.default_rng(1).random((30, 30))
     data[:10, :10] = -9999.0
     p = write_tif(tmp_path / "part.tif", data, nodata=-9999.0)
-    t = fv.Terrain.from_geotiff(p)
+    t = fv.read_terrain(p)
     assert np.isnan(t.elevation).sum() == 100 and t.roi_mask.sum() == 800

@@ -19,24 +19,22 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_info(args):
-    import numpy as np
-
-    from .terrain import Terrain
-    t = Terrain.from_geotiff(args.dem, resolution=args.resolution, roi=args.roi)
-    xmin, ymin, xmax, ymax = t.bounds
-    zlo, zhi = t.elevation_range
-    ny, nx = t.shape
+    from .io.geotiff import dem_info
+    d = dem_info(args.dem, roi=args.roi, resolution=args.resolution)
+    (xmin, ymin, xmax, ymax), (zlo, zhi), (nx, ny) = d["bounds"], d["elevation"], d["size"]
     lines = [
         f"file:           {args.dem}",
-        f"source CRS:     {t.source_crs}",
-        f"working CRS:    {t.crs}" + ("" if t.crs == t.source_crs else "  (reprojected: the DEM is not in metres)"),
+        f"source CRS:     {d['source_crs']}",
+        f"working CRS:    {d['crs']}" + ("" if d["crs"] == d["source_crs"] else "  (reprojected: the DEM is not in metres)"),
         f"size:           {nx} x {ny} cells",
-        f"resolution:     {t.resolution:g} m",
+        f"resolution:     {d['resolution']:g} m",
         f"bounds:         x {xmin:.1f} .. {xmax:.1f}, y {ymin:.1f} .. {ymax:.1f} (m)",
         f"elevation:      {zlo:.1f} .. {zhi:.1f} m",
-        f"valid cells:    {int(np.isfinite(t.elevation).sum())} of {t.roi_mask.size}",
-        f"ROI area:       {t.roi_area_m2 / 1e4:.2f} ha ({int(t.roi_mask.sum())} cells)",
+        f"valid cells:    {d['valid_cells']} of {d['cells']}",
     ]
+    if d.get("window") is not None:
+        lines.append(f"window:         {d['window'].describe()}: ROI + {d['window_margin_m']:g} m")
+    lines.append(f"ROI area:       {d['roi_area_m2'] / 1e4:.2f} ha ({d['roi_cells']} cells)")
     print("\n".join(lines))
     return 0
 

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from . import budget
 from .camera import Camera
 from .errors import InputError
-from .terrain import DEFAULT_SYNTHETIC_ORIGIN, SYNTHETIC_KINDS, Terrain
+from .io.geotiff import DEFAULT_GEOFENCE_MARGIN_M
+from .terrain import DEFAULT_SYNTHETIC_ORIGIN, SYNTHETIC_KINDS, Terrain, _check_resolution, synthetic_shape
 
-__all__ = ["terrain_from_spec", "truth_terrain", "camera_from_config", "FLAT_SPEC"]
+__all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "camera_from_config", "FLAT_SPEC",
+           "DEFAULT_GEOFENCE_MARGIN_M"]
 
 #: the built-in "flat" scenario: a level 1200 m map with a 400 m square ROI in its centre
 FLAT_SPEC = dict(size=1200.0, roi=400.0, elevation=1500.0)
@@ -30,11 +33,42 @@ def parse_origin(text):
     return (crs, x, y)
 
 
-def terrain_from_spec(spec: str, resolution: float = 5.0, roi=None, seed: int = 0, origin=None) -> Terrain:
+def _planning_check(extent, resolution):
+    budget.check_fits(lambda r: budget.planning_bytes(extent, r), resolution, "resolution")
+
+
+def _truth_check(planning_resolution):
+    def check(extent, resolution):
+        base = budget.planning_bytes(extent, planning_resolution) if planning_resolution else 0
+        budget.check_fits(lambda r: budget.truth_bytes(extent, r), resolution, "evaluation resolution",
+                          base_bytes=base)
+    return check
+
+
+def _builtin_extent(spec, resolution) -> budget.GridExtent:
+    res = _check_resolution(resolution)
+    if spec == "flat":
+        return budget.GridExtent((FLAT_SPEC["size"],) * 2, (FLAT_SPEC["roi"],) * 2)
+    (ny, nx), _ = synthetic_shape(spec, res)
+    return budget.GridExtent((nx * res, ny * res), SYNTHETIC_KINDS[spec])
+
+
+def terrain_from_spec(spec: str, resolution: float = 5.0, roi=None, seed: int = 0, origin=None,
+                      geofence_margin_m: float = DEFAULT_GEOFENCE_MARGIN_M, memory_check=None) -> Terrain:
     """Terrain from a spec: ``valley``, ``slope``, ``flat`` or a DEM path. ``origin``
     places a built-in terrain's south-west map corner (``CRS,X,Y``; default
-    :data:`~fisherview.terrain.DEFAULT_SYNTHETIC_ORIGIN`, UTM 32N near Davos)."""
+    :data:`~fisherview.terrain.DEFAULT_SYNTHETIC_ORIGIN`, UTM 32N near Davos).
+
+    A DEM is read only around the ROI (:func:`~fisherview.io.geotiff.read_terrain`: the
+    ROI's bounding box + ``geofence_margin_m`` + the line-of-sight margin). Before any
+    grid is built, its memory is estimated (default: the planning terrain, information
+    map, planner and safety checker, :func:`fisherview.budget.planning_bytes`) and a
+    setting that would not fit is refused with the nearest resolution that does.
+    """
+    check = memory_check or _planning_check
     org = parse_origin(origin)
+    if spec in SYNTHETIC_KINDS or spec == "flat":
+        check(_builtin_extent(spec, resolution), _check_resolution(resolution))
     if spec in SYNTHETIC_KINDS:
         t = Terrain.synthetic(spec, resolution=resolution, seed=seed, origin=org)
     elif spec == "flat":
@@ -47,7 +81,9 @@ def terrain_from_spec(spec: str, resolution: float = 5.0, roi=None, seed: int = 
         X, Y = np.meshgrid(t.centers_x, t.centers_y)
         t = t.with_roi((abs(X - cx) <= half) & (abs(Y - cy) <= half))
     else:
-        return Terrain.from_geotiff(spec, resolution=resolution, roi=roi)
+        from .io.geotiff import read_terrain
+        return read_terrain(spec, resolution=resolution, roi=roi, geofence_margin_m=geofence_margin_m,
+                            memory_check=check)
     if roi is not None:
         from .io.roi import rasterize_roi, roi_in_crs
         mask = rasterize_roi(roi_in_crs(roi, t.crs), t.centers_x, t.centers_y)
@@ -57,14 +93,29 @@ def terrain_from_spec(spec: str, resolution: float = 5.0, roi=None, seed: int = 
     return t
 
 
+def _margin(cfg: dict) -> float:
+    return float(cfg.get("safety", {}).get("geofence_margin_m", DEFAULT_GEOFENCE_MARGIN_M))
+
+
+def terrain_from_config(cfg: dict) -> Terrain:
+    """The planning terrain of a run configuration (its geofence margin included)."""
+    return terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), int(cfg.get("terrain_seed", 0)),
+                             cfg.get("origin"), geofence_margin_m=_margin(cfg))
+
+
 def truth_terrain(cfg: dict) -> Terrain:
-    """The ground truth for evaluation: the same terrain at the evaluation resolution."""
+    """The ground truth for evaluation: the same terrain (the same window of a DEM) at the
+    evaluation resolution. Refused before any allocation when the planning grid and the
+    truth together would not fit in memory (:func:`fisherview.budget.truth_bytes`)."""
     ev = cfg.get("evaluation", {})
-    res = float(ev.get("resolution", 1.0))
     spec = cfg["terrain"]
+    check = _truth_check(cfg.get("resolution"))
     if spec in SYNTHETIC_KINDS or spec == "flat":
-        return terrain_from_spec(spec, res, cfg.get("roi"), int(cfg.get("terrain_seed", 0)), cfg.get("origin"))
-    return Terrain.from_geotiff(spec, resolution=ev.get("resolution"), roi=cfg.get("roi"))
+        res = float(ev.get("resolution", 1.0))
+        return terrain_from_spec(spec, res, cfg.get("roi"), int(cfg.get("terrain_seed", 0)), cfg.get("origin"),
+                                 memory_check=check)
+    return terrain_from_spec(spec, ev.get("resolution"), cfg.get("roi"), geofence_margin_m=_margin(cfg),
+                             memory_check=check)
 
 
 def camera_from_config(c: dict) -> Camera:

@@ -19,7 +19,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Terrain", "normals_from_elevation", "SYNTHETIC_KINDS", "DEFAULT_SYNTHETIC_ORIGIN"]
+__all__ = ["Terrain", "SourceWindow", "normals_from_elevation", "synthetic_shape", "SYNTHETIC_KINDS",
+           "DEFAULT_SYNTHETIC_ORIGIN"]
 
 #: Built-in procedural terrains and the size (x, y) of their ROI in metres.
 SYNTHETIC_KINDS = {"valley": (382.0, 412.0), "slope": (400.0, 600.0)}
@@ -69,6 +70,49 @@ def _nan_gradient(h: np.ndarray, axis: int, spacing: float) -> np.ndarray:
     return np.moveaxis(g, -1, axis)
 
 
+@dataclass(frozen=True)
+class SourceWindow:
+    """Which part of a raster file a terrain was read from.
+
+    ``col_off, row_off, width, height``: the pixel window in the file (north-up, row 0 at
+    the top; at full resolution even when an overview was read); ``file_width,
+    file_height``: the file's size in pixels; ``bounds``: (xmin, ymin, xmax, ymax) of the
+    window in the file's CRS ``crs``; ``overview``: decimation factor of the overview read
+    (1 = full resolution).
+    """
+
+    col_off: int
+    row_off: int
+    width: int
+    height: int
+    file_width: int
+    file_height: int
+    bounds: tuple[float, float, float, float]
+    crs: str | None = None
+    overview: int = 1
+
+    @property
+    def whole_file(self) -> bool:
+        return (self.col_off == 0 and self.row_off == 0 and self.width == self.file_width
+                and self.height == self.file_height)
+
+    def to_dict(self) -> dict:
+        """Plain types, for config.yaml / summary.json."""
+        return {"col_off": int(self.col_off), "row_off": int(self.row_off), "width": int(self.width),
+                "height": int(self.height), "file_width": int(self.file_width), "file_height": int(self.file_height),
+                "bounds": [float(b) for b in self.bounds], "crs": self.crs, "overview": int(self.overview)}
+
+    def describe(self) -> str:
+        """One line: pixels and bounds of the window."""
+        b = self.bounds
+        part = "the whole file" if self.whole_file else (
+            f"{100.0 * self.width * self.height / (self.file_width * self.file_height):.2g} % of the file")
+        ov = f", overview 1/{self.overview}" if self.overview > 1 else ""
+        return (f"cols {self.col_off}..{self.col_off + self.width}, rows {self.row_off}..{self.row_off + self.height} "
+                f"of {self.file_width} x {self.file_height} px ({part}{ov}); "
+                f"x {b[0]:.1f} .. {b[2]:.1f}, y {b[1]:.1f} .. {b[3]:.1f} ({self.crs})")
+
+
 @dataclass(frozen=True, eq=False)
 class Terrain:
     """A regular 2.5D elevation grid with a region of interest.
@@ -82,6 +126,9 @@ class Terrain:
     crs : the working CRS as a string (e.g. ``"EPSG:21781"``), or None for a local frame
     source_crs : the CRS of the file it came from (differs from ``crs`` when a DEM in
         degrees was reprojected), or None
+    name : a label (the file's stem for DEMs)
+    source_window : :class:`SourceWindow`, the part of the file that was read (None for
+        terrains not read from a file)
 
     Derived (read-only attributes): ``normals`` (ny, nx, 3), ``area`` (ny, nx) surface
     area of each cell in m², ``centers_x`` (nx,), ``centers_y`` (ny,).
@@ -95,6 +142,7 @@ class Terrain:
     crs: str | None = None
     source_crs: str | None = None
     name: str = "terrain"
+    source_window: SourceWindow | None = None
     normals: np.ndarray = field(init=False, repr=False)
     area: np.ndarray = field(init=False, repr=False)
 
@@ -207,7 +255,7 @@ class Terrain:
     def with_roi(self, roi_mask: np.ndarray) -> "Terrain":
         """The same grid with another region of interest."""
         return Terrain(self.elevation, self.resolution, self.x0, self.y0, roi_mask,
-                       self.crs, self.source_crs, self.name)
+                       self.crs, self.source_crs, self.name, self.source_window)
 
     # ------------------------------------------------------------ constructors
     @classmethod
@@ -253,11 +301,18 @@ class Terrain:
         # keep the ROI exactly rx x ry wide at resolutions that divide it
         return cls(Z, res, ox, oy, roi, crs, crs, f"{kind}-seed{seed}")
 
-    @classmethod
-    def from_geotiff(cls, path, resolution: float | None = None, roi=None) -> "Terrain":
-        """Read a DEM GeoTIFF (see :func:`fisherview.io.geotiff.read_dem`)."""
-        from .io.geotiff import read_dem
-        return read_dem(path, resolution=resolution, roi=roi)
+
+
+def synthetic_shape(kind: str, resolution: float, margin: float = 400.0) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Grid shape (ny, nx) of :meth:`Terrain.synthetic` and the approximate shape of its
+    ROI window, without building it (for memory estimates)."""
+    if kind not in SYNTHETIC_KINDS:
+        raise InputError(f"unknown synthetic terrain {kind!r}; choose from {sorted(SYNTHETIC_KINDS)}")
+    res = _check_resolution(resolution)
+    rx, ry = SYNTHETIC_KINDS[kind]
+    grid = (int(np.ceil((ry + 2 * margin) / res)), int(np.ceil((rx + 2 * margin) / res)))
+    window = (max(1, int(np.ceil(ry / res))), max(1, int(np.ceil(rx / res))))
+    return grid, window
 
 
 def _check_resolution(resolution) -> float:
