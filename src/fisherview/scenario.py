@@ -8,7 +8,7 @@ from .errors import InputError
 from .io.geotiff import DEFAULT_GEOFENCE_MARGIN_M
 from .terrain import DEFAULT_SYNTHETIC_ORIGIN, SYNTHETIC_KINDS, Terrain, _check_resolution, synthetic_shape
 
-__all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "camera_from_config", "FLAT_SPEC",
+__all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "check_budget", "camera_from_config", "FLAT_SPEC",
            "DEFAULT_GEOFENCE_MARGIN_M"]
 
 #: the built-in "flat" scenario: a level 1200 m map with a 400 m square ROI in its centre
@@ -116,6 +116,28 @@ def truth_terrain(cfg: dict) -> Terrain:
                                  memory_check=check)
     return terrain_from_spec(spec, ev.get("resolution"), cfg.get("roi"), geofence_margin_m=_margin(cfg),
                              memory_check=check)
+
+
+def check_budget(cfg: dict) -> int:
+    """Refuse, before any work, a run configuration whose planning grid and evaluation
+    truth would not fit in memory together (:class:`InputError` naming the nearest
+    resolution that fits); from the DEM's metadata only. Returns the estimate (bytes)."""
+    spec = cfg["terrain"]
+    ev = cfg.get("evaluation", {})
+    if spec in SYNTHETIC_KINDS or spec == "flat":
+        res = _check_resolution(cfg["resolution"])
+        ev_res = _check_resolution(ev.get("resolution", 1.0))
+        ext_p, ext_t = _builtin_extent(spec, res), _builtin_extent(spec, ev_res)
+    else:
+        from .io.geotiff import window_extent
+        ext_p, res = window_extent(spec, cfg.get("resolution"), cfg.get("roi"), _margin(cfg))
+        ext_t, ev_res = window_extent(spec, ev.get("resolution"), cfg.get("roi"), _margin(cfg))
+    _planning_check(ext_p, res)
+    need = budget.planning_bytes(ext_p, res)
+    if ev.get("evaluator", "fast") not in (None, "none"):
+        _truth_check(res)(ext_t, ev_res)
+        need += budget.truth_bytes(ext_t, ev_res)
+    return need
 
 
 def camera_from_config(c: dict) -> Camera:

@@ -26,7 +26,7 @@ from .. import budget
 from ..errors import InputError
 from ..terrain import SourceWindow, Terrain, _check_resolution
 
-__all__ = ["read_terrain", "dem_info", "write_grid_geotiff", "utm_crs_for", "DEFAULT_GEOFENCE_MARGIN_M",
+__all__ = ["read_terrain", "dem_info", "window_extent", "write_grid_geotiff", "utm_crs_for", "DEFAULT_GEOFENCE_MARGIN_M",
            "LINE_OF_SIGHT_MARGIN_M", "PLAUSIBLE_ELEVATION_M"]
 
 #: the survey's default geofence margin around the ROI (m): the aircraft stays inside it
@@ -229,6 +229,50 @@ def _default_memory_check(extent, resolution):
     budget.check_fits(lambda r: budget.TERRAIN_BYTES_PER_CELL * extent.cells(r)[0], resolution)
 
 
+def _plan(src, path, resolution, roi, margin):
+    """The lattice, the ROI in the working CRS, the destination window (r0, r1, i0, i1)
+    and its :class:`~fisherview.budget.GridExtent`: metadata only, no pixel read."""
+    from shapely.geometry import box
+
+    g = _Grid(src, path, resolution)
+    geom = None
+    if roi is not None:
+        from .roi import roi_in_crs
+        geom = roi_in_crs(roi, g.dst_crs_name)
+        if not geom.intersects(box(*g.bounds)):
+            raise InputError(f"the region of interest does not overlap the DEM {path} "
+                             f"(ROI bounds {tuple(round(v, 1) for v in geom.bounds)}, "
+                             f"DEM bounds {tuple(round(v, 1) for v in g.bounds)} in {g.dst_crs_name})")
+        r0, r1, i0, i1 = g.window_for(geom, margin)
+    else:
+        r0, r1, i0, i1 = 0, g.NY, 0, g.NX
+    res = g.res
+    map_m = ((i1 - i0) * res, (r1 - r0) * res)
+    if geom is not None:
+        gx0, gy0, gx1, gy1 = geom.bounds
+        win_m = (gx1 - gx0, gy1 - gy0)
+        frac = geom.area / max(win_m[0] * win_m[1], 1e-9)
+    else:
+        win_m, frac = map_m, 1.0
+    return g, geom, (r0, r1, i0, i1), budget.GridExtent(map_m, win_m, frac)
+
+
+def window_extent(path, resolution: float | None = None, roi=None,
+                  geofence_margin_m: float = DEFAULT_GEOFENCE_MARGIN_M,
+                  sight_margin_m: float = LINE_OF_SIGHT_MARGIN_M):
+    """``(GridExtent, resolution)`` of what :func:`read_terrain` would read, from the
+    file's metadata only (for memory estimates before any work)."""
+    if resolution is not None:
+        resolution = _check_resolution(resolution)
+    from rasterio.errors import RasterioError
+    with _open(path) as src:
+        try:
+            g, _, _, extent = _plan(src, path, resolution, roi, float(geofence_margin_m) + float(sight_margin_m))
+        except RasterioError as exc:
+            raise InputError(f"cannot read DEM {path}: {exc}") from None
+    return extent, g.res
+
+
 def read_terrain(path, resolution: float | None = None, roi=None,
                  geofence_margin_m: float = DEFAULT_GEOFENCE_MARGIN_M,
                  sight_margin_m: float = LINE_OF_SIGHT_MARGIN_M, memory_check=None) -> Terrain:
@@ -250,7 +294,6 @@ def read_terrain(path, resolution: float | None = None, roi=None,
     The returned terrain's ``source_window`` says which pixels of the file were read.
     """
     from rasterio.errors import RasterioError
-    from shapely.geometry import box
 
     if resolution is not None:
         resolution = _check_resolution(resolution)
@@ -259,27 +302,9 @@ def read_terrain(path, resolution: float | None = None, roi=None,
         raise InputError(f"the window margins must be >= 0 m, got {geofence_margin_m} + {sight_margin_m}")
     with _open(path) as src:
         try:
-            g = _Grid(src, path, resolution)
-            geom = None
-            if roi is not None:
-                from .roi import roi_in_crs
-                geom = roi_in_crs(roi, g.dst_crs_name)
-                if not geom.intersects(box(*g.bounds)):
-                    raise InputError(f"the region of interest does not overlap the DEM {path} "
-                                     f"(ROI bounds {tuple(round(v, 1) for v in geom.bounds)}, "
-                                     f"DEM bounds {tuple(round(v, 1) for v in g.bounds)} in {g.dst_crs_name})")
-                r0, r1, i0, i1 = g.window_for(geom, margin)
-            else:
-                r0, r1, i0, i1 = 0, g.NY, 0, g.NX
+            g, geom, (r0, r1, i0, i1), extent = _plan(src, path, resolution, roi, margin)
             res = g.res
-            map_m = ((i1 - i0) * res, (r1 - r0) * res)
-            if geom is not None:
-                gx0, gy0, gx1, gy1 = geom.bounds
-                win_m = (gx1 - gx0, gy1 - gy0)
-                frac = geom.area / max(win_m[0] * win_m[1], 1e-9)
-            else:
-                win_m, frac = map_m, 1.0
-            (memory_check or _default_memory_check)(budget.GridExtent(map_m, win_m, frac), res)
+            (memory_check or _default_memory_check)(extent, res)
             out, sw = _read_cells(src, g, r0, r1, i0, i1)
         except RasterioError as exc:
             raise InputError(f"cannot read DEM {path}: {exc}") from None
