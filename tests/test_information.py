@@ -241,20 +241,15 @@ def test_bad_parameters_are_input_errors():
 def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
     """Every skip (sector near horizon, ladder, max-mip walk, resumed walk) must give
     exactly the naive answer, on terrain with spires and thin walls."""
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     t0 = hills_terrain(seed, ny=40, nx=44, nan_cells=6)
     rng = np.random.default_rng(seed)
     spiky = t0.elevation.copy()
     spiky[rng.integers(0, 40, 60), rng.integers(0, 44, 60)] += rng.uniform(5, 40, 60)  # thin spires
     spiky[:, 7::9] += 12.0  # thin walls: blocking decided by one or two samples
     t = fv.Terrain(spiky, t0.resolution, t0.x0, t0.y0)
-    mip, off, shp = K.build_occlusion_tables(t.elevation)
-    roi = np.ascontiguousarray(np.isfinite(t.elevation))
-    win = np.array([0, 0, t.shape[0], t.shape[1]], dtype=np.int64)
-    hnear, hfar, far_m = K.horizon_tables(t.elevation, roi, win, mip, off, shp, t.resolution)
-    occ = (mip, off, shp, hnear, hfar, win[:2].copy(), float(far_m))
-    prm = np.zeros(K.N_PARAMS)
-    prm[K.P_X0], prm[K.P_Y0], prm[K.P_RES] = t.x0, t.y0, t.resolution
+    sc = K.build_scene(t.elevation, t.normals, np.isfinite(t.elevation), t.area, t.resolution)
+    prm = K.make_params(t.x0, t.y0, t.resolution, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, True, None, 1.0, "E")
     zmax = float(np.nanmax(t.elevation))
     n_blocked = n_far = 0
     for n in range(4000):
@@ -268,9 +263,9 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
             d = rng.uniform(5, 120) * np.array([[1, 0], [0, 1], [1, 1], [-1, 1], [-1, -1]][n % 5])
             P = L + [d[0], d[1], rng.uniform(-5, 60)]
         want = ref.line_of_sight_clear(t, L, P)
-        got = K.segment_clear(t.elevation, occ, prm, j, i, *P, zmax)
+        got = K.segment_clear(sc, prm, j, i, *P, zmax)
         assert got == want, (L, P)
-        walk = K.line_of_sight_clear(t.elevation, mip, off, shp, prm, *L, *P, zmax)
+        walk = K.line_of_sight_clear(sc, prm, *L, *P, zmax)
         assert walk == want, (L, P)
         n_blocked += not want
         n_far += np.hypot(*(P - L)[:2]) > 8 * t.resolution
@@ -282,7 +277,7 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
 def test_sector_horizons_bound_the_terrain_in_each_direction(resolution):
     """The near and far horizons of sector s really bound (h - h_cell) / s_c for every
     sample a ray of sector s takes (near: 1 to 4 cells; far: 4 cells to the far reach)."""
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     t0 = hills_terrain(4, ny=70, nx=70, nan_cells=3)
     t = fv.Terrain(t0.elevation, resolution, t0.x0, t0.y0)
     roi = np.ascontiguousarray(np.isfinite(t.elevation))
@@ -337,10 +332,10 @@ def test_cached_observations_give_the_same_gains_and_commits(small_camera):
 # ------------------------------------------------------------ libm-free arithmetic
 def test_eigenvalue_polynomial_matches_the_trigonometric_formula():
     """cos(π/3 - acos(r)/3), the heart of the closed-form λ_min, is within 3e-15 of libm
-    over [-1, 1] (ends included), and the literal coefficients are a fresh fit's."""
+    over [-1, 1] (ends included), and the literal polynomial is a fresh fit's."""
     import numba as nb
 
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
 
     @nb.njit
     def run(x, out):
@@ -353,12 +348,16 @@ def test_eigenvalue_polynomial_matches_the_trigonometric_formula():
     out = np.empty_like(x)
     run(x, out)
     assert np.max(np.abs(out - np.cos(np.pi / 3 - np.arccos(x) / 3))) <= 3e-15
-    np.testing.assert_allclose(K._G, K._eig_series(), rtol=0, atol=1e-12)
+    # the literal coefficients are a fit of G: as a function they equal a fresh fit (the
+    # coefficients themselves differ between NumPy versions' Chebyshev interpolation)
+    from numpy.polynomial import Polynomial
+    u = np.linspace(0.0, 1.0, 100001)
+    np.testing.assert_allclose(Polynomial(K._G)(u), Polynomial(K._eig_series())(u), rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize("sigma_k_deg", [25.0, 30.0, 60.0, 1e6])
 def test_weight_polynomial_matches_the_exact_weight(sigma_k_deg):
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     sk = math.radians(sigma_k_deg)
     coef = K.weight_series(sk)
     assert coef is not None
@@ -370,20 +369,20 @@ def test_weight_polynomial_matches_the_exact_weight(sigma_k_deg):
 def test_narrow_incidence_kernel_falls_back_to_exact_weights_and_both_paths_agree(small_camera):
     """sigma_k = 10° has no accurate degree-16 polynomial: the exact acos/exp path runs,
     and it matches the oracle; at 30° the polynomial and exact paths agree to 1e-12."""
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     assert K.weight_series(math.radians(10.0)) is None
     terrain = hills_terrain(3)
     views = random_views(terrain, 6, seed=33)
     narrow = fv.InformationMap(terrain, small_camera, sigma_k_deg=10.0)
-    assert narrow._prm[K.P_WPOLY] == 0.0
+    assert not narrow.params.wpoly
     narrow.add(views)
     F, _ = ref.information(terrain, small_camera, views, sigma_k_deg=10.0)
     roi = terrain.roi_mask
     np.testing.assert_allclose(narrow.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
     poly = fv.InformationMap(terrain, small_camera)
     exact = fv.InformationMap(terrain, small_camera)
-    assert poly._prm[K.P_WPOLY] == 1.0
-    exact._prm[K.P_WPOLY] = 0.0
+    assert poly.params.wpoly
+    exact._params = exact.params._replace(wpoly=False)
     poly.add(views[:3])
     exact.add(views[:3])
     np.testing.assert_allclose(poly.information()[roi], exact.information()[roi], rtol=1e-12, atol=1e-300)

@@ -92,7 +92,7 @@ def test_no_nan_or_inf_in_any_utility(seed, dz, tilt, yaw, dx):
 
 
 def test_near_singular_information_gives_finite_bounds():
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     rng = np.random.default_rng(0)
     for _ in range(2000):
         u = rng.normal(size=3)

@@ -145,15 +145,17 @@ def test_tree_gains_equal_naive_per_sequence_scoring():
     np.testing.assert_array_equal(np.isfinite(fast), ok)
     np.testing.assert_allclose(fast[ok], slow[ok], rtol=1e-9, atol=1e-15)
     # the working copies are restored exactly
-    np.testing.assert_array_equal(pl._work["F"][0], imap._info)
-    np.testing.assert_array_equal(pl._work["b"][0], imap._bcache)
+    work = pl.utility._work
+    for t in range(work.F.shape[0]):
+        np.testing.assert_array_equal(work.F[t], imap.state.info)
+        np.testing.assert_array_equal(work.b[t], imap.state.bcache)
 
 
 @pytest.mark.parametrize("depth", [1, 2, 3])
 def test_tree_gains_do_not_depend_on_how_units_are_shared_out(depth):
     """Any assignment of (root, child) units to threads gives the same leaf gains, and
     the balancer gives every unit a valid thread."""
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     t = fv.Terrain.synthetic("valley", resolution=10.0)
     imap = fv.InformationMap(t, fv.Camera(360, 270, 90.0))
     pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
@@ -163,22 +165,20 @@ def test_tree_gains_do_not_depend_on_how_units_are_shared_out(depth):
     imap.add([fv.Viewpoint.nadir((x0 + 150, y0 + 150, st_[2])), fv.Viewpoint.nadir((x0 + 190, y0 + 150, st_[2]))])
     SP, SR, feas, ends, worst, safe = pl.tree(st_)
     want = pl.leaf_gains(SP, SR, feas)
-    boxes = K.segment_boxes(imap._prm, imap._win, imap._zblk, SP, SR, feas)
-    T = pl._work["F"].shape[0]
+    boxes = K.segment_boxes(imap.scene, imap.params, SP, SR, feas)
+    T = pl.utility._work.F.shape[0]
     units = K.balance_units(boxes, 5, depth, T)
     assert len(units) == (5 if depth == 1 else 25) and units.min() >= 0 and units.max() < T
-    w = pl._work
+    w = pl.utility._work
     for assign in (np.zeros_like(units) + (T - 1), (np.arange(len(units)) * 7) % T, units[::-1].copy()):
-        got = K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
-                           feas, 5, depth, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"],
-                           w["counters"], assign)
+        got = K.tree_gains(imap.scene, imap.params, SP, SR, feas, 5, depth, w, assign)
         np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
         ok = np.isfinite(want)
         np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-15)
 
 
 def test_unit_balancer_evens_out_loads():
-    from fisherview import _kernels as K
+    from fisherview import kernels as K
     rng = np.random.default_rng(0)
     M, D, T = 7, 3, 2
     cost = rng.integers(0, 1000, sum(M ** (l + 1) for l in range(D)))

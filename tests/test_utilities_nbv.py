@@ -41,7 +41,7 @@ def test_spherical_matches_slow_reference(scene):
             c, d = obs.cells[e], obs.dists[e]
             theta = (math.pi / 8) * 2 ** (-max(d - 100.0, 0) / 30.0)
             jj, ii = divmod(c, u._wnx)
-            n = t.normals[jj + imap._win[0], ii + imap._win[1]]
+            n = t.normals[jj + imap.window[0], ii + imap.window[1]]
             for s in range(len(S)):
                 if (c, s) in covered:
                     continue
@@ -105,11 +105,11 @@ def test_geometric_pair_quality_reference(scene):
             continue
         a = cells0[c]
         jj, ii = divmod(c, u._wnx)
-        n = t.normals[jj + imap._win[0], ii + imap._win[1]]
+        n = t.normals[jj + imap.window[0], ii + imap.window[1]]
         th = math.acos(min(1, obs.dirs[a] @ obs.dirs[e]))
         q = (1 / (1 + math.exp(-32 * (th - math.radians(10)))) * (1 - min(th / math.radians(60), 1))
              * min(100 / max(obs.dists[a], obs.dists[e]), 1) * (obs.dirs[a] @ n) * (obs.dirs[e] @ n))
-        want += t.area[jj + imap._win[0], ii + imap._win[1]] * (1 - math.exp(-q))
+        want += t.area[jj + imap.window[0], ii + imap.window[1]] * (1 - math.exp(-q))
     assert g == pytest.approx(want, rel=1e-9, abs=1e-12)
 
 

@@ -13,7 +13,7 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from . import _kernels as K
+from . import kernels as K
 from .camera import Camera, Viewpoint
 from .errors import InputError
 from .terrain import Terrain
@@ -42,7 +42,7 @@ class Observations:
         return np.diff(self.offsets)
 
 #: Bound criteria: name -> kernel code. All are lengths in metres.
-CRITERIA = {"E": 0, "diag": 1, "A": 2, "D": 3}
+CRITERIA = K.CRITERIA
 
 
 def as_view_arrays(views) -> tuple[np.ndarray, np.ndarray]:
@@ -84,7 +84,8 @@ class InformationMap:
     max_range : metres, or None for no range limit.
 
     The map holds information for the ROI's bounding window only; cells outside the
-    ROI have NaN bounds. Units: metres throughout, gains in eq.-19 units (metres of
+    ROI have NaN bounds. ``version`` changes on every commit and reset (planners that
+    keep working copies of the state compare it). Units: metres throughout, gains in eq.-19 units (metres of
     area-weighted mean bound).
     """
 
@@ -110,63 +111,76 @@ class InformationMap:
         self.occlusion = bool(occlusion)
         self.max_range = None if max_range is None else float(max_range)
 
-        jj, ii = np.nonzero(terrain.roi_mask)
-        j0, j1, i0, i1 = jj.min(), jj.max() + 1, ii.min(), ii.max() + 1
-        self._win = np.array([j0, i0, j1 - j0, i1 - i0], dtype=np.int64)
-        self._roi_w = np.ascontiguousarray(terrain.roi_mask[j0:j1, i0:i1])
-        self._area_w = np.ascontiguousarray(np.where(self._roi_w, terrain.area[j0:j1, i0:i1], 0.0))
-        self._total_area = float(self._area_w.sum())
-        elev = terrain.elevation
-        roi_z = elev[terrain.roi_mask]
-        self._elev = np.ascontiguousarray(elev)
-        # planar (3, ny, nx): the kernels read one component of a row at a time (SIMD)
-        self._normals = np.ascontiguousarray(np.moveaxis(np.nan_to_num(terrain.normals, nan=0.0), -1, 0))
-        mip, mip_off, mip_shape = K.build_occlusion_tables(elev)
-        hnear, hfar, far_m = K.horizon_tables(self._elev, np.ascontiguousarray(terrain.roi_mask), self._win, mip,
-                                              mip_off, mip_shape, terrain.resolution)
-        self._occ = (mip, mip_off, mip_shape, hnear, hfar, self._win[:2].copy(), float(far_m))
-        self._zblk = K.build_roi_elevation_blocks(elev[j0:j1, i0:i1], self._roi_w)
-        prm = np.zeros(K.N_PARAMS)
-        prm[K.P_X0] = terrain.x0
-        prm[K.P_Y0] = terrain.y0
-        prm[K.P_RES] = terrain.resolution
-        prm[K.P_ZLO] = float(roi_z.min())
-        prm[K.P_ZHI] = float(roi_z.max())
-        prm[K.P_TANH] = camera.tan_half_h
-        prm[K.P_TANV] = camera.tan_half_v
-        prm[K.P_INVS2] = 1.0 / camera.sigma_bearing_rad ** 2
-        prm[K.P_TWOSK2] = 2.0 * math.radians(sigma_k_deg) ** 2
-        prm[K.P_OCCL] = 1.0 if occlusion else 0.0
-        prm[K.P_RANGE] = np.inf if max_range is None else float(max_range)
-        prm[K.P_SMAX] = self.sigma_max
-        prm[K.P_CRIT] = CRITERIA[criterion]
-        coef = K.weight_series(math.radians(sigma_k_deg))
-        if coef is not None:
-            prm[K.P_WPOLY] = 1.0
-            prm[K.P_WC:K.P_WC + len(coef)] = coef
-        self._prm = prm
+        self._scene = K.build_scene(terrain.elevation, terrain.normals, terrain.roi_mask, terrain.area,
+                                    terrain.resolution)
+        roi_z = terrain.elevation[terrain.roi_mask]
+        self._params = K.make_params(terrain.x0, terrain.y0, terrain.resolution, float(roi_z.min()),
+                                     float(roi_z.max()), camera.tan_half_h, camera.tan_half_v,
+                                     camera.sigma_bearing_rad, math.radians(sigma_k_deg), occlusion, max_range,
+                                     self.sigma_max, criterion, K.weight_series(math.radians(sigma_k_deg)))
         self.reset()
+
+    # ------------------------------------------------- read-only views for planners
+    @property
+    def scene(self) -> K.Scene:
+        """The kernels' read-only terrain tables (:class:`fisherview.kernels.Scene`)."""
+        return self._scene
+
+    @property
+    def params(self) -> K.Params:
+        """The kernels' parameters (:class:`fisherview.kernels.Params`)."""
+        return self._params
+
+    @property
+    def state(self) -> K.MapState:
+        """The per-cell state over the ROI window (:class:`fisherview.kernels.MapState`:
+        information (wny, wnx, 6), bounds (wny, wnx), counts). Change it only through
+        :meth:`add`/:meth:`add_observed`/:meth:`reset`."""
+        return self._state
+
+    @property
+    def window(self) -> tuple[int, int, int, int]:
+        """``(wj0, wi0, wny, wnx)``: the ROI's bounding window in the grid; window cell
+        ``(jj, ii)`` is grid cell ``(jj + wj0, ii + wi0)``."""
+        sc = self._scene
+        return sc.wj0, sc.wi0, sc.wny, sc.wnx
+
+    @property
+    def roi_w(self) -> np.ndarray:
+        """(wny, wnx) bool: the ROI over the window (read-only)."""
+        return _read_only(self._scene.roi_w)
+
+    @property
+    def area_w(self) -> np.ndarray:
+        """(wny, wnx) surface area per ROI window cell, m², 0 outside the ROI (read-only)."""
+        return _read_only(self._scene.area_w)
+
+    @property
+    def normals_w(self) -> np.ndarray:
+        """(wny, wnx, 3) unit normals of the window cells (0 where undefined; a copy)."""
+        wj0, wi0, wny, wnx = self.window
+        return np.moveaxis(self._scene.normals[:, wj0:wj0 + wny, wi0:wi0 + wnx], 0, -1).copy()
+
+    @property
+    def total_area(self) -> float:
+        """Summed surface area of the ROI, m² (eq. 19's denominator)."""
+        return self._scene.total_area
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget every committed view."""
-        wny, wnx = int(self._win[2]), int(self._win[3])
-        self._info = np.zeros((wny, wnx, 6))
-        self._counts = np.zeros((wny, wnx), dtype=np.int64)
-        self._bcache = np.where(self._roi_w, self.sigma_max, np.nan)
+        sc = self._scene
+        self._state = K.MapState(np.zeros((sc.wny, sc.wnx, 6)), np.where(sc.roi_w, self.sigma_max, np.nan),
+                                 np.zeros((sc.wny, sc.wnx), dtype=np.int64))
         self.n_views = 0
+        self.version = getattr(self, "version", 0) + 1
 
     def copy(self) -> "InformationMap":
         """An independent copy sharing the (read-only) terrain tables."""
         new = object.__new__(InformationMap)
         new.__dict__.update(self.__dict__)
-        new._info = self._info.copy()
-        new._counts = self._counts.copy()
-        new._bcache = self._bcache.copy()
+        new._state = K.MapState(*(a.copy() for a in self._state))
         return new
-
-    def _scene(self):
-        return self._elev, self._normals, self._occ
 
     # ---------------------------------------------------------------- commits
     def add(self, views) -> None:
@@ -175,8 +189,9 @@ class InformationMap:
         if len(P) == 0:
             return
         _check_finite(P, R)
-        K.add_views(*self._scene(), self._roi_w, self._zblk, self._bcache, self._info, self._counts, self._prm, self._win, P, R)
+        K.add_views(self._scene, self._params, self._state, P, R)
         self.n_views += len(P)
+        self.version += 1
 
     # ----------------------------------------------------------------- gains
     def gain(self, views) -> float:
@@ -206,20 +221,18 @@ class InformationMap:
         R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 3, 3)
         _check_finite(P, R)
         if offsets is None or (len(offsets) == len(P) + 1 and np.all(np.diff(offsets) == 1)):
-            return K.gains_single(*self._scene(), self._roi_w, self._zblk, self._area_w, self._bcache, self._info, self._prm,
-                                  self._win, P, R, self._total_area)
+            return K.gains_single(self._scene, self._params, self._state, P, R)
         offsets = np.ascontiguousarray(offsets, dtype=np.int64)
         n_sets = len(offsets) - 1
         n_chunks = max(1, min(n_sets, numba.get_num_threads() * 4))
-        return K.gains_sets(*self._scene(), self._roi_w, self._zblk, self._area_w, self._bcache, self._info, self._prm,
-                            self._win, P, R, offsets, self._total_area, n_chunks)
+        return K.gains_sets(self._scene, self._params, self._state, P, R, offsets, n_chunks)
 
     # ------------------------------------------------- cached visibility (NBV)
     def observations(self, views) -> Observations:
         """Visibility and information of each view, computed once (map-independent)."""
         P, R = as_view_arrays(views)
         _check_finite(P, R)
-        counts = K.count_observations(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R)
+        counts = K.count_observations(self._scene, self._params, P, R)
         offsets = np.zeros(len(P) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         n = int(offsets[-1])
@@ -228,27 +241,26 @@ class InformationMap:
         info6 = np.empty((n, 6))
         dirs = np.empty((n, 3))
         dists = np.empty(n)
-        K.collect_observations(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R, offsets, cells,
-                               weights, info6, dirs, dists)
+        K.collect_observations(self._scene, self._params, P, R, offsets, cells, weights, info6, dirs, dists)
         return Observations(P, R, offsets, cells, weights, info6, dirs, dists)
 
     def gains_observed(self, obs: Observations) -> np.ndarray:
         """:meth:`gains` of each single view of ``obs`` (same numbers, no visibility work)."""
-        return K.gains_from_observations(obs.offsets, obs.cells, obs.info6, self._area_w, self._bcache, self._info,
-                                         CRITERIA[self.criterion], self.sigma_max, self._total_area,
-                                         int(self._win[3]))
+        return K.gains_from_observations(self._scene, self._params, self._state, obs.offsets, obs.cells, obs.info6)
 
     def add_observed(self, obs: Observations, indices) -> None:
         """Commit views ``indices`` of ``obs``."""
         sel = np.atleast_1d(np.asarray(indices, dtype=np.int64))
-        K.add_from_observations(obs.offsets, obs.cells, obs.info6, sel, self._bcache, self._info, self._counts,
-                                CRITERIA[self.criterion], self.sigma_max, int(self._win[3]))
+        K.add_from_observations(self._scene, self._params, self._state, obs.offsets, obs.cells, obs.info6, sel)
         self.n_views += len(sel)
+        self.version += 1
 
     # -------------------------------------------------------------- read-out
-    def _full(self, window_values: np.ndarray, fill=np.nan) -> np.ndarray:
-        out = np.full(self.terrain.shape, fill, dtype=window_values.dtype)
-        j0, i0, wny, wnx = (int(v) for v in self._win)
+    def to_grid(self, window_values: np.ndarray, fill=np.nan) -> np.ndarray:
+        """Window values (wny, wnx, ...) placed on the terrain grid (ny, nx, ...); ``fill``
+        elsewhere, and NaN outside the ROI for floating-point values."""
+        out = np.full(self.terrain.shape + window_values.shape[2:], fill, dtype=window_values.dtype)
+        j0, i0, wny, wnx = self.window
         out[j0:j0 + wny, i0:i0 + wnx] = window_values
         if np.issubdtype(out.dtype, np.floating):
             out[~self.terrain.roi_mask] = np.nan
@@ -256,19 +268,19 @@ class InformationMap:
 
     def bounds(self) -> np.ndarray:
         """Bound per cell, shape (ny, nx), metres, clamped at sigma_max; NaN outside the ROI."""
-        return self._full(self._bcache.copy())
+        return self.to_grid(self._state.bcache.copy())
 
     def information(self) -> np.ndarray:
         """Accumulated information, shape (ny, nx, 3, 3), m⁻²; zero outside the ROI."""
         F = np.zeros(self.terrain.shape + (6,))
-        j0, i0, wny, wnx = (int(v) for v in self._win)
-        F[j0:j0 + wny, i0:i0 + wnx] = self._info
+        j0, i0, wny, wnx = self.window
+        F[j0:j0 + wny, i0:i0 + wnx] = self._state.info
         idx = [[0, 1, 2], [1, 3, 4], [2, 4, 5]]
         return F[..., idx]
 
     def counts(self) -> np.ndarray:
         """Number of committed views observing each cell, shape (ny, nx), int; 0 outside the ROI."""
-        return self._full(self._counts.copy(), fill=0)
+        return self.to_grid(self._state.counts.copy(), fill=0)
 
     def bound_at(self, x: float, y: float) -> float:
         """Bound of the cell containing world point (x, y); NaN outside the ROI."""
@@ -276,30 +288,37 @@ class InformationMap:
         j, i = int(j), int(i)
         if j < 0 or not self.terrain.roi_mask[j, i]:
             return float("nan")
-        return float(self._bcache[j - self._win[0], i - self._win[1]])
+        return float(self._state.bcache[j - self._scene.wj0, i - self._scene.wi0])
 
     def uncertainty(self) -> float:
         """Eq. 19: surface-area weighted mean of the clamped bound over the ROI, metres."""
-        return float(np.nansum(self._bcache * self._area_w) / self._total_area)
+        return float(np.nansum(self._state.bcache * self._scene.area_w) / self._scene.total_area)
 
     def fraction_below(self, threshold: float) -> float:
         """Area fraction of the ROI whose bound is below ``threshold`` metres."""
-        good = np.where(self._roi_w, self._bcache < threshold, False)
-        return float((self._area_w * good).sum() / self._total_area)
+        sc = self._scene
+        good = np.where(sc.roi_w, self._state.bcache < threshold, False)
+        return float((sc.area_w * good).sum() / sc.total_area)
 
     def fraction_observed(self, min_views: int = 2) -> float:
         """Fraction of ROI cells observed by at least ``min_views`` committed views."""
-        return float((self._counts[self._roi_w] >= min_views).mean())
+        return float((self._state.counts[self._scene.roi_w] >= min_views).mean())
 
     def observed_mask(self, views) -> np.ndarray:
         """Boolean (n_views, ny, nx): which ROI cells each view observes."""
         P, R = as_view_arrays(views)
         _check_finite(P, R)
-        m = K.observation_weights(*self._scene(), self._roi_w, self._zblk, self._prm, self._win, P, R) > 0
+        m = K.observation_weights(self._scene, self._params, P, R) > 0
         out = np.zeros((len(P),) + self.terrain.shape, dtype=bool)
-        j0, i0, wny, wnx = (int(v) for v in self._win)
+        j0, i0, wny, wnx = self.window
         out[:, j0:j0 + wny, i0:i0 + wnx] = m
         return out
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def _check_finite(P, R):

@@ -76,7 +76,7 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     if available.sum() < k:
         raise InputError(f"only {int(available.sum())} of {n} candidates see the region of interest; "
                          f"cannot select {k}")
-    same = getattr(utility, "imap", None) is report_map and utility.name in ("fisher", "random")
+    same = getattr(utility, "imap", None) is report_map and utility.commits_to_map
     coverage = obs.n_cells()
     for step in range(k):
         g = np.asarray(utility.gains(obs), dtype=np.float64)

@@ -27,28 +27,53 @@ cached :class:`~fisherview.information.Observations` list per candidate set.
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numba as nb
 import numpy as np
 from numba import prange
 
 from .errors import InputError
+from . import kernels as K
 from .information import InformationMap, Observations
 
-__all__ = ["UTILITIES", "make_utility", "FisherUtility", "SphericalUtility", "ExplorationUtility",
+__all__ = ["Utility", "UTILITIES", "make_utility", "tree_gains_by_sequences", "FisherUtility", "SphericalUtility", "ExplorationUtility",
            "GeometricUtility", "RandomUtility"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+class Utility(Protocol):
+    """What a planner needs of a view utility (NBV greedy selection and the active
+    receding-horizon planner call only these; a new utility needs no planner edit).
+
+    All gains are "more is better" numbers in the utility's own units.
+    """
+
+    name: str
+    imap: InformationMap            #: visibility model (and, for fisher, the scored map)
+    commits_to_map: bool            #: ``commit`` also commits to ``imap``
+
+    def observe(self, views) -> Observations: ...
+    def gains(self, obs: Observations) -> np.ndarray: ...
+    def gains_sets(self, obs: Observations, offsets: np.ndarray) -> np.ndarray: ...
+    def commit(self, obs: Observations, indices) -> None: ...
+    def cell_map(self) -> np.ndarray: ...
+    def commit_views(self, P: np.ndarray, R: np.ndarray) -> None: ...
+    def sequence_gains(self, P: np.ndarray, R: np.ndarray, offsets: np.ndarray) -> np.ndarray: ...
+    def tree_gains(self, SP: np.ndarray, SR: np.ndarray, feasible: np.ndarray, M: int, D: int) -> np.ndarray: ...
 
 
 class _Base:
     """Shared parts: an InformationMap for visibility (and, for fisher, for gains)."""
 
     name = "base"
+    #: True when :meth:`commit` already commits the views to ``imap``
+    commits_to_map = False
 
     def __init__(self, imap: InformationMap):
         self.imap = imap
-        self._wnx = int(imap._win[3])
+        self._wnx = imap.window[3]
 
     @property
     def terrain(self):
@@ -78,13 +103,55 @@ class _Base:
         raise NotImplementedError
 
     def _full(self, w):
-        return self.imap._full(w)
+        return self.imap.to_grid(w)
+
+    # ------------------------------------------------- what planners call
+    def commit_views(self, P, R) -> None:
+        """Commit executed views, given as positions (n, 3) and rotations (n, 3, 3), to the
+        utility's state and to ``imap``."""
+        obs = self.observe((P, R))
+        self.commit(obs, np.arange(len(P)))
+        if not self.commits_to_map:
+            self.imap.add_observed(obs, np.arange(len(P)))
+
+    def sequence_gains(self, P, R, offsets) -> np.ndarray:
+        """Gains of view sets given as arrays: set s is views ``offsets[s]:offsets[s+1]``."""
+        return self.gains_sets(self.observe((P, R)), offsets)
+
+    def tree_gains(self, SP, SR, feasible, M, D) -> np.ndarray:
+        """Gains of every leaf sequence of an M-ary depth-D planning tree (segment views
+        ``SP`` (n_seg, V, 3), ``SR`` (n_seg, V, 3, 3); ``feasible[sid]`` False prunes;
+        -inf for pruned leaves). Each leaf scored on its own (the reference)."""
+        return tree_gains_by_sequences(self, SP, SR, feasible, M, D)
+
+
+def tree_gains_by_sequences(utility, SP, SR, feasible, M, D) -> np.ndarray:
+    """Every leaf sequence of a planning tree scored on its own by
+    ``utility.sequence_gains`` (no shared prefixes): the reference of the tree kernel."""
+    V = SP.shape[1]
+    sids = K.leaf_segment_ids(M, D)
+    ok = np.all(feasible[sids], axis=1)
+    out = np.full(M ** D, -np.inf)
+    good = np.flatnonzero(ok)
+    if len(good) == 0:
+        return out
+    P = SP[sids[good]].reshape(-1, 3)
+    R = SR[sids[good]].reshape(-1, 3, 3)
+    offsets = np.arange(len(good) + 1, dtype=np.int64) * (D * V)
+    out[good] = utility.sequence_gains(P, R, offsets)
+    return out
 
 
 class FisherUtility(_Base):
     """The paper's Fisher-information utility (eq. 15), in metres of eq.-19 uncertainty."""
 
     name = "fisher"
+    commits_to_map = True
+
+    def __init__(self, imap: InformationMap):
+        super().__init__(imap)
+        self._work = None       # TreeWork: per-thread working copies for tree_gains
+        self._work_version = -1
 
     def gains(self, obs):
         return self.imap.gains_observed(obs)
@@ -95,8 +162,47 @@ class FisherUtility(_Base):
     def commit(self, obs, indices):
         self.imap.add_observed(obs, indices)
 
+    def commit_views(self, P, R):
+        self.imap.add((P, R))
+
+    def sequence_gains(self, P, R, offsets):
+        return self.imap.gains_arrays(P, R, offsets)
+
     def cell_map(self):
         return self.imap.bounds()
+
+    def tree_gains(self, SP, SR, feasible, M, D):
+        """The tree kernel: each segment's views applied once, on per-thread working
+        copies with undo logs (prefix sharing); equal to the reference to 1e-15."""
+        imap = self.imap
+        # per segment, the footprint boxes of its views: log capacity and cost estimate
+        boxes = K.segment_boxes(imap.scene, imap.params, SP, SR, feasible)
+        work = self._ensure_work(min(int(boxes.max(initial=0)), int(imap.roi_w.size)), D)
+        units = K.balance_units(boxes, M, D, work.F.shape[0])
+        return K.tree_gains(imap.scene, imap.params, SP, SR, feasible, M, D, work, units)
+
+    def _ensure_work(self, cap, D):
+        """Working copies equal to the map, with undo logs of at least ``cap`` cells per
+        level for a depth-``D`` tree."""
+        st = self.imap.state
+        w = self._work
+        T = max(1, nb.get_num_threads())
+        if w is None or w.F.shape[0] != T:
+            w = K.TreeWork(np.repeat(st.info[None], T, axis=0), np.repeat(st.bcache[None], T, axis=0),
+                           np.full((T,) + st.bcache.shape, -1, dtype=np.int64), np.zeros((T, D, 0), np.int64),
+                           np.zeros((T, D, 0, 6)), np.zeros((T, D, 0)), np.zeros(T, dtype=np.int64))
+            self._work_version = self.imap.version
+        elif self._work_version != self.imap.version:
+            for t in range(T):
+                w.F[t] = st.info
+                w.b[t] = st.bcache
+            self._work_version = self.imap.version
+        if cap > w.log_cell.shape[2] or w.log_cell.shape[1] != D:
+            c = max(w.log_cell.shape[2], int(cap * 1.25) + 16)
+            w = w._replace(log_cell=np.zeros((T, D, c), dtype=np.int64), log_F=np.zeros((T, D, c, 6)),
+                           log_b=np.zeros((T, D, c)))
+        self._work = w
+        return w
 
 
 def hemisphere_directions(k: int = 256) -> np.ndarray:
@@ -153,10 +259,10 @@ class SphericalUtility(_Base):
     def __init__(self, imap, n_dirs=256, t0=100.0, t_half=30.0):
         super().__init__(imap)
         self.S = hemisphere_directions(n_dirs)
-        wny, wnx = (int(v) for v in imap._win[2:])
-        nrm = np.moveaxis(imap._normals[:, imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx], 0, -1).reshape(-1, 3)
+        wny, wnx = imap.window[2:]
+        nrm = imap.normals_w.reshape(-1, 3)
         self.weight = np.ascontiguousarray((2 * math.pi / n_dirs) * np.maximum(0.0, nrm @ self.S.T))
-        self.weight[~imap._roi_w.ravel()] = 0.0
+        self.weight[~imap.roi_w.ravel()] = 0.0
         self.covered = np.zeros((wny * wnx, n_dirs), dtype=np.bool_)
         self.t0, self.t_half = float(t0), float(t_half)
 
@@ -181,7 +287,7 @@ class SphericalUtility(_Base):
         return float((self.weight * self.covered).sum())
 
     def cell_map(self):
-        wny, wnx = (int(v) for v in self.imap._win[2:])
+        wny, wnx = self.imap.window[2:]
         return self._full((self.weight * self.covered).sum(axis=1).reshape(wny, wnx))
 
 
@@ -205,7 +311,7 @@ class ExplorationUtility(_Base):
 
     def __init__(self, imap):
         super().__init__(imap)
-        wny, wnx = (int(v) for v in imap._win[2:])
+        wny, wnx = imap.window[2:]
         self.count = np.zeros(wny * wnx, dtype=np.int64)
 
     def gains(self, obs):
@@ -222,7 +328,7 @@ class ExplorationUtility(_Base):
         return float((np.minimum(self.count + add, 2) - np.minimum(self.count, 2)).sum())
 
     def cell_map(self):
-        wny, wnx = (int(v) for v in self.imap._win[2:])
+        wny, wnx = self.imap.window[2:]
         return self._full(self.count.reshape(wny, wnx).astype(float))
 
 
@@ -285,14 +391,13 @@ class GeometricUtility(_Base):
 
     def __init__(self, imap):
         super().__init__(imap)
-        wny, wnx = (int(v) for v in imap._win[2:])
+        wny, wnx = imap.window[2:]
         n = wny * wnx
-        self.area = imap._area_w.ravel().copy()
+        self.area = imap.area_w.ravel().copy()
         self.mem = np.zeros((n, GEO_SLOTS, 5))
         self.nmem = np.zeros(n, dtype=np.int64)
         self.qsum = np.zeros(n)
-        nrm = np.moveaxis(imap._normals[:, imap._win[0]:imap._win[0] + wny, imap._win[1]:imap._win[1] + wnx], 0, -1).reshape(-1, 3)
-        self._nrm = np.ascontiguousarray(nrm)
+        self._nrm = np.ascontiguousarray(imap.normals_w.reshape(-1, 3))
 
     def _cosinc(self, obs):
         return np.einsum("ij,ij->i", obs.dirs, self._nrm[obs.cells])
@@ -318,7 +423,7 @@ class GeometricUtility(_Base):
         return float((self.area * (1.0 - np.exp(-self.qsum))).sum())
 
     def cell_map(self):
-        wny, wnx = (int(v) for v in self.imap._win[2:])
+        wny, wnx = self.imap.window[2:]
         return self._full((1.0 - np.exp(-self.qsum)).reshape(wny, wnx))
 
 
@@ -326,6 +431,7 @@ class RandomUtility(_Base):
     """Seeded uniform scores; commits change nothing but the information map."""
 
     name = "random"
+    commits_to_map = True
 
     def __init__(self, imap, seed=0):
         super().__init__(imap)

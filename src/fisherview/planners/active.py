@@ -20,10 +20,10 @@ from dataclasses import asdict, dataclass
 import numba as nb
 import numpy as np
 
-from .. import _kernels as K
 from ..camera import BODY_FROM_CAMERA
 from ..errors import InputError
 from ..safety import SafetyChecker, _path_ok
+from ..utilities import Utility, tree_gains_by_sequences
 from ..vehicle import FixedWing, Maneuver, _propagate, maneuver_set, sample_segment
 
 __all__ = ["ActivePlannerConfig", "ActivePlanner", "PlanResult"]
@@ -165,9 +165,10 @@ def loiter_ok(x, y, z, psi, v, wx, wy, step_m, upper, elev, fence, x0, y0, res, 
 
 
 class ActivePlanner:
-    """Plans with any utility (fisher uses the prefix-sharing tree kernel)."""
+    """Plans with any :class:`~fisherview.utilities.Utility` (it scores the tree's leaves:
+    fisher with the prefix-sharing tree kernel, the others sequence by sequence)."""
 
-    def __init__(self, utility, vehicle: FixedWing, safety: SafetyChecker, config: ActivePlannerConfig | None = None,
+    def __init__(self, utility: Utility, vehicle: FixedWing, safety: SafetyChecker, config: ActivePlannerConfig | None = None,
                  wind=(0.0, 0.0)):
         self.utility = utility
         self.imap = utility.imap
@@ -181,41 +182,11 @@ class ActivePlanner:
         n = int(round(self.config.segment_s / self.config.view_interval_s))
         self.view_times = self.config.view_interval_s * np.arange(1, n + 1)
         self.previous: list[Maneuver] = []
-        self._work = None
-        self._cap = 0
-
-    # ----------------------------------------------------------- working copies
-    def _ensure_work(self, cap):
-        imap = self.imap
-        T = max(1, nb.get_num_threads())
-        D = self.config.depth
-        if self._work is None:
-            self._work = dict(F=np.repeat(imap._info[None], T, axis=0), b=np.repeat(imap._bcache[None], T, axis=0),
-                              stamp=np.full((T,) + imap._bcache.shape, -1, dtype=np.int64),
-                              counters=np.zeros(T, dtype=np.int64))
-        if cap > self._cap or "lc" not in self._work:
-            self._cap = max(self._cap, int(cap * 1.25) + 16)
-            self._work["lc"] = np.zeros((T, D, self._cap), dtype=np.int64)
-            self._work["lF"] = np.zeros((T, D, self._cap, 6))
-            self._work["lb"] = np.zeros((T, D, self._cap))
 
     def commit(self, P, R):
-        """Add executed views to the map (and keep the working copies equal to it)."""
-        self.utility_commit(P, R)
-
-    def utility_commit(self, P, R):
-        imap = self.imap
-        if self.utility.name == "fisher":
-            imap.add((P, R))
-        else:
-            obs = self.utility.observe((P, R))
-            self.utility.commit(obs, np.arange(len(P)))
-            if self.utility.name != "random":
-                imap.add_observed(obs, np.arange(len(P)))
-        if self._work is not None:
-            for t in range(self._work["F"].shape[0]):
-                self._work["F"][t] = imap._info
-                self._work["b"][t] = imap._bcache
+        """Add executed views, positions (n, 3) and rotations (n, 3, 3), to the utility
+        (and so to the map)."""
+        self.utility.commit_views(P, R)
 
     # ----------------------------------------------------------------- planning
     def tree(self, state):
@@ -229,48 +200,12 @@ class ActivePlanner:
                           self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps))
 
     def leaf_gains(self, SP, SR, feas):
-        M, D = len(self.maneuvers), self.config.depth
-        imap = self.imap
-        if self.utility.name == "fisher":
-            # per segment, the footprint boxes of its views: log capacity and cost estimate
-            boxes = K.segment_boxes(imap._prm, imap._win, imap._zblk, SP, SR, feas)
-            self._ensure_work(min(int(boxes.max(initial=0)), int(imap._roi_w.size)))
-            w = self._work
-            units = K.balance_units(boxes, M, D, w["F"].shape[0])
-            return K.tree_gains(*imap._scene(), imap._roi_w, imap._zblk, imap._area_w, imap._prm, imap._win, SP, SR,
-                                feas, M, D, imap._total_area, w["F"], w["b"], w["stamp"], w["lc"], w["lF"], w["lb"],
-                                w["counters"], units)
-        return self.leaf_gains_naive(SP, SR, feas)
+        """Gains of every leaf sequence of the tree (-inf where infeasible)."""
+        return self.utility.tree_gains(SP, SR, feas, len(self.maneuvers), self.config.depth)
 
     def leaf_gains_naive(self, SP, SR, feas):
         """Every leaf sequence scored on its own (no shared prefixes): the reference."""
-        M, D = len(self.maneuvers), self.config.depth
-        V = SP.shape[1]
-        level_off = np.cumsum([0] + [M ** (l + 1) for l in range(D)])
-        n_leaf = M ** D
-        ok = np.zeros(n_leaf, dtype=bool)
-        sids = np.zeros((n_leaf, D), dtype=np.int64)
-        for leaf in range(n_leaf):
-            digits = [(leaf // M ** (D - 1 - l)) % M for l in range(D)]
-            for l in range(D):
-                idx = 0
-                for i in range(l + 1):
-                    idx = idx * M + digits[i]
-                sids[leaf, l] = level_off[l] + idx
-            ok[leaf] = bool(np.all(feas[sids[leaf]]))
-        out = np.full(n_leaf, -np.inf)
-        good = np.flatnonzero(ok)
-        if len(good) == 0:
-            return out
-        P = SP[sids[good]].reshape(-1, 3)
-        R = SR[sids[good]].reshape(-1, 3, 3)
-        offsets = np.arange(len(good) + 1, dtype=np.int64) * (D * V)
-        if self.utility.name == "fisher":
-            out[good] = self.imap.gains_arrays(P, R, offsets)
-        else:
-            obs = self.utility.observe((P, R))
-            out[good] = self.utility.gains_sets(obs, offsets)
-        return out
+        return tree_gains_by_sequences(self.utility, SP, SR, feas, len(self.maneuvers), self.config.depth)
 
     def loiter_is_safe(self, state) -> bool:
         """Is a loiter circle (see :func:`loiter_ok`) safe from ``state``?"""

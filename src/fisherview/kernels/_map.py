@@ -1,0 +1,236 @@
+"""Map updates and gains (paper eq. 11-12, 15, 19): apply views to the information of the
+cells they observe, commit them or measure how much they would lower the bound.
+
+Oracle: ``tests/reference.py`` (``information``, ``gain``), per cell and per view.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._bound import bound_from_info
+from ._types import JIT as _JIT
+from ._walk import cell_info, view_begin, visible_row, walk_buffers
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_single(sc, prm, st, P, R):
+    """Eq. 15 for each single view ``P[k], R[k]`` against the map state ``st``,
+    area-weighted (eq. 19 units, metres). Returns array (n,)."""
+    n = P.shape[0]
+    out = np.zeros(n)
+    for k in prange(n):
+        buf = walk_buffers(sc)
+        px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+        view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+        g = 0.0
+        for jj in range(view[1], view[2]):
+            m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+            for q in range(m):
+                ii = buf[3][q]
+                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii],
+                                                   buf[2][ii])
+                F = st.info[jj, ii]
+                b_new = bound_from_info(F[0] + f0, F[1] + f1, F[2] + f2, F[3] + f3, F[4] + f4, F[5] + f5,
+                                        prm.crit, prm.smax)
+                b_old = st.bcache[jj, ii]
+                if b_new < b_old:
+                    g += (b_old - b_new) * sc.area_w[jj, ii]
+        out[k] = g / sc.total_area
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_sets(sc, prm, st, P, R, offsets, n_chunks):
+    """Eq. 15 for view sets: set s holds views ``offsets[s]:offsets[s+1]``, applied together."""
+    n_sets = offsets.shape[0] - 1
+    out = np.zeros(n_sets)
+    wny, wnx = sc.wny, sc.wnx
+    per = (n_sets + n_chunks - 1) // n_chunks
+    for t in prange(n_chunks):
+        scratch = np.zeros((wny, wnx, 6))
+        stamp = np.full((wny, wnx), -1, dtype=np.int64)
+        touched = np.empty(wny * wnx, dtype=np.int64)
+        buf = walk_buffers(sc)
+        for s in range(t * per, min((t + 1) * per, n_sets)):
+            nt = 0
+            for k in range(offsets[s], offsets[s + 1]):
+                px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+                view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+                for jj in range(view[1], view[2]):
+                    m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+                    for q in range(m):
+                        ii = buf[3][q]
+                        f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz,
+                                                           buf[1][ii], buf[2][ii])
+                        S = scratch[jj, ii]
+                        if stamp[jj, ii] != s:
+                            stamp[jj, ii] = s
+                            for c in range(6):
+                                S[c] = st.info[jj, ii, c]
+                            touched[nt] = jj * wnx + ii
+                            nt += 1
+                        S[0] += f0
+                        S[1] += f1
+                        S[2] += f2
+                        S[3] += f3
+                        S[4] += f4
+                        S[5] += f5
+            g = 0.0
+            for e in range(nt):
+                jj = touched[e] // wnx
+                ii = touched[e] % wnx
+                S = scratch[jj, ii]
+                b_new = bound_from_info(S[0], S[1], S[2], S[3], S[4], S[5], prm.crit, prm.smax)
+                b_old = st.bcache[jj, ii]
+                if b_new < b_old:
+                    g += (b_old - b_new) * sc.area_w[jj, ii]
+            out[s] = g / sc.total_area
+    return out
+
+
+@nb.njit(**_JIT)
+def add_views(sc, prm, st, P, R):
+    """Commit views: accumulate their information, update counts and cached bounds."""
+    touched = np.zeros((sc.wny, sc.wnx), dtype=np.bool_)
+    buf = walk_buffers(sc)
+    for k in range(P.shape[0]):
+        px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+        view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+        for jj in range(view[1], view[2]):
+            m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+            for q in range(m):
+                ii = buf[3][q]
+                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii],
+                                                   buf[2][ii])
+                F = st.info[jj, ii]
+                F[0] += f0
+                F[1] += f1
+                F[2] += f2
+                F[3] += f3
+                F[4] += f4
+                F[5] += f5
+                st.counts[jj, ii] += 1
+                touched[jj, ii] = True
+    for jj in range(sc.wny):
+        for ii in range(sc.wnx):
+            if touched[jj, ii]:
+                F = st.info[jj, ii]
+                st.bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], prm.crit, prm.smax)
+
+
+@nb.njit(parallel=True, **_JIT)
+def observation_weights(sc, prm, P, R):
+    """(n_views, wny, wnx) incidence weight w of each ROI window cell in each view
+    (0 where not observed)."""
+    n = P.shape[0]
+    out = np.zeros((n, sc.wny, sc.wnx))
+    for k in prange(n):
+        buf = walk_buffers(sc)
+        px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+        view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+        for jj in range(view[1], view[2]):
+            m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+            for q in range(m):
+                ii = buf[3][q]
+                out[k, jj, ii] = buf[1][ii]
+    return out
+
+
+# ------------------------------------------------------------------ sparse observations
+@nb.njit(parallel=True, **_JIT)
+def count_observations(sc, prm, P, R):
+    """Number of ROI window cells each view observes, (n,) int64."""
+    n = P.shape[0]
+    out = np.zeros(n, dtype=np.int64)
+    for k in prange(n):
+        buf = walk_buffers(sc)
+        px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+        view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+        c = 0
+        for jj in range(view[1], view[2]):
+            c += visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+        out[k] = c
+    return out
+
+
+@nb.njit(parallel=True, **_JIT)
+def collect_observations(sc, prm, P, R, offsets, cells, weights, info6, dirs, dists):
+    """Fill the sparse observation lists of each view k at ``offsets[k]:offsets[k+1]``:
+    window cell index (jj * wnx + ii), incidence weight, information (6), unit direction
+    cell→camera (3) and distance (m)."""
+    n = P.shape[0]
+    res = prm.res
+    for k in prange(n):
+        buf = walk_buffers(sc)
+        px, py, pz, Rk = P[k, 0], P[k, 1], P[k, 2], R[k]
+        view = view_begin(sc, prm, px, py, pz, Rk, buf[0])
+        e = offsets[k]
+        for jj in range(view[1], view[2]):
+            m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
+            j = jj + sc.wj0
+            for q in range(m):
+                ii = buf[3][q]
+                i = ii + sc.wi0
+                w = buf[1][ii]
+                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, j, i, px, py, pz, w, buf[2][ii])
+                cells[e] = jj * sc.wnx + ii
+                weights[e] = w
+                info6[e, 0] = f0
+                info6[e, 1] = f1
+                info6[e, 2] = f2
+                info6[e, 3] = f3
+                info6[e, 4] = f4
+                info6[e, 5] = f5
+                dx = px - (prm.x0 + (i + 0.5) * res)
+                dy = py - (prm.y0 + (j + 0.5) * res)
+                dz = pz - sc.elev[j, i]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                dirs[e, 0] = dx / d
+                dirs[e, 1] = dy / d
+                dirs[e, 2] = dz / d
+                dists[e] = d
+                e += 1
+
+
+@nb.njit(parallel=True, **_JIT)
+def gains_from_observations(sc, prm, st, offsets, cells, info6):
+    """Eq. 15 of single views given their sparse observation lists."""
+    n = offsets.shape[0] - 1
+    out = np.zeros(n)
+    wnx = sc.wnx
+    for k in prange(n):
+        g = 0.0
+        for e in range(offsets[k], offsets[k + 1]):
+            c = cells[e]
+            jj = c // wnx
+            ii = c - jj * wnx
+            F = st.info[jj, ii]
+            b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
+                                    F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
+            b_old = st.bcache[jj, ii]
+            if b_new < b_old:
+                g += (b_old - b_new) * sc.area_w[jj, ii]
+        out[k] = g / sc.total_area
+    return out
+
+
+@nb.njit(**_JIT)
+def add_from_observations(sc, prm, st, offsets, cells, info6, sel):
+    """Commit the views ``sel`` given their sparse observation lists."""
+    wnx = sc.wnx
+    for q in range(sel.shape[0]):
+        k = sel[q]
+        for e in range(offsets[k], offsets[k + 1]):
+            c = cells[e]
+            jj = c // wnx
+            ii = c - jj * wnx
+            F = st.info[jj, ii]
+            for r in range(6):
+                F[r] += info6[e, r]
+            st.counts[jj, ii] += 1
+            st.bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], prm.crit, prm.smax)
