@@ -8,6 +8,7 @@ small and noisy: compare ratios, not absolute times, across machines.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -24,6 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import fisherview as fv  # noqa: E402
+# the planning cycle is defined once, in the package (the timing experiment uses it too)
+from fisherview.planners.cycle import cycle, make_planner, nadir_candidates  # noqa: E402,F401
 
 
 def timed(fn, repeats, warmup=1):
@@ -40,36 +43,6 @@ def timed(fn, repeats, warmup=1):
 def fmt(name, med, lo, hi, unit="ms", extra=""):
     k = 1e3 if unit == "ms" else 1.0
     return f"{name:58s} {med * k:10.1f} {unit}  (min {lo * k:.1f}, max {hi * k:.1f}){extra}"
-
-
-def nadir_candidates(terrain, n, rng, agl=100.0):
-    x0, y0, x1, y1 = terrain.roi_bounds
-    x, y = rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)
-    P = np.stack([x, y, terrain.height_at(x, y) + agl], axis=1)
-    R = np.stack([fv.Viewpoint.nadir(p, rng.uniform(0, 360)).world_from_camera for p in P])
-    return P, R
-
-
-def make_planner(res, maneuvers="7", depth=3, terrain=None):
-    from fisherview.planners.active import ActivePlanner, ActivePlannerConfig
-    from fisherview.safety import SafetyChecker, SafetyLimits
-    from fisherview.utilities import make_utility
-    from fisherview.vehicle import FixedWing
-    t = terrain or fv.Terrain.synthetic("valley", resolution=res)
-    imap = fv.InformationMap(t, fv.PAPER_CAMERA)
-    rng = np.random.default_rng(0)
-    imap.add(nadir_candidates(t, 20, rng))
-    pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
-                       ActivePlannerConfig(depth=depth, maneuvers=maneuvers))
-    x0, y0, x1, y1 = t.roi_bounds
-    xs, ys = x0 + 0.3 * (x1 - x0), y0 + 0.3 * (y1 - y0)
-    state = np.array([xs, ys, float(t.height_at(xs, ys)) + 100.0, 0.7])
-    return pl, state, imap
-
-
-def cycle(pl, state):
-    SP, SR, feas, ends, worst, safe = pl.tree(state)
-    return pl.leaf_gains(SP, SR, feas)
 
 
 def bench_cycle(results, res, repeats, naive=True, key=None):
@@ -281,13 +254,25 @@ def peak_estimate(results):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--json", action="store_true", help="print the results as JSON at the end")
+    p.add_argument("--json", action="store_true",
+                   help="print only the results as JSON on stdout (the progress lines go to stderr)")
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--quick", action="store_true", help="skip the slow parts (1 m cycle naive, COLMAP, memory)")
     p.add_argument("--out", default=str(ROOT / "bench-output"))
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    stdout = sys.stdout
+    with contextlib.redirect_stdout(sys.stderr if a.json else stdout):
+        results = run_all(a, out)
+    (out / "bench.json").write_text(json.dumps(results, indent=2))
+    if a.json:
+        print(json.dumps(results, indent=2), file=stdout)
+    return 0
+
+
+def run_all(a, out):
+    """Every benchmark; human-readable lines on stdout. Returns the results."""
     import numba
     results = {"numba_threads": numba.get_num_threads()}
     print(f"fisherview bench: {numba.get_num_threads()} numba threads, {os.cpu_count()} cores")
@@ -305,10 +290,7 @@ def main(argv=None):
     print("cell-view updates per second:")
     print(f"  measured (5 m cycle): {results['cycle_ms_5m_updates_per_s'] / 1e6:,.1f} M/s")
     peak_estimate(results)
-    (out / "bench.json").write_text(json.dumps(results, indent=2))
-    if a.json:
-        print(json.dumps(results, indent=2))
-    return 0
+    return results
 
 
 if __name__ == "__main__":

@@ -27,7 +27,8 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["Camera", "Viewpoint", "BODY_FROM_CAMERA", "world_from_body", "quaternion_from_matrix",
-           "matrix_from_quaternion", "PAPER_CAMERA"]
+           "matrix_from_quaternion", "PAPER_CAMERA", "world_from_camera_from_attitude",
+           "attitude_from_world_from_camera"]
 
 #: Columns: the camera axes (x right, y down, z forward) in the FLU body frame.
 BODY_FROM_CAMERA = np.array([[0.0, -1.0, 0.0],
@@ -156,6 +157,23 @@ def rpy_from_world_from_body(R: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def world_from_camera_from_attitude(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """``world_from_camera``, shape (3, 3), of the body-fixed down-looking camera of a
+    vehicle with this attitude (radians; see the module docstring for the conventions).
+
+    >>> R = world_from_camera_from_attitude(0.0, 0.0, 0.0)   # nadir, image top east
+    >>> R[:, 2].round(12) + 0.0                               # optical axis: down
+    array([ 0.,  0., -1.])
+    """
+    return world_from_body(roll_rad, pitch_rad, yaw_rad) @ BODY_FROM_CAMERA
+
+
+def attitude_from_world_from_camera(R: np.ndarray) -> tuple[float, float, float]:
+    """Inverse of :func:`world_from_camera_from_attitude`: (roll, pitch, yaw) in radians
+    of the vehicle carrying a camera with rotation ``R`` (3, 3)."""
+    return rpy_from_world_from_body(np.asarray(R, dtype=np.float64) @ BODY_FROM_CAMERA.T)
+
+
 def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix, shape (3, 3)."""
     R = np.asarray(R, dtype=np.float64)
@@ -216,8 +234,8 @@ class Viewpoint:
     @classmethod
     def from_rpy(cls, position, roll_deg: float, pitch_deg: float, yaw_deg: float) -> "Viewpoint":
         """Body-fixed down-looking camera of a vehicle with this attitude (degrees)."""
-        R = world_from_body(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
-        return cls(position, R @ BODY_FROM_CAMERA)
+        return cls(position, world_from_camera_from_attitude(math.radians(roll_deg), math.radians(pitch_deg),
+                                                             math.radians(yaw_deg)))
 
     @classmethod
     def from_quaternion(cls, position, q_world_from_camera) -> "Viewpoint":
@@ -236,7 +254,7 @@ class Viewpoint:
 
     def rpy_deg(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in degrees of the body carrying this camera."""
-        r, p, y = rpy_from_world_from_body(self.world_from_camera @ BODY_FROM_CAMERA.T)
+        r, p, y = attitude_from_world_from_camera(self.world_from_camera)
         return math.degrees(r), math.degrees(p), math.degrees(y)
 
     def to_camera(self, points_world: np.ndarray) -> np.ndarray:

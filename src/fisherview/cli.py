@@ -44,36 +44,13 @@ def cmd_demo(args):
     return run_demo(Path(args.out), quick=args.quick)
 
 
-def _add_scenario(s, default_terrain="valley"):
-    s.add_argument("--terrain", default=default_terrain,
-                   help="valley | slope | flat | path to a DEM GeoTIFF (default %(default)s)")
-    s.add_argument("--roi", default=None, help="GeoJSON (WGS84) or KML polygon of the region of interest")
-    s.add_argument("--resolution", type=float, default=5.0, help="planning cell size, metres (default 5)")
-    s.add_argument("--terrain-seed", type=int, default=0, help="relief of the built-in terrains (default 0)")
-    s.add_argument("--origin", default=None,
-                   help="georeference of a built-in terrain: CRS,X,Y of its south-west corner "
-                        "(default EPSG:32632,562000,5183000 near Davos)")
-    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    s.add_argument("--width", type=int, default=1440, help="image width, px (default 1440)")
-    s.add_argument("--height", type=int, default=1080, help="image height, px (default 1080)")
-    s.add_argument("--hfov", type=float, default=90.0, help="horizontal field of view, degrees (default 90)")
-    s.add_argument("--sigma-px", type=float, default=1.0, help="bearing noise, pixels (default 1)")
+def _add_scenario(s, cls):
+    from .cli_options import SCENARIO, add_options
+    add_options(s, cls, SCENARIO)
     s.add_argument("--camera", default=None, help="camera preset (see 'fisherview cameras'); overrides the size/FOV")
-    s.add_argument("--criterion", default="E", choices=["E", "diag", "A", "D"], help="bound criterion (default E)")
-    s.add_argument("--no-occlusion", action="store_true", help="ignore terrain occlusion (the paper's model)")
-    s.add_argument("--evaluator", default="fast", choices=["fast", "none"], help="progress evaluator")
-    s.add_argument("--emax", type=float, nargs="+", default=[1.0], help="error thresholds, metres (default 1)")
-    s.add_argument("--eval-resolution", type=float, default=1.0, help="evaluation grid, metres (default 1)")
     s.add_argument("--out", required=True, help="run folder")
     s.add_argument("--overwrite", action="store_true", help="replace another run in --out")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def _apply_camera_preset(args):
-    if getattr(args, "camera", None):
-        from .presets import camera_from_preset
-        cam = camera_from_preset(args.camera, args.sigma_px)
-        args.width, args.height, args.hfov = cam.width, cam.height, cam.hfov_deg
 
 
 def cmd_cameras(args):
@@ -87,18 +64,23 @@ def cmd_cameras(args):
 
 
 def cmd_nbv(args):
-    _apply_camera_preset(args)
     import warnings
-    from .jobs.nbv_job import nbv_config, run_nbv
-    cfg = nbv_config(args)
+
+    from .cli_options import NBV, SCENARIO, config_from_args
+    from .config import NBVConfig
+    from .io.runs import read_csv
+    from .jobs.nbv_job import nbv_is_complete, run_nbv
+    cfg = config_from_args(NBVConfig, args, SCENARIO + NBV)
+    out = Path(args.out)
+    complete = nbv_is_complete(cfg, out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = run_nbv(cfg, Path(args.out), args.overwrite, show_progress=not args.quiet)
+        run_nbv(cfg, out, args.overwrite, show_progress=not args.quiet)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    rows = res["rows"]
+    rows = read_csv(out / "progress.csv")
     last = rows[-1]
-    print(f"{res['status']}: {len(rows)} views selected by {cfg['metric']} -> {args.out}")
+    print(f"{'complete' if complete else 'done'}: {len(rows)} views selected by {cfg.metric} -> {args.out}")
     print(f"uncertainty {float(last['uncertainty']):.3f} m, seen by 2+ views {float(last['observed']):.1%}"
           + (f", precision {float(last['precision']):.3f}, completeness {float(last['completeness']):.3f}"
              if last.get("precision") not in (None, "") else ""))
@@ -106,12 +88,17 @@ def cmd_nbv(args):
 
 
 def cmd_survey(args):
-    _apply_camera_preset(args)
-    from .jobs.survey_job import run_survey, survey_config
-    cfg = survey_config(args)
-    res = run_survey(cfg, Path(args.out), args.overwrite, show_progress=not args.quiet)
-    print(f"{res['status']}: {cfg['planner']} survey, {res['n_images']} images in {res['flight_time_s']:.0f} s "
-          f"-> {args.out}")
+    import json
+
+    from .cli_options import SCENARIO, SURVEY, config_from_args
+    from .config import SurveyConfig
+    from .jobs.survey_job import run_survey, survey_is_complete
+    cfg = config_from_args(SurveyConfig, args, SCENARIO + SURVEY)
+    out = Path(args.out)
+    complete = survey_is_complete(cfg, out)
+    res = json.loads((run_survey(cfg, out, args.overwrite, show_progress=not args.quiet) / "summary.json").read_text())
+    print(f"{'complete' if complete else 'done'}: {cfg.planner} survey, {res['n_images']} images in "
+          f"{res['flight_time_s']:.0f} s -> {args.out}")
     t95 = res.get("time_to_95_s")
     print(f"time to 90% completeness: {res.get('time_to_90_s')}, to 95%: {t95}; "
           f"min clearance {res['min_clearance_m']:.1f} m, violations {res['clearance_violations']}")
@@ -119,14 +106,18 @@ def cmd_survey(args):
 
 
 def cmd_evaluate(args):
+    from .cli_options import EVALUATE, config_from_args
+    from .config import EvaluateConfig
+    from .io.runs import read_csv
     from .jobs.evaluate_job import run_evaluate
-    res = run_evaluate(Path(args.run_dir), args.evaluator, args.every, args.max_images, args.image_scale,
-                       tuple(args.emax), show_progress=not args.quiet)
-    last = [r for r in res["rows"] if r["n_images"] == res["rows"][-1]["n_images"]]
+    cfg = config_from_args(EvaluateConfig, args, EVALUATE)
+    run_dir = run_evaluate(cfg, Path(args.run_dir), show_progress=not args.quiet)
+    rows = read_csv(run_dir / f"eval_{cfg.evaluator}.csv")
+    last = [r for r in rows if r["n_images"] == rows[-1]["n_images"]]
     for r in last:
-        print(f"{args.evaluator}: {r['n_images']} images, e_max {r['e_max']:g} m: precision {r['precision']:.3f}, "
-              f"completeness {r['completeness']:.3f}")
-    print(f"wrote {args.run_dir}/eval_{args.evaluator}.csv")
+        print(f"{cfg.evaluator}: {r['n_images']} images, e_max {float(r['e_max']):g} m: precision "
+              f"{float(r['precision']):.3f}, completeness {float(r['completeness']):.3f}")
+    print(f"wrote {args.run_dir}/eval_{cfg.evaluator}.csv")
     return 0
 
 
@@ -138,11 +129,17 @@ def cmd_render(args):
 
 
 def cmd_validate(args):
+    import json
+
+    from .cli_options import VALIDATE, config_from_args
+    from .config import ValidateConfig
     from .jobs.evaluate_job import run_validate
-    r = run_validate(Path(args.run_dir), args.evaluator, args.complete_bound, args.emax, show_progress=not args.quiet)
-    print(f"{args.evaluator}: Spearman correlation of bound and RMS error over {r['n_cells']} cells: "
+    cfg = config_from_args(ValidateConfig, args, VALIDATE)
+    run_dir = run_validate(cfg, Path(args.run_dir), show_progress=not args.quiet)
+    r = json.loads((run_dir / f"validate_{cfg.evaluator}.json").read_text())
+    print(f"{cfg.evaluator}: Spearman correlation of bound and RMS error over {r['n_cells']} cells: "
           f"{r['spearman']:.3f}")
-    print(f"cells the bound calls complete (< {args.complete_bound:g} m) reconstructed within {args.emax:g} m: "
+    print(f"cells the bound calls complete (< {cfg.complete_bound:g} m) reconstructed within {cfg.e_max:g} m: "
           f"{r['complete_fraction_reconstructed']:.1%}")
     for c in r["calibration"]:
         print(f"  bound {c['bound_lo']:.3f}-{c['bound_hi']:.3f} m -> RMS error {c['rms_error']:.3f} m "
@@ -176,11 +173,12 @@ def cmd_bench(args):
 
 
 def cmd_experiment(args):
+    from .cli_options import EXPERIMENT, config_from_args
+    from .config import ExperimentConfig, merge
     from .jobs.experiment_job import run_experiment
-    terrains = args.terrain if args.terrain else None
-    res = run_experiment(args.kind, args.preset, Path(args.out), args.seeds, terrains, args.scheduler, args.workers,
-                         show_progress=not args.quiet)
-    print(res["table"])
+    cfg = config_from_args(ExperimentConfig, args, EXPERIMENT, base=merge(ExperimentConfig(), {"kind": args.kind}))
+    out = run_experiment(cfg, Path(args.out), show_progress=not args.quiet)
+    print((out / f"{cfg.kind}_summary.md").read_text())
     return 0
 
 
@@ -202,46 +200,21 @@ def build_parser():
     s.add_argument("--resolution", type=float, default=None, help="resample to this cell size (m)")
     s.set_defaults(func=cmd_info)
 
+    from .cli_options import EVALUATE, EXPERIMENT, NBV, SURVEY, VALIDATE, add_options
+    from .config import EvaluateConfig, ExperimentConfig, NBVConfig, SurveyConfig, ValidateConfig
     s = sub.add_parser("nbv", help="next-best-view study: greedy selection from random candidates (paper Sec. IX)")
-    _add_scenario(s)
-    s.add_argument("--metric", default="fisher", help="fisher | spherical | exploration | geometric | random")
-    s.add_argument("--candidates", type=int, default=100, help="candidate views (default 100)")
-    s.add_argument("--select", type=int, default=50, help="views to select (default 50)")
-    s.add_argument("--eval-every", type=int, default=5, help="evaluate every N views (default 5)")
+    _add_scenario(s, NBVConfig)
+    add_options(s, NBVConfig, NBV)
     s.set_defaults(func=cmd_nbv)
 
     s = sub.add_parser("survey", help="simulated closed-loop survey flight, active or coverage (paper Sec. X)")
-    _add_scenario(s)
-    s.add_argument("--planner", default="active", help="active | coverage")
-    s.add_argument("--metric", default="fisher", help="utility of the active planner (default fisher)")
-    s.add_argument("--duration", type=float, default=400.0, help="time budget, s (default 400)")
-    s.add_argument("--wind", default=None, help="SPEED[,DIR_DEG]: m/s and where it blows from (deg from north)")
-    s.add_argument("--airspeed", type=float, default=15.0, help="m/s (default 15)")
-    s.add_argument("--turn-radius", type=float, default=60.0, help="minimum turn radius, m (default 60)")
-    s.add_argument("--climb-rate", type=float, default=3.0, help="m/s (default 3)")
-    s.add_argument("--max-bank", type=float, default=35.0, help="bank limit, degrees (default 35)")
-    s.add_argument("--clearance", type=float, default=30.0, help="minimum terrain clearance, m (default 30)")
-    s.add_argument("--max-agl", type=float, default=400.0, help="maximum height above ground, m (default 400)")
-    s.add_argument("--geofence-margin", type=float, default=400.0, help="geofence = ROI + margin, m (default 400)")
-    s.add_argument("--depth", type=int, default=3, help="planning depth, segments (default 3)")
-    s.add_argument("--maneuvers", default="9", choices=["9", "7", "5"], help="primitive set (default 9)")
-    s.add_argument("--gimbal", action="store_true", help="keep the camera nadir")
-    s.add_argument("--side-overlap", type=float, default=0.75)
-    s.add_argument("--forward-overlap", type=float, default=0.80)
-    s.add_argument("--grid-angle", type=float, default=None, help="coverage lane direction, degrees from east")
-    s.add_argument("--start-agl", type=float, default=100.0)
-    s.add_argument("--start-corner", default="sw", choices=["sw", "se", "ne", "nw"])
-    s.add_argument("--complete-bound", type=float, default=0.5, help="stop when this bound (m) ...")
-    s.add_argument("--complete-fraction", type=float, default=0.98, help="... covers this ROI fraction")
+    _add_scenario(s, SurveyConfig)
+    add_options(s, SurveyConfig, SURVEY)
     s.set_defaults(func=cmd_survey)
 
     s = sub.add_parser("evaluate", help="judge a run's views: fast simulator or COLMAP on rendered images")
     s.add_argument("run_dir")
-    s.add_argument("--evaluator", default="fast", choices=["fast", "colmap"])
-    s.add_argument("--every", type=int, default=10, help="evaluate every N images (default 10)")
-    s.add_argument("--max-images", type=int, default=None)
-    s.add_argument("--image-scale", type=float, default=1.0, help="render at this fraction of the resolution")
-    s.add_argument("--emax", type=float, nargs="+", default=[1.0])
+    add_options(s, EvaluateConfig, EVALUATE)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_evaluate)
 
@@ -254,9 +227,7 @@ def build_parser():
 
     s = sub.add_parser("validate", help="does the predicted bound match the evaluator's error? (the paper's claim)")
     s.add_argument("run_dir")
-    s.add_argument("--evaluator", default="fast", choices=["fast", "colmap"])
-    s.add_argument("--complete-bound", type=float, default=0.5)
-    s.add_argument("--emax", type=float, default=1.0)
+    add_options(s, ValidateConfig, VALIDATE)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_validate)
 
@@ -278,11 +249,7 @@ def build_parser():
 
     s = sub.add_parser("experiment", help="reproduce the paper's studies as a resumable Dask sweep")
     s.add_argument("kind", help="nbv | resolution | survey | timing")
-    s.add_argument("--preset", default="paper", help="paper | quick (data/presets.yaml)")
-    s.add_argument("--terrain", nargs="+", default=None, help="override the preset's terrains")
-    s.add_argument("--seeds", type=int, default=None, help="override the number of seeds")
-    s.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
-    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    add_options(s, ExperimentConfig, EXPERIMENT)
     s.add_argument("--out", required=True)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_experiment)

@@ -2,26 +2,29 @@
 
 from __future__ import annotations
 
+import json
 import time
-from argparse import Namespace
 from pathlib import Path
 
+from .config import SurveyConfig, merge
 from .errors import InputError
 
+#: the demo's departures from the defaults: the paper's set-up, or small sizes (CI); it
+#: flies until the budget ends or 99 % of the ROI is below the completeness bound
+DEMO = {"complete.fraction": 0.99, "scenario.terrain": "valley"}
+PAPER = {"scenario.resolution": 5.0, "duration_s": 420.0, "camera.width": 1440, "camera.height": 1080,
+         "active.depth": 3, "evaluation.resolution": 1.0}
+QUICK = {"scenario.resolution": 10.0, "duration_s": 200.0, "camera.width": 720, "camera.height": 540,
+         "active.depth": 2, "evaluation.resolution": 2.0}
 
-def _args(planner: str, quick: bool) -> Namespace:
-    return Namespace(
-        planner=planner, terrain="valley", terrain_seed=0, roi=None, resolution=10.0 if quick else 5.0, seed=0,
-        duration=200.0 if quick else 420.0, wind=None, metric="fisher", width=720 if quick else 1440,
-        height=540 if quick else 1080, hfov=90.0, sigma_px=1.0, airspeed=15.0, turn_radius=60.0, climb_rate=3.0,
-        max_bank=35.0, clearance=30.0, max_agl=400.0, geofence_margin=400.0, depth=2 if quick else 3,
-        maneuvers="9", gimbal=False, side_overlap=0.75, forward_overlap=0.80, grid_angle=None, start_agl=100.0,
-        start_corner="sw", complete_bound=0.5, complete_fraction=0.99, criterion="E", no_occlusion=False,
-        evaluator="fast", emax=[1.0], eval_resolution=2.0 if quick else 1.0)
+
+def demo_config(planner: str, quick: bool) -> SurveyConfig:
+    """The survey configuration the demo flies with ``planner``."""
+    return merge(SurveyConfig(), {**DEMO, **(QUICK if quick else PAPER), "planner": planner})
 
 
 def run_demo(out: Path, quick: bool = False) -> int:
-    from .jobs.survey_job import run_survey, survey_config
+    from .jobs.survey_job import run_survey
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -29,9 +32,8 @@ def run_demo(out: Path, quick: bool = False) -> int:
     t0 = time.perf_counter()
     results = {}
     for planner in ("active", "coverage"):
-        args = _args(planner, quick)
-        cfg = survey_config(args)
-        results[planner] = run_survey(cfg, out / planner, overwrite=True, show_progress=True)
+        run = run_survey(demo_config(planner, quick), out / planner, overwrite=True, show_progress=True)
+        results[planner] = json.loads((run / "summary.json").read_text())
     print()
     print(f"valley, {'quick demo' if quick else 'paper setup'}: time to completeness (fast evaluator, e_max 1 m)")
     print(f"{'planner':10} {'images':>7} {'t90 (s)':>8} {'prec@90':>8} {'t95 (s)':>8} {'prec@95':>8} "

@@ -9,32 +9,22 @@ between samples keeps the clearance too.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 from scipy.ndimage import distance_transform_edt, maximum_filter
 
-from .errors import InputError
+from .config import SafetyConfig
 from .terrain import Terrain
 
 __all__ = ["SafetyLimits", "SafetyChecker"]
 
 
-class SafetyLimits:
-    def __init__(self, clearance_m: float = 30.0, max_agl_m: float = 400.0, geofence_margin_m: float = 400.0):
-        if not (clearance_m >= 0) or not math.isfinite(clearance_m):
-            raise InputError(f"terrain clearance must be >= 0 m, got {clearance_m}")
-        if not (max_agl_m > clearance_m):
-            raise InputError(f"maximum height above ground ({max_agl_m} m) must exceed the clearance ({clearance_m} m)")
-        if not (geofence_margin_m >= 0):
-            raise InputError(f"geofence margin must be >= 0 m, got {geofence_margin_m}")
-        self.clearance_m = float(clearance_m)
-        self.max_agl_m = float(max_agl_m)
-        self.geofence_margin_m = float(geofence_margin_m)
-
-    def to_dict(self):
-        return {"clearance_m": self.clearance_m, "max_agl_m": self.max_agl_m,
-                "geofence_margin_m": self.geofence_margin_m}
+@dataclass(frozen=True)
+class SafetyLimits(SafetyConfig):
+    """Clearance, height and geofence limits (metres): the fields, their defaults and
+    their validation are :class:`~fisherview.config.SafetyConfig`'s."""
 
 
 @nb.njit(cache=True)

@@ -20,46 +20,21 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .camera import BODY_FROM_CAMERA, world_from_body
+from .camera import world_from_camera_from_attitude
+from .config import G, VehicleConfig
 from .errors import InputError
-
-G = 9.80665
 
 __all__ = ["FixedWing", "Maneuver", "maneuver_set", "propagate", "sample_poses", "G"]
 
 
 @dataclass(frozen=True)
-class FixedWing:
-    """Dubins-airplane limits (SI units; the paper's aircraft by default).
+class FixedWing(VehicleConfig):
+    """Dubins-airplane limits (SI units; the paper's aircraft by default): the fields,
+    their defaults and their validation are :class:`~fisherview.config.VehicleConfig`'s.
 
     airspeed_mps > 0; min_turn_radius_m must be flyable with the bank limit:
     ``R >= v² / (g tan(max_bank))``; climb_rates_mps, each |c| < airspeed.
     """
-
-    airspeed_mps: float = 15.0
-    min_turn_radius_m: float = 60.0
-    climb_rates_mps: tuple = (-3.0, 0.0, 3.0)
-    max_bank_deg: float = 35.0
-
-    def __post_init__(self):
-        v, r, b = float(self.airspeed_mps), float(self.min_turn_radius_m), float(self.max_bank_deg)
-        if not (v > 0) or not math.isfinite(v):
-            raise InputError(f"airspeed must be positive, got {self.airspeed_mps} m/s")
-        if not (0 < b < 90):
-            raise InputError(f"bank limit must be between 0 and 90 degrees, got {self.max_bank_deg}")
-        if not (r > 0) or not math.isfinite(r):
-            raise InputError(f"minimum turn radius must be positive, got {self.min_turn_radius_m} m")
-        r_min = v * v / (G * math.tan(math.radians(b)))
-        if r < r_min - 1e-9:
-            raise InputError(f"a {r:g} m turn radius is below what {v:g} m/s and a {b:g}° bank limit allow "
-                             f"(at least {r_min:.1f} m)")
-        rates = tuple(float(c) for c in self.climb_rates_mps)
-        if not rates or any(abs(c) >= v for c in rates):
-            raise InputError(f"climb rates must be non-empty and below the airspeed in magnitude, got {rates}")
-        object.__setattr__(self, "airspeed_mps", v)
-        object.__setattr__(self, "min_turn_radius_m", r)
-        object.__setattr__(self, "climb_rates_mps", rates)
-        object.__setattr__(self, "max_bank_deg", b)
 
     @property
     def max_turn_rate(self) -> float:
@@ -142,7 +117,7 @@ def sample_poses(state, m: Maneuver, vehicle: FixedWing, times, wind=(0.0, 0.0),
     R = np.empty((len(times), 3, 3))
     for k in range(len(times)):
         roll, pitch, yaw = attitude_rpy(m, vehicle, S[k, 3], gimbal)
-        R[k] = world_from_body(roll, pitch, yaw) @ BODY_FROM_CAMERA
+        R[k] = world_from_camera_from_attitude(roll, pitch, yaw)
     return S[:, :3].copy(), R, S
 
 

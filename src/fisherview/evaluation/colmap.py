@@ -15,13 +15,13 @@ work already done is skipped):
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Camera
 from ..errors import InputError
+from ..io.runs import atomic_dir, atomic_path, atomic_write_text
 from ..terrain import Terrain
 from .metrics import metrics_from_errors
 from .surface import rasterize_points
@@ -78,9 +78,8 @@ class ColmapPipeline:
         try:
             for k in todo:
                 img = r.render(P[k], R[k])
-                tmp = self.images / f".tmp-{self.name(k)}"
-                Image.fromarray(img).save(tmp, format="PNG")
-                tmp.replace(self.images / self.name(k))
+                with atomic_path(self.images / self.name(k)) as tmp:
+                    Image.fromarray(img).save(tmp, format="PNG")
                 if on_image:
                     on_image(k)
         finally:
@@ -138,12 +137,12 @@ class ColmapPipeline:
         else:
             pairs = self.pairs_from_poses(P, R)
             pf = self.dir / "pairs.txt"
-            pf.write_text("".join(f"{self.name(a)} {self.name(b)}\n" for a, b in pairs))
+            atomic_write_text(pf, "".join(f"{self.name(a)} {self.name(b)}\n" for a, b in pairs))
             po = pycolmap.ImportedPairingOptions()
             po.match_list_path = str(pf)
             pycolmap.match_image_pairs(str(self.db), matching_options=mo, pairing_options=po,
                                        verification_options=vo, device=pycolmap.Device.cpu)
-        stamp.write_text("ok\n")
+        atomic_write_text(stamp, "ok\n")
 
     def pairs_from_poses(self, P, R):
         """Pairs whose ground footprints can overlap: the optical axes' ground points
@@ -195,18 +194,12 @@ class ColmapPipeline:
                 rec.add_frame(fr)
             for im in images:
                 rec.add_image(im)
-        tmp = self.dir / f".tmp-sparse_{n}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
-        opts = pycolmap.IncrementalPipelineOptions()
-        opts.num_threads = 1  # bundle adjustment and track merging in a fixed order: reproducible
-        res = pycolmap.triangulate_points(rec, str(self.db), str(self.images), str(tmp), options=opts)
-        pts = np.array([p.xyz for p in res.points3D.values()]).reshape(-1, 3) + self.origin
-        np.save(tmp / "points.npy", pts)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.replace(out_dir)
+        with atomic_dir(out_dir) as tmp:
+            opts = pycolmap.IncrementalPipelineOptions()
+            opts.num_threads = 1  # bundle adjustment and track merging in a fixed order: reproducible
+            res = pycolmap.triangulate_points(rec, str(self.db), str(self.images), str(tmp), options=opts)
+            pts = np.array([p.xyz for p in res.points3D.values()]).reshape(-1, 3) + self.origin
+            np.save(tmp / "points.npy", pts)
         return pts
 
     # --------------------------------------------------------------- stage 5

@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from xml.sax.saxutils import escape
 
 import numpy as np
 
-from ..camera import BODY_FROM_CAMERA, Camera, matrix_from_quaternion, quaternion_from_matrix, rpy_from_world_from_body
+from ..camera import Camera, attitude_from_world_from_camera, matrix_from_quaternion, quaternion_from_matrix
 from ..errors import InputError
-from .runs import atomic_write_text, read_csv
+from .runs import atomic_dir, atomic_write_text, read_csv
 
 __all__ = ["FORMATS", "export_run", "to_wgs84"]
 
@@ -73,7 +70,7 @@ def _attitudes(R):
     """(compass yaw, pitch, roll) in degrees of the camera carrier for each rotation."""
     out = []
     for Rc in R:
-        roll, pitch, yaw = rpy_from_world_from_body(Rc @ BODY_FROM_CAMERA.T)
+        roll, pitch, yaw = attitude_from_world_from_camera(Rc)
         out.append(((90.0 - math.degrees(yaw)) % 360.0, math.degrees(pitch), math.degrees(roll)))
     return np.array(out)
 
@@ -188,6 +185,7 @@ def _csv(P, t, terrain, att):
 
 def _colmap(folder: Path, P, R, camera: Camera):
     f = camera.focal_px
+    # the files go into the export's temporary folder (atomic_dir), so plain writes suffice
     (folder / "cameras.txt").write_text("# Camera list with one line of data per camera:\n"
                                         "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
                                         f"1 PINHOLE {camera.width} {camera.height} {f!r} {f!r} "
@@ -234,23 +232,11 @@ def export_run(run_dir, fmt: str, out, home=None) -> Path:
     cfg, P, R, t, traj, terrain, camera = _load(run_dir)
     att = _attitudes(R)
     if fmt in ("colmap", "geotiff"):
-        tmp = Path(tempfile.mkdtemp(prefix=".tmp-export-", dir=out.parent))
-        try:
+        with atomic_dir(out) as tmp:
             if fmt == "colmap":
                 _colmap(tmp, P, R, camera)
             else:
                 _geotiffs(tmp, run_dir, cfg, P, R, terrain, camera)
-            if out.exists():
-                shutil.rmtree(out) if out.is_dir() else out.unlink()
-            mask = os.umask(0)
-            os.umask(mask)
-            os.chmod(tmp, 0o777 & ~mask)
-            for f in tmp.iterdir():
-                os.chmod(f, 0o666 & ~mask)
-            os.replace(tmp, out)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp)
         return out
     if fmt in ("qgc-plan", "wpl"):
         home, items = _mission(cfg, P, t, traj, terrain, home)

@@ -1,8 +1,10 @@
 """Run folders: the resolved configuration, views and progress tables, written atomically.
 
 A run folder holds ``config.yaml`` (everything needed to rerun it exactly), ``views.csv``,
-``progress.csv`` and pictures. Every file is written to a temporary name and renamed, so
-an interrupted run never leaves a half-written file.
+``progress.csv`` and pictures. Every file the package writes goes through
+:func:`atomic_path` (every folder through :func:`atomic_dir`): it is written under a
+temporary name in its destination folder and renamed when finished, with the umask's
+permissions, so an interrupted run never leaves a half-written file.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ import csv
 import io
 import math
 import os
+import shutil
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -19,30 +23,91 @@ import yaml
 
 from ..errors import InputError
 
-__all__ = ["atomic_write_text", "write_csv", "read_csv", "write_config", "read_config", "prepare_run_dir",
-           "format_value"]
+__all__ = ["atomic_path", "atomic_dir", "atomic_write_text", "save_npz", "save_npy", "write_csv", "read_csv",
+           "write_config", "read_config", "prepare_run_dir", "run_is_complete", "format_value"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def publish(tmp, path) -> Path:
     """Give a finished temporary file the usual permissions (umask) and rename it."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
+    os.chmod(tmp, 0o666 & ~_umask())
     os.replace(tmp, path)
     return Path(path)
 
 
-def atomic_write_text(path, text: str) -> Path:
+@contextmanager
+def atomic_path(path, suffix: str | None = None):
+    """A temporary path next to ``path`` to write the file to; renamed to ``path`` (with
+    the umask's permissions) when the block finishes, removed when it raises.
+
+    The temporary name starts with ``.tmp-`` and ends with ``suffix`` (default: the
+    suffix of ``path``, so writers that choose the format by extension, or append one,
+    such as ``savefig`` and ``np.save``, work on it)::
+
+        with atomic_path(out / "map.png") as tmp:
+            fig.savefig(tmp)
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        yield Path(tmp)
         publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+@contextmanager
+def atomic_dir(path):
+    """A temporary folder next to ``path`` to fill; when the block finishes it gets the
+    umask's permissions (its files too) and replaces ``path`` (an existing file or
+    folder there is removed first); when the block raises it is removed."""
+    path = Path(path)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=path.parent))
+    try:
+        yield tmp
+        mask = _umask()
+        for root, dirs, files in os.walk(tmp):
+            os.chmod(root, 0o777 & ~mask)
+            for f in files:
+                os.chmod(os.path.join(root, f), 0o666 & ~mask)
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+
+
+def atomic_write_text(path, text: str) -> Path:
+    """Write ``text`` (UTF-8, newlines as given) to ``path`` atomically."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
     return path
+
+
+def save_npz(path, **arrays) -> Path:
+    """``np.savez`` to ``path`` atomically."""
+    with atomic_path(path, ".npz") as tmp:
+        np.savez(tmp, **arrays)
+    return Path(path)
+
+
+def save_npy(path, array) -> Path:
+    """``np.save`` to ``path`` atomically."""
+    with atomic_path(path, ".npy") as tmp:
+        np.save(tmp, array)
+    return Path(path)
 
 
 def format_value(v) -> str:
@@ -94,6 +159,20 @@ def read_config(run_dir) -> dict:
     return cfg
 
 
+def run_is_complete(out, cfg: dict, markers) -> bool:
+    """Does ``out`` hold a finished run of ``cfg``: its ``config.yaml`` equal to ``cfg``
+    and every finishing file in ``markers`` present? (Reads only; never raises for a
+    missing or foreign folder.)"""
+    out = Path(out)
+    p = out / "config.yaml"
+    if not p.is_file() or not all((out / m).is_file() for m in markers):
+        return False
+    try:
+        return yaml.safe_load(p.read_text(encoding="utf-8")) == cfg
+    except (OSError, yaml.YAMLError):
+        return False
+
+
 def prepare_run_dir(out, cfg: dict, overwrite: bool = False) -> str:
     """Make ``out`` ready for a run of ``cfg``.
 
@@ -120,9 +199,9 @@ def prepare_run_dir(out, cfg: dict, overwrite: bool = False) -> str:
                 child.unlink()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
+        fd, probe = tempfile.mkstemp(prefix=".tmp-probe-", dir=out)  # can we write here?
+        os.close(fd)
+        os.remove(probe)
     except OSError as exc:
         raise InputError(f"cannot write to output folder {out}: {exc.strerror or exc}") from None
     return "new"

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import matrix_from_quaternion
+from ..config import EvaluateConfig, ValidateConfig
 from ..errors import InputError
-from ..io.runs import read_config, read_csv, write_csv
+from ..io.runs import atomic_write_text, read_config, read_csv, save_npy, write_csv
 from ..scenario import camera_from_config, truth_terrain
 from .common import progress
 
@@ -61,19 +63,18 @@ def _ortho_for(cfg, truth):
     return img, truth.bounds
 
 
-def run_evaluate(run_dir: Path, evaluator: str = "fast", every: int = 10, max_images: int | None = None,
-                 image_scale: float = 1.0, e_max=(1.0,), show_progress: bool = True) -> dict:
+def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = True) -> Path:
+    """Judge the views of the run folder ``run_dir`` with ``cfg_eval.evaluator`` every
+    ``cfg_eval.every`` images; writes ``eval_<evaluator>.csv`` (one row per image count
+    and e_max), ``error_map_<evaluator>.png`` and ``error_<evaluator>.npy`` (the final
+    error map on the evaluation grid) into ``run_dir`` and returns it."""
     run_dir = Path(run_dir)
+    evaluator, every, max_images = cfg_eval.evaluator, cfg_eval.every, cfg_eval.max_images
+    image_scale, e_max = cfg_eval.image_scale, tuple(cfg_eval.e_max)
     cfg = read_config(run_dir)
     P, R = load_views(run_dir)
     if max_images is not None:
-        if max_images < 1:
-            raise InputError("--max-images must be at least 1")
         P, R = P[:max_images], R[:max_images]
-    if every < 1:
-        raise InputError("--every must be at least 1")
-    if not (0 < image_scale <= 1):
-        raise InputError("--image-scale must be in (0, 1]")
     camera = camera_from_config(cfg["camera"])
     truth = truth_terrain(cfg)
     marks = list(range(every, len(P) + 1, every))
@@ -117,17 +118,11 @@ def run_evaluate(run_dir: Path, evaluator: str = "fast", every: int = 10, max_im
     from ..viz import plot_error_map
     plot_error_map(truth, err, run_dir / f"error_map_{evaluator}.png", e_max=max(e_max))
     _save_error(run_dir, evaluator, err)
-    return {"rows": rows, "n_views": len(P)}
+    return run_dir
 
 
 def _save_error(run_dir, evaluator, err):
-    import os
-    import tempfile
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npy", dir=run_dir)
-    os.close(fd)
-    np.save(tmp, err)
-    from ..io.runs import publish
-    publish(tmp, Path(run_dir) / f"error_{evaluator}.npy")
+    save_npy(Path(run_dir) / f"error_{evaluator}.npy", err)
 
 
 def _row(n, m):
@@ -155,8 +150,7 @@ def run_render(run_dir: Path, image_scale: float = 1.0, max_images=None, show_pr
     return n
 
 
-def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float = 0.5, e_max: float = 1.0,
-                 show_progress: bool = True) -> dict:
+def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = True) -> Path:
     """Cell by cell: the predicted Cramér-Rao bound against the evaluator's error.
 
     The evaluator's error map (evaluation grid) is aggregated to the planning cells (RMS
@@ -164,7 +158,12 @@ def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float =
     RMS error over cells with an unclamped bound, a calibration table (bound bins ->
     observed RMS error), and the fraction of cells the bound calls complete
     (bound < ``complete_bound``) that the evaluator reconstructs within ``e_max``.
+
+    Writes ``validate_<evaluator>.csv`` (the calibration table), ``.png`` and ``.json``
+    (``spearman``, ``complete_fraction_reconstructed``, ``n_cells``, ``calibration``)
+    into ``run_dir`` (evaluating it first when its error map is missing) and returns it.
     """
+    evaluator, complete_bound, e_max = cfg_val.evaluator, cfg_val.complete_bound, cfg_val.e_max
     from scipy.stats import spearmanr
 
     from ..information import InformationMap
@@ -173,7 +172,7 @@ def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float =
     cfg = read_config(run_dir)
     err_file = run_dir / f"error_{evaluator}.npy"
     if not err_file.is_file():
-        run_evaluate(run_dir, evaluator, every=10 ** 9, show_progress=show_progress)
+        run_evaluate(EvaluateConfig(evaluator=evaluator, every=10 ** 9), run_dir, show_progress=show_progress)
     err = np.load(err_file)
     P, R = load_views(run_dir)
     camera = camera_from_config(cfg["camera"])
@@ -215,5 +214,7 @@ def run_validate(run_dir: Path, evaluator: str = "fast", complete_bound: float =
               calib)
     from ..viz import plot_calibration
     plot_calibration(calib, run_dir / f"validate_{evaluator}.png", rho, frac, evaluator)
-    return {"spearman": rho, "complete_fraction_reconstructed": frac, "n_cells": int(sel.sum()),
-            "calibration": calib}
+    summary = {"spearman": rho, "complete_fraction_reconstructed": frac, "n_cells": int(sel.sum()),
+               "calibration": calib}
+    atomic_write_text(run_dir / f"validate_{evaluator}.json", json.dumps(summary, indent=2))
+    return run_dir

@@ -14,13 +14,13 @@ from __future__ import annotations
 import json
 import math
 import os
-from argparse import Namespace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from ..config import ExperimentConfig, NBVConfig, SurveyConfig, TimingConfig, default_of, merge
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
 
@@ -31,32 +31,40 @@ def presets() -> dict:
     return yaml.safe_load(resources.files("fisherview").joinpath("data/presets.yaml").read_text(encoding="utf-8"))
 
 
-def _nbv_args(terrain, metric, seed, p, width=None):
-    w = int(width or p.get("width", 1440))
-    return Namespace(terrain=terrain, terrain_seed=0, roi=None, resolution=float(p.get("resolution", 5.0)), seed=seed,
-                     metric=metric, candidates=int(p["candidates"]), select=int(p["select"]), width=w,
-                     height=int(round(w * 3 / 4)), hfov=90.0, sigma_px=1.0, criterion="E", no_occlusion=False,
-                     evaluator="fast", eval_every=int(p["eval_every"]), emax=[1.0],
-                     eval_resolution=float(p.get("eval_resolution", 1.0)))
+#: preset keys that set a field of a task's configuration (the other keys describe the
+#: sweep: terrains, metrics, planners, seeds, widths, duration per terrain, ...)
+PRESET_FIELDS = {"resolution": "scenario.resolution", "eval_resolution": "evaluation.resolution",
+                 "width": "camera.width", "height": "camera.height", "candidates": "candidates",
+                 "select": "select", "eval_every": "evaluation.every", "wind": "wind", "depth": "active.depth"}
 
 
-def _survey_args(terrain, planner, seed, p):
-    corners = ["sw", "se", "ne", "nw"]
-    return Namespace(planner=planner, terrain=terrain, terrain_seed=0, roi=None,
-                     resolution=float(p.get("resolution", 5.0)), seed=seed,
-                     duration=float(p["duration"][terrain]), wind=p.get("wind", "0"), metric="fisher",
-                     width=int(p.get("width", 1440)), height=int(p.get("height", 1080)), hfov=90.0, sigma_px=1.0,
-                     airspeed=15.0, turn_radius=60.0, climb_rate=3.0, max_bank=35.0, clearance=30.0, max_agl=400.0,
-                     geofence_margin=400.0, depth=int(p.get("depth", 3)), maneuvers="9", gimbal=False,
-                     side_overlap=0.75, forward_overlap=0.8, grid_angle=None, start_agl=100.0,
-                     start_corner=corners[seed % 4], complete_bound=0.5, complete_fraction=2.0, criterion="E",
-                     no_occlusion=False, evaluator="fast", emax=[1.0],
-                     eval_resolution=float(p.get("eval_resolution", 1.0)))
+def preset_overrides(p: dict, keys) -> dict:
+    """The dotted configuration overrides of the preset ``p`` for ``keys``."""
+    return {PRESET_FIELDS[k]: p[k] for k in keys if k in p}
+
+
+def nbv_task_config(terrain, metric, seed, p, width=None) -> NBVConfig:
+    """One next-best-view task: the preset merged over the defaults (the image height
+    follows the width at 4:3)."""
+    w = int(width or p.get("width", default_of(NBVConfig, "camera.width")))
+    o = preset_overrides(p, ("resolution", "candidates", "select", "eval_every", "eval_resolution"))
+    o.update({"scenario.terrain": terrain, "scenario.seed": seed, "metric": metric, "camera.width": w,
+              "camera.height": int(round(w * 3 / 4))})
+    return merge(NBVConfig(), o)
+
+
+def survey_task_config(terrain, planner, seed, p) -> SurveyConfig:
+    """One survey task: the preset merged over the defaults; the seed also picks the start
+    corner, and the survey flies its whole budget (no early stop)."""
+    o = preset_overrides(p, ("resolution", "wind", "width", "height", "depth", "eval_resolution"))
+    o.update({"planner": planner, "scenario.terrain": terrain, "scenario.seed": seed,
+              "duration_s": p["duration"][terrain], "start.corner": ["sw", "se", "ne", "nw"][seed % 4],
+              "complete.fraction": 2.0})
+    return merge(SurveyConfig(), o)
 
 
 def build_tasks(kind: str, preset: dict, out: Path, seeds: int | None = None, terrains=None) -> list[dict]:
-    from .nbv_job import nbv_config
-    from .survey_job import survey_config
+    """The sweep's tasks: ``{"kind", "cfg" (a stage configuration), "dir"}``."""
     p = preset[kind]
     n_seeds = int(seeds or p.get("seeds", 1))
     tlist = terrains or p.get("terrains", ["valley"])
@@ -65,14 +73,14 @@ def build_tasks(kind: str, preset: dict, out: Path, seeds: int | None = None, te
         for t in tlist:
             for m in p["metrics"]:
                 for s in range(n_seeds):
-                    cfg = nbv_config(_nbv_args(t, m, s, p))
+                    cfg = nbv_task_config(t, m, s, p)
                     tasks.append({"kind": "nbv", "cfg": cfg, "dir": str(out / "nbv" / _slug(t) / m / f"s{s}")})
     elif kind == "resolution":
         for t in tlist:
             for m in p["metrics"]:
                 for w in p["widths"]:
                     for s in range(n_seeds):
-                        cfg = nbv_config(_nbv_args(t, m, s, p, width=w))
+                        cfg = nbv_task_config(t, m, s, p, width=w)
                         tasks.append({"kind": "nbv", "cfg": cfg,
                                       "dir": str(out / "resolution" / _slug(t) / m / f"w{w}" / f"s{s}")})
     elif kind == "survey":
@@ -81,11 +89,11 @@ def build_tasks(kind: str, preset: dict, out: Path, seeds: int | None = None, te
                 p["duration"][t] = 600
             for pl in p["planners"]:
                 for s in range(n_seeds):
-                    cfg = survey_config(_survey_args(t, pl, s, p))
+                    cfg = survey_task_config(t, pl, s, p)
                     tasks.append({"kind": "survey", "cfg": cfg, "dir": str(out / "survey" / _slug(t) / pl / f"s{s}")})
     elif kind == "timing":
         for r in p["resolutions"]:
-            tasks.append({"kind": "timing", "cfg": {"resolution": float(r), "repeats": int(p["repeats"])},
+            tasks.append({"kind": "timing", "cfg": TimingConfig(resolution=r, repeats=p["repeats"]),
                           "dir": str(out / "timing" / f"{r:g}m")})
     else:
         raise InputError(f"unknown experiment {kind!r}; choose from {', '.join(KINDS)}")
@@ -103,7 +111,11 @@ def task_done(task) -> bool:
         return False
     if task["kind"] == "timing":
         return True
-    return yaml.safe_load((d / "config.yaml").read_text()) == task["cfg"]
+    return yaml.safe_load((d / "config.yaml").read_text()) == _cfg_dict(task["cfg"])
+
+
+def _cfg_dict(cfg) -> dict:
+    return cfg.to_dict() if hasattr(cfg, "to_dict") else cfg
 
 
 def run_task(task) -> str:
@@ -124,30 +136,21 @@ def run_task(task) -> str:
     return str(d)
 
 
-def _timing_task(cfg, d: Path):
-    import statistics
-    import time
-    import sys
-    root = Path(__file__).resolve().parents[3] / "benchmarks"
-    sys.path.insert(0, str(root))
-    from run import cycle, make_planner  # the benchmark's own setup: one definition of the cycle
-    pl, state, imap = make_planner(cfg["resolution"])
-    cycle(pl, state)
-    ts = []
-    for _ in range(cfg["repeats"]):
-        t0 = time.perf_counter()
-        cycle(pl, state)
-        ts.append(time.perf_counter() - t0)
-    SP, SR, feas, *_ = pl.tree(state)
-    res = {"resolution_m": cfg["resolution"], "cycle_ms_median": statistics.median(ts) * 1e3,
-           "cycle_ms_min": min(ts) * 1e3, "cycle_ms_max": max(ts) * 1e3, "distinct_views": int(feas.sum()) * SP.shape[1],
-           "paper_s": 4.30}
-    write_config(d / "config.yaml", cfg)
+def _timing_task(cfg: TimingConfig, d: Path):
+    from ..planners.cycle import time_planning_cycle
+    res = time_planning_cycle(cfg.resolution, cfg.repeats)
+    write_config(d / "config.yaml", cfg.to_dict())
     atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
 
 
-def run_experiment(kind: str, preset_name: str, out: Path, seeds=None, terrains=None, scheduler=None, workers=None,
-                   show_progress=True) -> dict:
+def run_experiment(cfg: ExperimentConfig, out: Path, show_progress=True) -> Path:
+    """Run the sweep ``cfg.kind`` of preset ``cfg.preset`` into ``out`` (finished tasks are
+    skipped) and aggregate it; returns ``out``, which holds ``<kind>.csv``,
+    ``<kind>_summary.md`` (the table the command prints), pictures and
+    ``experiment_<kind>.yaml`` (the preset values and the task folders)."""
+    kind, preset_name, seeds, terrains = cfg.kind, cfg.preset, cfg.seeds, cfg.terrains
+    scheduler, workers = cfg.scheduler, cfg.workers
+    terrains = list(terrains) if terrains else None
     allp = presets()
     if preset_name not in allp:
         raise InputError(f"unknown preset {preset_name!r}; choose from {', '.join(allp)}")
@@ -184,7 +187,8 @@ def run_experiment(kind: str, preset_name: str, out: Path, seeds=None, terrains=
             client.close()
             if cluster is not None:
                 cluster.close()
-    return aggregate(kind, tasks, out)
+    aggregate(kind, tasks, out)
+    return out
 
 
 # ------------------------------------------------------------------------ aggregation
@@ -195,7 +199,7 @@ def aggregate(kind, tasks, out: Path) -> dict:
             d = Path(t["dir"])
             if not (d / "progress.csv").is_file():
                 continue
-            cfg = t["cfg"]
+            cfg = _cfg_dict(t["cfg"])
             for r in read_csv(d / "progress.csv"):
                 rows.append({"terrain": _slug(cfg["terrain"]), "metric": cfg["metric"], "width": cfg["camera"]["width"],
                              "seed": cfg["seed"], **{k: r.get(k, "") for k in ("n_views", "uncertainty", "observed",
@@ -215,7 +219,7 @@ def aggregate(kind, tasks, out: Path) -> dict:
             if not (d / "summary.json").is_file():
                 continue
             s = json.loads((d / "summary.json").read_text())
-            cfg = t["cfg"]
+            cfg = _cfg_dict(t["cfg"])
             rows.append({"terrain": _slug(cfg["terrain"]), "planner": cfg["planner"], "seed": cfg["seed"],
                          **{k: s.get(k) for k in ("n_images", "time_to_90_s", "precision_at_90", "time_to_95_s",
                                                   "precision_at_95", "final_precision", "final_completeness",

@@ -8,86 +8,63 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import quaternion_from_matrix
+from ..config import NBVConfig
 from ..errors import InputError
 from ..information import InformationMap
-from ..io.runs import prepare_run_dir, read_csv, write_config, write_csv
+from ..io.runs import prepare_run_dir, read_csv, run_is_complete, write_config, write_csv
 from ..nbv import greedy_select, nbv_candidates
-from ..scenario import camera_from_config, terrain_from_spec
+from ..scenario import check_budget, terrain_from_spec
 from ..utilities import UTILITIES, make_utility
 from .common import evaluation_columns, make_fast_evaluator, metrics_row, progress
 
 VIEW_COLUMNS = ["order", "x", "y", "z", "qw", "qx", "qy", "qz", "agl", "utility", "candidate"]
 
 
-def nbv_config(args) -> dict:
-    return {
-        "command": "nbv",
-        "terrain": args.terrain,
-        "terrain_seed": int(getattr(args, "terrain_seed", 0)),
-        "roi": args.roi,
-        **({"origin": args.origin} if getattr(args, "origin", None) else {}),
-        "resolution": float(args.resolution),
-        "seed": int(args.seed),
-        "metric": args.metric,
-        "candidates": int(args.candidates),
-        "select": int(args.select),
-        "agl_m": [50.0, 150.0],
-        "tilt_deg": 45.0,
-        "camera": {"width": int(args.width), "height": int(args.height), "hfov_deg": float(args.hfov),
-                   "sigma_px": float(args.sigma_px)},
-        "information": {"criterion": args.criterion, "sigma_max": 1.0, "sigma_k_deg": 30.0,
-                        "occlusion": not args.no_occlusion},
-        "evaluation": {"evaluator": args.evaluator, "every": int(args.eval_every), "e_max": list(args.emax),
-                       "resolution": float(args.eval_resolution), "landmarks_per_cell": 2},
-    }
+def nbv_is_complete(cfg: NBVConfig, out: Path) -> bool:
+    """Does ``out`` hold a finished next-best-view run of exactly this configuration?"""
+    if not run_is_complete(out, cfg.to_dict(), ["progress.csv", "views.csv"]):
+        return False
+    return len(read_csv(Path(out) / "progress.csv")) == cfg.select
 
 
-def validate_nbv(cfg):
-    if cfg["metric"] not in UTILITIES:
-        raise InputError(f"unknown metric {cfg['metric']!r}; choose from {', '.join(UTILITIES)}")
-    if cfg["candidates"] < 1:
-        raise InputError("--candidates must be at least 1")
-    if cfg["select"] < 1:
-        raise InputError("--select must be at least 1")
-    if cfg["select"] > cfg["candidates"]:
-        raise InputError(f"--select {cfg['select']} is more than --candidates {cfg['candidates']}")
-    if cfg["evaluation"]["every"] < 1:
-        raise InputError("--eval-every must be at least 1")
-    if any(not (e > 0) for e in cfg["evaluation"]["e_max"]):
-        raise InputError("--emax values must be positive metres")
-
-
-def run_nbv(cfg: dict, out: Path, overwrite: bool = False, show_progress: bool = True) -> dict:
-    validate_nbv(cfg)
-    camera = camera_from_config(cfg["camera"])
-    terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg["roi"], cfg["terrain_seed"], cfg.get("origin"))
-    status = prepare_run_dir(out, cfg, overwrite)
-    if status == "same" and (out / "progress.csv").is_file() and (out / "views.csv").is_file():
-        rows = read_csv(out / "progress.csv")
-        if len(rows) == cfg["select"]:
-            return {"status": "complete", "rows": rows, "out": out}
-    info = cfg["information"]
-    mk = lambda: InformationMap(terrain, camera, info["criterion"], info["sigma_max"], info["sigma_k_deg"],
-                                info["occlusion"])
+def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: bool = True) -> Path:
+    """Select ``cfg.select`` of ``cfg.candidates`` random views greedily into the run
+    folder ``out`` and return it: ``candidates.csv``, ``views.csv`` (in selection order),
+    ``progress.csv`` (one row per selected view), ``progress.png`` and ``config.yaml``
+    (``cfg.to_dict()``). A finished run of the same configuration is left as it is.
+    Candidates that see no ROI cell are skipped with a warning (``warnings.warn``)."""
+    out = Path(out)
+    if cfg.metric not in UTILITIES:
+        raise InputError(f"unknown metric {cfg.metric!r}; choose from {', '.join(UTILITIES)}")
+    d = cfg.to_dict()
+    camera = cfg.camera.camera()
+    sc = cfg.scenario
+    check_budget(d)   # memory of the planning grid and the truth, from the DEM's metadata only
+    terrain = terrain_from_spec(sc.terrain, sc.resolution, sc.roi, sc.terrain_seed, sc.origin)
+    status = prepare_run_dir(out, d, overwrite)
+    if status == "same" and nbv_is_complete(cfg, out):
+        return out
+    info = cfg.information
+    mk = lambda: InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
     imap = mk()
-    utility = make_utility(cfg["metric"], imap, cfg["seed"])
-    report = imap if cfg["metric"] in ("fisher", "random") else mk()
-    P, R, agl = nbv_candidates(terrain, cfg["candidates"], cfg["seed"], tuple(cfg["agl_m"]), cfg["tilt_deg"])
+    utility = make_utility(cfg.metric, imap, sc.seed)
+    report = imap if cfg.metric in ("fisher", "random") else mk()
+    P, R, agl = nbv_candidates(terrain, cfg.candidates, sc.seed, tuple(cfg.agl_m), cfg.tilt_deg)
     obs = imap.observations((P, R))
     blind = np.flatnonzero(obs.n_cells() == 0)
     if len(blind):
         warnings.warn(f"{len(blind)} candidate(s) see no ROI cell and are skipped: {blind.tolist()[:10]}")
-    ev_cfg = cfg["evaluation"]
-    evaluator = make_fast_evaluator(cfg, camera) if ev_cfg["evaluator"] == "fast" else None
-    e_max = tuple(ev_cfg["e_max"])
+    ev_cfg = cfg.evaluation
+    evaluator = make_fast_evaluator(d, camera) if ev_cfg.evaluator == "fast" else None
+    e_max = tuple(ev_cfg.e_max)
 
     def evaluate(order):
         row, _ = metrics_row(evaluator, P[order], R[order], len(order), e_max)
         return row
 
-    with progress(f"nbv {cfg['metric']}", cfg["select"], show_progress) as advance:
-        res = greedy_select(utility, report, obs, agl, cfg["select"], evaluate if evaluator else None,
-                            ev_cfg["every"], on_step=lambda k, row: advance())
+    with progress(f"nbv {cfg.metric}", cfg.select, show_progress) as advance:
+        res = greedy_select(utility, report, obs, agl, cfg.select, evaluate if evaluator else None,
+                            ev_cfg.every, on_step=lambda k, row: advance())
     write_csv(out / "candidates.csv", ["index", "x", "y", "z", "qw", "qx", "qy", "qz", "agl"],
               [[k, *P[k], *quaternion_from_matrix(R[k]), agl[k]] for k in range(len(P))])
     views = []
@@ -97,7 +74,7 @@ def run_nbv(cfg: dict, out: Path, overwrite: bool = False, show_progress: bool =
     cols = ["n_views", "uncertainty", "observed", "mean_agl", "precision", "completeness", "utility", "candidate"]
     cols += evaluation_columns(e_max)
     write_csv(out / "progress.csv", cols, res.rows)
-    write_config(out / "config.yaml", cfg)
+    write_config(out / "config.yaml", d)
     from ..viz import plot_nbv_progress
-    plot_nbv_progress(res.rows, out / "progress.png", title=f"{cfg['terrain']} · {cfg['metric']} · seed {cfg['seed']}")
-    return {"status": "done", "rows": res.rows, "out": out, "skipped": res.skipped}
+    plot_nbv_progress(res.rows, out / "progress.png", title=f"{sc.terrain} · {cfg.metric} · seed {sc.seed}")
+    return out

@@ -11,13 +11,14 @@ early, so the planned height above ground is never below ``agl_m``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
 from shapely import affinity
 from shapely.geometry import LineString, box
 
+from .. import config
 from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
@@ -27,21 +28,12 @@ __all__ = ["CoverageConfig", "CoveragePlan", "plan_coverage", "dubins_path", "ro
 
 
 @dataclass(frozen=True)
-class CoverageConfig:
-    agl_m: float = 100.0
-    side_overlap: float = 0.75
-    forward_overlap: float = 0.80
-    grid_angle_deg: float | None = None
+class CoverageConfig(config.CoverageConfig):
+    """The lawnmower's options: :class:`fisherview.config.CoverageConfig` (height above
+    ground, overlaps, lane direction) and ``lead_m``, metres each lane is extended by
+    beyond the ROI at both ends."""
+
     lead_m: float = 0.0
-
-    def __post_init__(self):
-        if not (0 <= self.side_overlap < 1) or not (0 <= self.forward_overlap < 1):
-            raise InputError("overlaps must be in [0, 1)")
-        if not (self.agl_m > 0):
-            raise InputError("coverage height above ground must be positive")
-
-    def to_dict(self):
-        return asdict(self)
 
 
 @dataclass

@@ -1,0 +1,138 @@
+"""The command line's options, mapped onto the configuration tree (:mod:`fisherview.config`).
+
+Each option names the (dotted) field it sets; its argparse default and the default in
+its help text come from the dataclass default, so no default is written twice. A few
+options convert on the way (``--climb-rate C`` is the climb set ``(-C, 0, C)``,
+``--no-occlusion`` clears ``information.occlusion``).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+from . import config as C
+
+__all__ = ["Opt", "SCENARIO", "SURVEY", "NBV", "EVALUATE", "VALIDATE", "EXPERIMENT", "add_options",
+           "config_from_args"]
+
+
+class Opt(NamedTuple):
+    flag: str
+    path: str                                   # dotted field of the stage's configuration
+    kw: dict                                    # argparse keywords (type, choices, help, ...)
+    to_cfg: Callable | None = None              # option value -> field value
+    from_cfg: Callable | None = None            # field default -> option default
+
+    @property
+    def dest(self) -> str:
+        return self.kw.get("dest") or self.flag.lstrip("-").replace("-", "_")
+
+
+def _store_true(help_text):
+    return dict(action="store_true", help=help_text)
+
+
+SCENARIO = [
+    Opt("--terrain", "scenario.terrain", dict(help="valley | slope | flat | path to a DEM GeoTIFF")),
+    Opt("--roi", "scenario.roi", dict(help="GeoJSON (WGS84) or KML polygon of the region of interest")),
+    Opt("--resolution", "scenario.resolution", dict(type=float, help="planning cell size, metres")),
+    Opt("--terrain-seed", "scenario.terrain_seed", dict(type=int, help="relief of the built-in terrains")),
+    Opt("--origin", "scenario.origin",
+        dict(help="georeference of a built-in terrain: CRS,X,Y of its south-west corner "
+                  "(default EPSG:32632,562000,5183000 near Davos)")),
+    Opt("--seed", "scenario.seed", dict(type=int, help="random seed")),
+    Opt("--width", "camera.width", dict(type=int, help="image width, px")),
+    Opt("--height", "camera.height", dict(type=int, help="image height, px")),
+    Opt("--hfov", "camera.hfov_deg", dict(type=float, help="horizontal field of view, degrees")),
+    Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
+    Opt("--criterion", "information.criterion", dict(choices=["E", "diag", "A", "D"], help="bound criterion")),
+    Opt("--no-occlusion", "information.occlusion", _store_true("ignore terrain occlusion (the paper's model)"),
+        to_cfg=lambda v: not v, from_cfg=lambda d: not d),
+    Opt("--evaluator", "evaluation.evaluator", dict(choices=["fast", "none"], help="progress evaluator")),
+    Opt("--emax", "evaluation.e_max", dict(type=float, nargs="+", help="error thresholds, metres"),
+        from_cfg=list),
+    Opt("--eval-resolution", "evaluation.resolution", dict(type=float, help="evaluation grid, metres")),
+]
+
+NBV = [
+    Opt("--metric", "metric", dict(help="fisher | spherical | exploration | geometric | random")),
+    Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
+    Opt("--select", "select", dict(type=int, help="views to select")),
+    Opt("--eval-every", "evaluation.every", dict(type=int, help="evaluate every N views")),
+]
+
+SURVEY = [
+    Opt("--planner", "planner", dict(help="active | coverage")),
+    Opt("--metric", "metric", dict(help="utility of the active planner")),
+    Opt("--duration", "duration_s", dict(type=float, help="time budget, s")),
+    Opt("--wind", "wind", dict(help="SPEED[,DIR_DEG]: m/s and where it blows from (deg from north)"),
+        to_cfg=lambda v: v or "0"),
+    Opt("--airspeed", "vehicle.airspeed_mps", dict(type=float, help="m/s")),
+    Opt("--turn-radius", "vehicle.min_turn_radius_m", dict(type=float, help="minimum turn radius, m")),
+    Opt("--climb-rate", "vehicle.climb_rates_mps", dict(type=float, help="m/s"),
+        to_cfg=lambda c: (-float(c), 0.0, float(c)), from_cfg=max),
+    Opt("--max-bank", "vehicle.max_bank_deg", dict(type=float, help="bank limit, degrees")),
+    Opt("--clearance", "safety.clearance_m", dict(type=float, help="minimum terrain clearance, m")),
+    Opt("--max-agl", "safety.max_agl_m", dict(type=float, help="maximum height above ground, m")),
+    Opt("--geofence-margin", "safety.geofence_margin_m", dict(type=float, help="geofence = ROI + margin, m")),
+    Opt("--depth", "active.depth", dict(type=int, help="planning depth, segments")),
+    Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "7", "5"], help="primitive set")),
+    Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
+    Opt("--side-overlap", "coverage.side_overlap", dict(type=float, help="coverage lanes' side overlap")),
+    Opt("--forward-overlap", "coverage.forward_overlap", dict(type=float, help="coverage images' forward overlap")),
+    Opt("--grid-angle", "coverage.grid_angle_deg", dict(type=float, help="coverage lane direction, degrees from east")),
+    Opt("--start-agl", "start.agl_m", dict(type=float, help="start height above ground, m")),
+    Opt("--start-corner", "start.corner", dict(choices=["sw", "se", "ne", "nw"], help="start corner of the ROI")),
+    Opt("--complete-bound", "complete.bound_m", dict(type=float, help="stop when this bound (m) ...")),
+    Opt("--complete-fraction", "complete.fraction", dict(type=float, help="... covers this ROI fraction")),
+]
+
+EVALUATE = [
+    Opt("--evaluator", "evaluator", dict(choices=["fast", "colmap"], help="judge")),
+    Opt("--every", "every", dict(type=int, help="evaluate every N images")),
+    Opt("--max-images", "max_images", dict(type=int, help="only the first N images")),
+    Opt("--image-scale", "image_scale", dict(type=float, help="render at this fraction of the resolution")),
+    Opt("--emax", "e_max", dict(type=float, nargs="+", help="error thresholds, metres"), from_cfg=list),
+]
+
+VALIDATE = [
+    Opt("--evaluator", "evaluator", dict(choices=["fast", "colmap"], help="judge")),
+    Opt("--complete-bound", "complete_bound", dict(type=float, help="bound (m) that calls a cell complete")),
+    Opt("--emax", "e_max", dict(type=float, help="error (m) that counts as reconstructed")),
+]
+
+EXPERIMENT = [
+    Opt("--preset", "preset", dict(help="paper | quick (data/presets.yaml)")),
+    Opt("--terrain", "terrains", dict(nargs="+", help="override the preset's terrains"),
+        from_cfg=lambda d: None if d is None else list(d)),
+    Opt("--seeds", "seeds", dict(type=int, help="override the number of seeds")),
+    Opt("--scheduler", "scheduler", dict(help="address of an existing Dask scheduler")),
+    Opt("--workers", "workers", dict(type=int, help="local worker processes (default: cores)")),
+]
+
+
+def add_options(parser, cls, opts):
+    """Add ``opts`` to an argparse parser with the defaults of configuration class ``cls``."""
+    for o in opts:
+        kw = dict(o.kw)
+        d = C.default_of(cls, o.path)
+        d = o.from_cfg(d) if o.from_cfg else d
+        if kw.get("action") != "store_true":
+            kw["default"] = d
+            if d is not None and "(default" not in kw.get("help", ""):
+                kw["help"] = kw.get("help", "") + " (default %(default)s)"
+        parser.add_argument(o.flag, **kw)
+
+
+def config_from_args(cls, args, opts, base=None):
+    """The configuration of a stage from parsed options (merged over ``base`` or the defaults)."""
+    overrides = {}
+    for o in opts:
+        v = getattr(args, o.dest)
+        overrides[o.path] = o.to_cfg(v) if o.to_cfg else v
+    preset = getattr(args, "camera", None)
+    if preset:  # a camera preset replaces the size and field of view
+        from .presets import camera_from_preset
+        cam = camera_from_preset(preset, args.sigma_px)
+        overrides.update({"camera.width": cam.width, "camera.height": cam.height, "camera.hfov_deg": cam.hfov_deg})
+    return C.merge(base if base is not None else cls(), overrides)

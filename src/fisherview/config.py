@@ -1,0 +1,563 @@
+"""One typed configuration tree: frozen dataclasses, each field documented where it is declared.
+
+Defaults are declared here and nowhere else: the command line derives its option
+defaults from them (``cli_options.py``), the experiment presets and the demo merge their
+values over them (:func:`merge`), and a run folder's ``config.yaml`` is the dump of a
+stage's configuration (:meth:`SurveyConfig.to_dict`, the exact dictionary format of the
+earlier versions, so existing run folders stay readable and a rerun of a finished run
+is recognised as complete). :meth:`from_dict` reads such files back, filling keys that
+older runs lack with the defaults.
+
+Units are in the names or the docs: metres, seconds, degrees, pixels, m/s.
+
+>>> cfg = merge(SurveyConfig(), {"planner": "coverage", "vehicle": {"airspeed_mps": 18.0}})
+>>> cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m
+(18.0, 60.0)
+>>> SurveyConfig.from_dict(cfg.to_dict()) == cfg
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from .errors import InputError
+
+__all__ = ["ScenarioConfig", "CameraConfig", "VehicleConfig", "SafetyConfig", "ActiveConfig", "CoverageConfig",
+           "StartConfig", "CompleteConfig", "InformationConfig", "EvaluationConfig", "SurveyConfig", "NBVConfig",
+           "EvaluateConfig", "ValidateConfig", "TimingConfig", "ExperimentConfig", "merge", "default_of",
+           "config_from_dict", "G"]
+
+#: standard gravity, m/s² (the coordinated-turn bank limit)
+G = 9.80665
+
+
+# ------------------------------------------------------------------ machinery
+def _coerce(name: str, value, ann: str):
+    """``value`` as the declared type ``ann`` (an annotation string); InputError if it cannot be."""
+    optional = "None" in ann
+    if value is None:
+        if optional:
+            return None
+        raise InputError(f"configuration value {name} must not be empty")
+    base = ann.replace("| None", "").strip()
+    try:
+        if base == "float":
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)
+        if base == "int":
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise TypeError
+            return int(value)
+        if base == "bool":
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if base == "str":
+            return str(value)
+        if base.startswith("tuple[float"):
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+                raise TypeError
+            return tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"configuration value {name} must be {base}, got {value!r}") from None
+    return value
+
+
+class _Config:
+    """Shared behaviour of the configuration dataclasses (frozen, validated on construction)."""
+
+    def _coerce_fields(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if dataclasses.is_dataclass(v):
+                continue
+            object.__setattr__(self, f.name, _coerce(f.name, v, str(f.type)))
+
+    def __post_init__(self):
+        self._coerce_fields()
+        self.validate()
+
+    def validate(self):
+        """Raise :class:`~fisherview.errors.InputError` for impossible values."""
+
+    def to_dict(self) -> dict:
+        """The plain dictionary written to ``config.yaml`` (tuples as lists)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.to_dict() if isinstance(v, _Config) else (list(v) if isinstance(v, tuple) else v)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None):
+        """Inverse of :meth:`to_dict`; keys that are missing take their defaults, unknown
+        keys (of newer or hand-edited runs) are ignored."""
+        return _from_dict(cls(), d)
+
+
+def _from_dict(base, d):
+    d = dict(d or {})
+    kw = {}
+    for f in dataclasses.fields(base):
+        if f.name not in d:
+            continue
+        v, cur = d[f.name], getattr(base, f.name)
+        kw[f.name] = _from_dict(cur, v) if isinstance(cur, _Config) and isinstance(v, Mapping) else v
+    return dataclasses.replace(base, **kw)
+
+
+def merge(cfg, overrides: Mapping):
+    """A copy of ``cfg`` with ``overrides`` applied, nested: a key is a field name whose
+    value is a plain value or (for a nested configuration) a mapping merged into it;
+    dotted keys (``"vehicle.airspeed_mps"``) address nested fields directly. Unknown keys
+    are an InputError, so a misspelt preset cannot pass unnoticed.
+
+    >>> merge(SurveyConfig(), {"vehicle.airspeed_mps": 20.0}).vehicle.airspeed_mps
+    20.0
+    """
+    names = {f.name for f in dataclasses.fields(cfg)}
+    grouped: dict = {}
+    for key, value in overrides.items():   # all changes of one nested part are applied at once
+        head, _, rest = str(key).partition(".")
+        if head not in names:
+            raise InputError(f"unknown configuration key {key!r} for {type(cfg).__name__}; "
+                             f"choose from {', '.join(sorted(names))}")
+        nested = isinstance(getattr(cfg, head), _Config)
+        if rest or (nested and isinstance(value, Mapping)):
+            if not nested:
+                raise InputError(f"configuration key {head!r} of {type(cfg).__name__} has no fields")
+            grouped.setdefault(head, {}).update({rest: value} if rest else value)
+        else:
+            if nested:
+                raise InputError(f"configuration key {head!r} takes a mapping of its fields, got {value!r}")
+            grouped[head] = value
+    changes = {h: merge(getattr(cfg, h), v) if isinstance(getattr(cfg, h), _Config) else v
+               for h, v in grouped.items()}
+    return dataclasses.replace(cfg, **changes)
+
+
+def default_of(cls, path: str):
+    """The declared default of a (dotted) field of a configuration class.
+
+    >>> default_of(SurveyConfig, "vehicle.airspeed_mps")
+    15.0
+    """
+    obj = cls()
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+# ------------------------------------------------------------------ the parts
+@dataclass(frozen=True)
+class ScenarioConfig(_Config):
+    """Where the run happens and its random seed (flattened into the top of ``config.yaml``)."""
+
+    terrain: str = "valley"
+    """``valley`` | ``slope`` | ``flat`` (built in) or the path of a DEM GeoTIFF."""
+    terrain_seed: int = 0
+    """Relief of the built-in terrains."""
+    roi: str | None = None
+    """GeoJSON (WGS84) or KML polygon of the region of interest; None: the terrain's own."""
+    origin: str | None = None
+    """Georeference of a built-in terrain: ``CRS,X,Y`` of its south-west map corner (metres);
+    None: EPSG:32632,562000,5183000 near Davos. Written to ``config.yaml`` only when set."""
+    resolution: float = 5.0
+    """Planning cell size, metres."""
+    seed: int = 0
+    """Random seed of the run (candidates, random utility, evaluator noise)."""
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        if not d["origin"]:
+            del d["origin"]
+        return d
+
+
+@dataclass(frozen=True)
+class CameraConfig(_Config):
+    """The pinhole camera (:class:`~fisherview.camera.Camera`); the paper's by default."""
+
+    width: int = 1440
+    """Image width, pixels."""
+    height: int = 1080
+    """Image height, pixels."""
+    hfov_deg: float = 90.0
+    """Horizontal field of view, degrees."""
+    sigma_px: float = 1.0
+    """Bearing noise, pixels."""
+
+    def validate(self):
+        from .camera import Camera
+        Camera(self.width, self.height, self.hfov_deg, self.sigma_px)  # its own clear messages
+
+    def camera(self):
+        """The :class:`~fisherview.camera.Camera` of this configuration."""
+        from .camera import Camera
+        return Camera(self.width, self.height, self.hfov_deg, self.sigma_px)
+
+
+@dataclass(frozen=True)
+class VehicleConfig(_Config):
+    """Dubins-airplane limits of the fixed-wing aircraft (the paper's by default);
+    :class:`~fisherview.vehicle.FixedWing` adds the motion model to these fields."""
+
+    airspeed_mps: float = 15.0
+    """Constant airspeed, m/s (> 0)."""
+    min_turn_radius_m: float = 60.0
+    """Minimum turn radius, metres; at least ``v² / (g tan(max_bank))``."""
+    climb_rates_mps: tuple[float, ...] = (-3.0, 0.0, 3.0)
+    """Climb rates of the primitives, m/s, each below the airspeed in magnitude."""
+    max_bank_deg: float = 35.0
+    """Bank limit, degrees, in (0, 90)."""
+
+    def validate(self):
+        v, r, b = self.airspeed_mps, self.min_turn_radius_m, self.max_bank_deg
+        if not (v > 0) or not math.isfinite(v):
+            raise InputError(f"airspeed must be positive, got {v} m/s")
+        if not (0 < b < 90):
+            raise InputError(f"bank limit must be between 0 and 90 degrees, got {b}")
+        if not (r > 0) or not math.isfinite(r):
+            raise InputError(f"minimum turn radius must be positive, got {r} m")
+        r_min = v * v / (G * math.tan(math.radians(b)))
+        if r < r_min - 1e-9:
+            raise InputError(f"a {r:g} m turn radius is below what {v:g} m/s and a {b:g}° bank limit allow "
+                             f"(at least {r_min:.1f} m)")
+        rates = self.climb_rates_mps
+        if not rates or any(abs(c) >= v for c in rates):
+            raise InputError(f"climb rates must be non-empty and below the airspeed in magnitude, got {rates}")
+
+
+@dataclass(frozen=True)
+class SafetyConfig(_Config):
+    """Flight safety limits checked along every path (:mod:`fisherview.safety`)."""
+
+    clearance_m: float = 30.0
+    """Minimum terrain clearance, metres (>= 0)."""
+    max_agl_m: float = 400.0
+    """Maximum height above ground, metres (> clearance)."""
+    geofence_margin_m: float = 400.0
+    """The geofence is the ROI grown by this margin, metres (>= 0)."""
+
+    def validate(self):
+        if not (self.clearance_m >= 0) or not math.isfinite(self.clearance_m):
+            raise InputError(f"terrain clearance must be >= 0 m, got {self.clearance_m}")
+        if not (self.max_agl_m > self.clearance_m):
+            raise InputError(f"maximum height above ground ({self.max_agl_m} m) must exceed the clearance "
+                             f"({self.clearance_m} m)")
+        if not (self.geofence_margin_m >= 0):
+            raise InputError(f"geofence margin must be >= 0 m, got {self.geofence_margin_m}")
+
+
+@dataclass(frozen=True)
+class ActiveConfig(_Config):
+    """The receding-horizon active planner (:mod:`fisherview.planners.active`)."""
+
+    segment_s: float = 10.0
+    """Duration of one motion primitive, seconds."""
+    depth: int = 3
+    """Segments per candidate sequence (1-5)."""
+    view_interval_s: float = 2.0
+    """An image every ... seconds (5 per segment)."""
+    maneuvers: str = "9"
+    """Primitive set: ``9``, ``7`` (the paper's count) or ``5`` (see vehicle.maneuver_set)."""
+    gimbal: bool = False
+    """Keep the camera nadir (image top along the heading)."""
+
+    def validate(self):
+        if not (self.segment_s > 0):
+            raise InputError("segment duration must be positive")
+        if not (1 <= self.depth <= 5):
+            raise InputError("planning depth must be between 1 and 5")
+        if not (0 < self.view_interval_s <= self.segment_s):
+            raise InputError("the view interval must be positive and at most one segment")
+
+
+@dataclass(frozen=True)
+class CoverageConfig(_Config):
+    """The lawnmower baseline (:mod:`fisherview.planners.coverage`)."""
+
+    agl_m: float = 100.0
+    """Planned height above ground, metres."""
+    side_overlap: float = 0.75
+    """Overlap of neighbouring lanes' footprints, fraction in [0, 1)."""
+    forward_overlap: float = 0.80
+    """Overlap of consecutive images along a lane, fraction in [0, 1)."""
+    grid_angle_deg: float | None = None
+    """Lane direction, degrees counter-clockwise from east; None: along the ROI's long side."""
+
+    def validate(self):
+        if not (0 <= self.side_overlap < 1) or not (0 <= self.forward_overlap < 1):
+            raise InputError("overlaps must be in [0, 1)")
+        if not (self.agl_m > 0):
+            raise InputError("coverage height above ground must be positive")
+
+
+@dataclass(frozen=True)
+class StartConfig(_Config):
+    """Where the survey starts."""
+
+    agl_m: float = 100.0
+    """Start height above ground, metres."""
+    corner: str = "sw"
+    """ROI corner: ``sw``, ``se``, ``ne`` or ``nw`` (heading counter-clockwise along the edge)."""
+
+    def validate(self):
+        if self.corner not in ("sw", "se", "ne", "nw"):
+            raise InputError(f"unknown start corner {self.corner!r}; choose sw, se, ne or nw")
+
+
+@dataclass(frozen=True)
+class CompleteConfig(_Config):
+    """When a survey may stop early: ``fraction`` of the ROI has a bound below ``bound_m``."""
+
+    bound_m: float = 0.5
+    """Predicted Cramér-Rao bound that counts as complete, metres."""
+    fraction: float = 0.98
+    """Fraction of the ROI area (above 1: never stop early)."""
+
+
+@dataclass(frozen=True)
+class InformationConfig(_Config):
+    """The information map (:class:`~fisherview.information.InformationMap`)."""
+
+    criterion: str = "E"
+    """Bound criterion: ``E`` (the paper), ``diag``, ``A``, ``D``."""
+    sigma_max: float = 1.0
+    """Clamp of the bound, metres (cells seen by fewer than two views)."""
+    sigma_k_deg: float = 30.0
+    """Incidence weight width, degrees."""
+    occlusion: bool = True
+    """Terrain occlusion of the line of sight (the paper ignores it)."""
+
+
+@dataclass(frozen=True)
+class EvaluationConfig(_Config):
+    """The progress evaluator of a planning run."""
+
+    evaluator: str = "fast"
+    """``fast`` (simulated SfM) or ``none``."""
+    every: int = 10
+    """Evaluate every N images (next-best-view runs: every 5)."""
+    e_max: tuple[float, ...] = (1.0,)
+    """Error thresholds, metres (eq. 20-21)."""
+    resolution: float = 1.0
+    """Evaluation grid (the ground truth), metres."""
+    landmarks_per_cell: int = 2
+    """Landmarks per evaluation cell of the fast evaluator."""
+
+
+# ------------------------------------------------------------------ the stages
+def _flat(scenario: dict, rest: dict, head: tuple) -> dict:
+    out = {k: rest[k] for k in head}
+    out.update(scenario)
+    out.update({k: v for k, v in rest.items() if k not in head})
+    return out
+
+
+_SCENARIO_KEYS = tuple(f.name for f in dataclasses.fields(ScenarioConfig))
+
+
+class _StageConfig(_Config):
+    """A stage's configuration: ``to_dict`` adds ``command`` and flattens the scenario."""
+
+    command: ClassVar[str] = ""
+    _head: ClassVar[tuple] = ()     # keys written before the scenario's
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        scen = d.pop("scenario")
+        return {"command": self.command, **_flat(scen, d, self._head)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None):
+        d = dict(d or {})
+        if d.get("command", cls.command) != cls.command:
+            raise InputError(f"configuration of a {d.get('command')!r} run, not of a {cls.command!r} run")
+        d["scenario"] = {k: d.pop(k) for k in _SCENARIO_KEYS if k in d}
+        return super().from_dict(d)
+
+
+@dataclass(frozen=True)
+class SurveyConfig(_StageConfig):
+    """``fisherview survey``: a closed-loop simulated survey flight (paper Sec. X)."""
+
+    command: ClassVar[str] = "survey"
+    _head: ClassVar[tuple] = ("planner",)
+
+    planner: str = "active"
+    """``active`` (receding horizon) or ``coverage`` (lawnmower)."""
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    """Terrain, ROI, resolution and seed."""
+    duration_s: float = 400.0
+    """Time budget, seconds."""
+    wind: str = "0"
+    """``SPEED[,DIR_DEG]``: m/s and where it blows from, degrees clockwise from north (default 90)."""
+    metric: str = "fisher"
+    """Utility of the active planner."""
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    active: ActiveConfig = field(default_factory=ActiveConfig)
+    coverage: CoverageConfig = field(default_factory=CoverageConfig)
+    start: StartConfig = field(default_factory=StartConfig)
+    complete: CompleteConfig = field(default_factory=CompleteConfig)
+    information: InformationConfig = field(default_factory=InformationConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+    def validate(self):
+        if self.planner not in ("active", "coverage"):
+            raise InputError(f"unknown planner {self.planner!r}; choose active or coverage")
+        if not (self.duration_s > 0):
+            raise InputError("--duration must be positive seconds")
+        wind_vector(self.wind)
+
+    @property
+    def wind_mps(self) -> tuple[float, float]:
+        """The wind as (east, north) velocity, m/s."""
+        return wind_vector(self.wind)
+
+
+def wind_vector(text: str | None) -> tuple[float, float]:
+    """'SPEED[,DIR_DEG]': m/s, and the direction the wind comes FROM, degrees clockwise
+    from north (meteorological; default 90 = from the east). Returns (wx, wy) m/s.
+
+    >>> [round(v, 9) + 0.0 for v in wind_vector("5")]   # from the east: blowing west
+    [-5.0, 0.0]
+    """
+    if not text:
+        return 0.0, 0.0
+    parts = str(text).split(",")
+    try:
+        speed = float(parts[0])
+        direction = float(parts[1]) if len(parts) > 1 else 90.0
+    except ValueError:
+        raise InputError(f"--wind takes SPEED[,DIR_DEG], got {text!r}") from None
+    if not (0 <= speed < 100) or not math.isfinite(direction):
+        raise InputError(f"wind speed must be between 0 and 100 m/s, got {speed}")
+    to = math.radians(direction + 180.0)  # blowing towards
+    return speed * math.sin(to), speed * math.cos(to)
+
+
+@dataclass(frozen=True)
+class NBVConfig(_StageConfig):
+    """``fisherview nbv``: greedy next-best-view selection from random candidates (paper Sec. IX)."""
+
+    command: ClassVar[str] = "nbv"
+
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    """Terrain, ROI, resolution and seed."""
+    metric: str = "fisher"
+    """Utility: fisher | spherical | exploration | geometric | random."""
+    candidates: int = 100
+    """Random candidate views."""
+    select: int = 50
+    """Views to select (at most ``candidates``)."""
+    agl_m: tuple[float, ...] = (50.0, 150.0)
+    """Range of the candidates' heights above ground, metres."""
+    tilt_deg: float = 45.0
+    """Largest tilt of a candidate from nadir, degrees."""
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    information: InformationConfig = field(default_factory=InformationConfig)
+    evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(every=5))
+    """Progress evaluation, every 5 views by default."""
+
+    def validate(self):
+        if self.candidates < 1:
+            raise InputError("--candidates must be at least 1")
+        if self.select < 1:
+            raise InputError("--select must be at least 1")
+        if self.select > self.candidates:
+            raise InputError(f"--select {self.select} is more than --candidates {self.candidates}")
+        if self.evaluation.every < 1:
+            raise InputError("--eval-every must be at least 1")
+        if any(not (e > 0) for e in self.evaluation.e_max):
+            raise InputError("--emax values must be positive metres")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig(_Config):
+    """``fisherview evaluate``: judge a run folder's views."""
+
+    evaluator: str = "fast"
+    """``fast`` (simulated SfM) or ``colmap`` (rendered images)."""
+    every: int = 10
+    """Evaluate every N images."""
+    max_images: int | None = None
+    """Only the first N images; None: all."""
+    image_scale: float = 1.0
+    """Render at this fraction of the camera resolution, in (0, 1]."""
+    e_max: tuple[float, ...] = (1.0,)
+    """Error thresholds, metres."""
+
+    def validate(self):
+        if self.max_images is not None and self.max_images < 1:
+            raise InputError("--max-images must be at least 1")
+        if self.every < 1:
+            raise InputError("--every must be at least 1")
+        if not (0 < self.image_scale <= 1):
+            raise InputError("--image-scale must be in (0, 1]")
+        if self.evaluator not in ("fast", "colmap"):
+            raise InputError(f"unknown evaluator {self.evaluator!r}; choose fast or colmap")
+
+
+@dataclass(frozen=True)
+class ValidateConfig(_Config):
+    """``fisherview validate``: the predicted bound against the evaluator's error."""
+
+    evaluator: str = "fast"
+    """``fast`` or ``colmap``."""
+    complete_bound: float = 0.5
+    """Cells with a bound below this (metres) are called complete."""
+    e_max: float = 1.0
+    """... and count as reconstructed within this error, metres."""
+
+
+@dataclass(frozen=True)
+class TimingConfig(_Config):
+    """One task of ``fisherview experiment timing``: the planning cycle on the valley."""
+
+    resolution: float = 5.0
+    """Cell size, metres."""
+    repeats: int = 5
+    """Timed cycles after one warm-up."""
+
+
+@dataclass(frozen=True)
+class ExperimentConfig(_Config):
+    """``fisherview experiment``: a sweep of independent run folders on Dask."""
+
+    kind: str = "nbv"
+    """nbv | resolution | survey | timing."""
+    preset: str = "paper"
+    """Named preset of ``data/presets.yaml``."""
+    seeds: int | None = None
+    """Override the preset's number of seeds."""
+    terrains: tuple[str, ...] | None = None
+    """Override the preset's terrains."""
+    scheduler: str | None = None
+    """Address of an existing Dask scheduler; None: a local cluster."""
+    workers: int | None = None
+    """Local worker processes; None: one per core."""
+
+    def _coerce_fields(self):
+        t = self.terrains
+        super()._coerce_fields()
+        object.__setattr__(self, "terrains", None if not t else tuple(str(x) for x in t))
+
+
+_STAGES = {"survey": SurveyConfig, "nbv": NBVConfig}
+
+
+def config_from_dict(d: Mapping):
+    """The typed configuration of a run folder's ``config.yaml`` (by its ``command``)."""
+    cls = _STAGES.get(dict(d).get("command"))
+    if cls is None:
+        raise InputError(f"unknown run configuration (command {dict(d).get('command')!r})")
+    return cls.from_dict(d)
