@@ -287,6 +287,8 @@ def run_all(a, out):
     bench_scaling(results, out)
     if not a.quick:
         bench_memory(results)
+    import runpy  # issue 18: a regional DEM with a small ROI (benchmarks/big_dem.py)
+    runpy.run_path(str(Path(__file__).with_name("big_dem.py")))["bench_big_dem"](results)
     print("cell-view updates per second:")
     print(f"  measured (5 m cycle): {results['cycle_ms_5m_updates_per_s'] / 1e6:,.1f} M/s")
     peak_estimate(results)

@@ -270,6 +270,7 @@ class Terrain:
         ny = int(round((ymax - ymin) / res))
         if nx < 2 or ny < 2:
             raise InputError(f"bounds {bounds} hold fewer than 2 x 2 cells of {res} m")
+        _check_grid_memory(xmax - xmin, ymax - ymin, res)
         return cls(np.full((ny, nx), float(elevation)), res, xmin, ymin, None, crs, crs, "flat")
 
     @classmethod
@@ -291,6 +292,7 @@ class Terrain:
         crs, ox, oy = origin or DEFAULT_SYNTHETIC_ORIGIN
         rx, ry = SYNTHETIC_KINDS[kind]
         width, height = rx + 2 * margin, ry + 2 * margin
+        _check_grid_memory(width, height, res)
         nx, ny = int(np.ceil(width / res)), int(np.ceil(height / res))
         # local coordinates relative to the ROI centre
         lx = (np.arange(nx) + 0.5) * res - width / 2
@@ -313,6 +315,13 @@ def synthetic_shape(kind: str, resolution: float, margin: float = 400.0) -> tupl
     grid = (int(np.ceil((ry + 2 * margin) / res)), int(np.ceil((rx + 2 * margin) / res)))
     window = (max(1, int(np.ceil(ry / res))), max(1, int(np.ceil(rx / res))))
     return grid, window
+
+
+def _check_grid_memory(width_m: float, height_m: float, res: float) -> None:
+    """Refuse a terrain grid that would not fit in memory (before allocating it)."""
+    from . import budget
+    ext = budget.GridExtent((width_m, height_m), (width_m, height_m))
+    budget.check_fits(lambda r: budget.TERRAIN_BYTES_PER_CELL * ext.cells(r)[0], res)
 
 
 def _check_resolution(resolution) -> float:

@@ -343,7 +343,12 @@ def dem_info(path, roi=None, resolution: float | None = None,
 
     if resolution is not None:
         resolution = _check_resolution(resolution)
-    with _open(path) as src:
+    import rasterio
+    from rasterio.windows import Window
+
+    # each strip's blocks are read once: GDAL's block cache (default 5 % of the RAM)
+    # would only grow the memory
+    with rasterio.Env(GDAL_CACHEMAX=64), _open(path) as src:
         try:
             g = _Grid(src, path, resolution)
             step = max(1, int(strip_cells) // g.NX)
@@ -351,15 +356,25 @@ def dem_info(path, roi=None, resolution: float | None = None,
                 bh = src.block_shapes[0][0] if src.block_shapes else 1
                 step = max(bh, step // bh * bh)
             lo, hi, valid = math.inf, -math.inf, 0
+            nod = src.nodata
+            from rasterio.enums import MaskFlags
+            plain = g.same_grid and not (set(src.mask_flag_enums[0]) & {MaskFlags.per_dataset, MaskFlags.alpha})
             for r0 in range(0, g.NY, step):
                 r1 = min(g.NY, r0 + step)
-                data, _ = _read_cells(src, g, r0, r1, 0, g.NX)
-                ok = np.isfinite(data)
+                if plain:  # the file's own pixels, no mask band: no copy to float64
+                    data = src.read(1, window=Window(0, r0, g.NX, r1 - r0))
+                    with np.errstate(invalid="ignore"):
+                        ok = np.abs(data) < _ABSURD
+                    if nod is not None and np.isfinite(nod):
+                        ok &= data != data.dtype.type(nod)
+                else:
+                    data, _ = _read_cells(src, g, r0, r1, 0, g.NX)
+                    ok = np.isfinite(data)
                 n = int(np.count_nonzero(ok))
                 if n:
                     valid += n
-                    lo = min(lo, float(np.min(data, where=ok, initial=math.inf)))
-                    hi = max(hi, float(np.max(data, where=ok, initial=-math.inf)))
+                    lo = min(lo, float(np.min(data, where=ok, initial=np.inf)))
+                    hi = max(hi, float(np.max(data, where=ok, initial=-np.inf)))
                 del data, ok
         except RasterioError as exc:
             raise InputError(f"cannot read DEM {path}: {exc}") from None
