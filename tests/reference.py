@@ -1,7 +1,7 @@
 """Slow, obvious reference implementation of the information map: the oracle.
 
 Written straight from the paper (eq. 2, 8-13) and the definitions in
-``fisherview._kernels``' module docstring, one cell and one view at a time, with no
+``fisherview.kernels``' module docstrings (_walk, _los, _bound), one cell and one view at a time, with no
 footprint pruning and no skipping in the line-of-sight test.
 """
 

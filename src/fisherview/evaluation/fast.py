@@ -1,7 +1,7 @@
 """Fast triangulation simulator: what a photogrammetry pipeline would reconstruct.
 
 A judge, not a copy of the planner's model: its code shares nothing with
-``fisherview._kernels``. It models a real camera and pipeline:
+``fisherview.kernels``. It models a real camera and pipeline:
 
 * **Landmarks** on the true surface (an evaluation grid, default 1 m), several per cell
   at seeded random positions.

@@ -14,7 +14,7 @@ from numba import prange
 
 from ._bound import bound_from_info
 from ._types import JIT as _JIT
-from ._walk import cell_info, view_begin, visible_row, walk_buffers
+from ._walk import accumulate, bound_decrease, cell_info, observed_info, view_begin, visible_row, walk_buffers
 
 
 @nb.njit(parallel=True, **_JIT)
@@ -32,14 +32,11 @@ def gains_single(sc, prm, st, P, R):
             m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
             for q in range(m):
                 ii = buf[3][q]
-                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii],
-                                                   buf[2][ii])
+                f0, f1, f2, f3, f4, f5 = observed_info(sc, prm, jj, ii, px, py, pz, buf)
                 F = st.info[jj, ii]
                 b_new = bound_from_info(F[0] + f0, F[1] + f1, F[2] + f2, F[3] + f3, F[4] + f4, F[5] + f5,
                                         prm.crit, prm.smax)
-                b_old = st.bcache[jj, ii]
-                if b_new < b_old:
-                    g += (b_old - b_new) * sc.area_w[jj, ii]
+                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
         out[k] = g / sc.total_area
     return out
 
@@ -65,8 +62,7 @@ def gains_sets(sc, prm, st, P, R, offsets, n_chunks):
                     m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
                     for q in range(m):
                         ii = buf[3][q]
-                        f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz,
-                                                           buf[1][ii], buf[2][ii])
+                        f0, f1, f2, f3, f4, f5 = observed_info(sc, prm, jj, ii, px, py, pz, buf)
                         S = scratch[jj, ii]
                         if stamp[jj, ii] != s:
                             stamp[jj, ii] = s
@@ -74,21 +70,14 @@ def gains_sets(sc, prm, st, P, R, offsets, n_chunks):
                                 S[c] = st.info[jj, ii, c]
                             touched[nt] = jj * wnx + ii
                             nt += 1
-                        S[0] += f0
-                        S[1] += f1
-                        S[2] += f2
-                        S[3] += f3
-                        S[4] += f4
-                        S[5] += f5
+                        accumulate(S, f0, f1, f2, f3, f4, f5)
             g = 0.0
             for e in range(nt):
                 jj = touched[e] // wnx
                 ii = touched[e] % wnx
                 S = scratch[jj, ii]
                 b_new = bound_from_info(S[0], S[1], S[2], S[3], S[4], S[5], prm.crit, prm.smax)
-                b_old = st.bcache[jj, ii]
-                if b_new < b_old:
-                    g += (b_old - b_new) * sc.area_w[jj, ii]
+                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
             out[s] = g / sc.total_area
     return out
 
@@ -105,15 +94,9 @@ def add_views(sc, prm, st, P, R):
             m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
             for q in range(m):
                 ii = buf[3][q]
-                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii],
-                                                   buf[2][ii])
+                f0, f1, f2, f3, f4, f5 = observed_info(sc, prm, jj, ii, px, py, pz, buf)
                 F = st.info[jj, ii]
-                F[0] += f0
-                F[1] += f1
-                F[2] += f2
-                F[3] += f3
-                F[4] += f4
-                F[5] += f5
+                accumulate(F, f0, f1, f2, f3, f4, f5)
                 st.counts[jj, ii] += 1
                 touched[jj, ii] = True
     for jj in range(sc.wny):
@@ -212,9 +195,7 @@ def gains_from_observations(sc, prm, st, offsets, cells, info6):
             F = st.info[jj, ii]
             b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
                                     F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-            b_old = st.bcache[jj, ii]
-            if b_new < b_old:
-                g += (b_old - b_new) * sc.area_w[jj, ii]
+            g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
         out[k] = g / sc.total_area
     return out
 

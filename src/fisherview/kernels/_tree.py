@@ -16,7 +16,7 @@ from numba import prange
 
 from ._bound import bound_from_info
 from ._types import JIT as _JIT
-from ._walk import cell_info, view_begin, visible_row, walk_buffers
+from ._walk import accumulate, bound_decrease, observed_info, view_begin, visible_row, walk_buffers
 
 
 class TreeWork(NamedTuple):
@@ -48,8 +48,7 @@ def _tree_apply(sc, prm, SP, SR, sid, bc, F, stamp, stamp_id, log_cell, log_F, l
             m = visible_row(sc, prm, px, py, pz, Rk, view, jj, buf)
             for q in range(m):
                 ii = buf[3][q]
-                f0, f1, f2, f3, f4, f5 = cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii],
-                                                   buf[2][ii])
+                f0, f1, f2, f3, f4, f5 = observed_info(sc, prm, jj, ii, px, py, pz, buf)
                 Fc = F[jj, ii]
                 if stamp[jj, ii] != stamp_id:
                     stamp[jj, ii] = stamp_id
@@ -58,12 +57,7 @@ def _tree_apply(sc, prm, SP, SR, sid, bc, F, stamp, stamp_id, log_cell, log_F, l
                         log_F[lev, n, c] = Fc[c]
                     log_b[lev, n] = bc[jj, ii]
                     n += 1
-                Fc[0] += f0
-                Fc[1] += f1
-                Fc[2] += f2
-                Fc[3] += f3
-                Fc[4] += f4
-                Fc[5] += f5
+                accumulate(Fc, f0, f1, f2, f3, f4, f5)
     g = 0.0
     for e in range(n):
         c = log_cell[lev, e]
@@ -71,9 +65,7 @@ def _tree_apply(sc, prm, SP, SR, sid, bc, F, stamp, stamp_id, log_cell, log_F, l
         ii = c - jj * wnx
         Fc = F[jj, ii]
         b_new = bound_from_info(Fc[0], Fc[1], Fc[2], Fc[3], Fc[4], Fc[5], prm.crit, prm.smax)
-        b_old = log_b[lev, e]
-        if b_new < b_old:
-            g += (b_old - b_new) * sc.area_w[jj, ii]
+        g += bound_decrease(b_new, log_b[lev, e], sc.area_w[jj, ii])
         bc[jj, ii] = b_new
     return g, n
 

@@ -8,6 +8,7 @@ Every kernel that applies views walks them the same way::
         n = visible_row(sc, prm, px, py, pz, R, view, jj, (pts, W, ID, IDX))
         for q in range(n):                                 # the observed cells of the row
             ii = IDX[q]                                    # window column; W[ii], ID[ii]
+            f = observed_info(sc, prm, jj, ii, px, py, pz, buf)  # its information (6)
             ... the kernel's own per-cell work ...
 
 :func:`visible_row` fills an index buffer with the observed cells of one row, so the
@@ -119,6 +120,30 @@ def cell_info(sc, prm, j, i, px, py, pz, w, idist):
     uz = dz * idist
     return (s * (1.0 - ux * ux), -s * ux * uy, -s * ux * uz, s * (1.0 - uy * uy), -s * uy * uz,
             s * (1.0 - uz * uz))
+
+
+@nb.njit(inline="always", **_JIT)
+def observed_info(sc, prm, jj, ii, px, py, pz, buf):
+    """:func:`cell_info` of window cell (jj, ii) of the row :func:`visible_row` just
+    walked (its weight and inverse distance are in ``buf``)."""
+    return cell_info(sc, prm, jj + sc.wj0, ii + sc.wi0, px, py, pz, buf[1][ii], buf[2][ii])
+
+
+@nb.njit(inline="always", **_JIT)
+def accumulate(F, f0, f1, f2, f3, f4, f5):
+    """F[0:6] += (f0, ..., f5): one observation's information added to a cell's."""
+    F[0] += f0
+    F[1] += f1
+    F[2] += f2
+    F[3] += f3
+    F[4] += f4
+    F[5] += f5
+
+
+@nb.njit(inline="always", **_JIT)
+def bound_decrease(b_new, b_old, area):
+    """Area-weighted decrease of a cell's bound (eq. 15's summand), 0 if it does not drop."""
+    return (b_old - b_new) * area if b_new < b_old else 0.0
 
 
 @nb.njit(inline="always", **_JIT)
