@@ -133,7 +133,8 @@ def test_interrupted_colmap_evaluation_resumes_to_the_same_result(tmp_path, nbv_
         proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=300)
     assert not (b / "eval_colmap.csv").exists() or proc.returncode == 0
-    assert not [p for p in images.glob(".tmp-*")] or True  # a temporary may remain; outputs are never partial
+    # SIGTERM is an exception in Python: the image being written is removed, none is left half-written
+    assert not list(images.glob(".tmp-*"))
     for p in images.glob("img*.png"):
         from PIL import Image
         Image.open(p).verify()  # every finished image is whole

@@ -292,3 +292,11 @@ def test_bench_json_writes_only_json_to_stdout(tmp_path):
     finally:
         g["run_all"] = real
     assert json.loads(out.getvalue()) == fake and "human line" in err.getvalue() and calls
+
+
+@pytest.mark.parametrize("module", ["fisherview.config", "fisherview._config_base", "fisherview.plausibility"])
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+    res = doctest.testmod(importlib.import_module(module))
+    assert res.failed == 0 and res.attempted > 0

@@ -32,8 +32,14 @@ def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):
     proc.wait(timeout=60)
     done_before = {p: (p / "progress.csv").stat().st_mtime_ns for p in finished(out)}
     assert 1 <= len(done_before) < 6
+    # a SIGKILL may leave temporaries (.tmp-*), but every output under its own name is whole
     for p in Path(out).rglob("*"):
-        assert not p.name.startswith(".tmp-") or p.stat().st_size >= 0  # temporaries may exist; outputs never partial
+        if p.is_file() and not p.name.startswith(".tmp-"):
+            assert p.stat().st_size > 0, p
+    for d in done_before:
+        rows = list(csv.DictReader(open(d / "progress.csv")))
+        assert len(rows) == 15 and all(r["uncertainty"] not in ("", None) for r in rows), d
+        assert len((d / "views.csv").read_text().splitlines()) == 1 + 15, d
     again = run_cli("experiment", "nbv", "--preset", "quick", "--out", out, "--quiet")
     assert again.returncode == 0, again.stderr
     after = finished(out)

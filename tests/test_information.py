@@ -193,7 +193,12 @@ def test_two_nadir_views_fig3():
     np.testing.assert_allclose(upper[both], lower[both], rtol=1e-9)
     # and about x = 0
     i0 = int(np.argmin(np.abs(t.centers_x)))
-    np.testing.assert_allclose(b[overlap][:0], b[overlap][:0])
+    assert abs(t.centers_x[i0]) < 1e-9
+    k = min(i0, len(t.centers_x) - 1 - i0)
+    east, west = b[:, i0:i0 + k + 1], b[:, i0 - k:i0 + 1][:, ::-1]
+    both = overlap[:, i0:i0 + k + 1] & overlap[:, i0 - k:i0 + 1][:, ::-1]
+    assert both.sum() > 1000
+    np.testing.assert_allclose(east[both], west[both], rtol=1e-9)
     row = b[j_mid]
     np.testing.assert_allclose(row[i0 - 50:i0 + 51], row[i0 - 50:i0 + 51][::-1], rtol=1e-9)
     # the smallest bound lies between the two views

@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+from ._config_base import Config, default_of, merge
 from .errors import InputError
 
 __all__ = ["ScenarioConfig", "CameraConfig", "VehicleConfig", "SafetyConfig", "ActiveConfig", "CoverageConfig",
@@ -36,127 +37,9 @@ __all__ = ["ScenarioConfig", "CameraConfig", "VehicleConfig", "SafetyConfig", "A
 G = 9.80665
 
 
-# ------------------------------------------------------------------ machinery
-def _coerce(name: str, value, ann: str):
-    """``value`` as the declared type ``ann`` (an annotation string); InputError if it cannot be."""
-    optional = "None" in ann
-    if value is None:
-        if optional:
-            return None
-        raise InputError(f"configuration value {name} must not be empty")
-    base = ann.replace("| None", "").strip()
-    try:
-        if base == "float":
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
-        if base == "int":
-            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-                raise TypeError
-            return int(value)
-        if base == "bool":
-            if not isinstance(value, bool):
-                raise TypeError
-            return value
-        if base == "str":
-            return str(value)
-        if base.startswith("tuple[float"):
-            if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-                raise TypeError
-            return tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise InputError(f"configuration value {name} must be {base}, got {value!r}") from None
-    return value
-
-
-class _Config:
-    """Shared behaviour of the configuration dataclasses (frozen, validated on construction)."""
-
-    def _coerce_fields(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if dataclasses.is_dataclass(v):
-                continue
-            object.__setattr__(self, f.name, _coerce(f.name, v, str(f.type)))
-
-    def __post_init__(self):
-        self._coerce_fields()
-        self.validate()
-
-    def validate(self):
-        """Raise :class:`~fisherview.errors.InputError` for impossible values."""
-
-    def to_dict(self) -> dict:
-        """The plain dictionary written to ``config.yaml`` (tuples as lists)."""
-        out = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            out[f.name] = v.to_dict() if isinstance(v, _Config) else (list(v) if isinstance(v, tuple) else v)
-        return out
-
-    @classmethod
-    def from_dict(cls, d: Mapping | None):
-        """Inverse of :meth:`to_dict`; keys that are missing take their defaults, unknown
-        keys (of newer or hand-edited runs) are ignored."""
-        return _from_dict(cls(), d)
-
-
-def _from_dict(base, d):
-    d = dict(d or {})
-    kw = {}
-    for f in dataclasses.fields(base):
-        if f.name not in d:
-            continue
-        v, cur = d[f.name], getattr(base, f.name)
-        kw[f.name] = _from_dict(cur, v) if isinstance(cur, _Config) and isinstance(v, Mapping) else v
-    return dataclasses.replace(base, **kw)
-
-
-def merge(cfg, overrides: Mapping):
-    """A copy of ``cfg`` with ``overrides`` applied, nested: a key is a field name whose
-    value is a plain value or (for a nested configuration) a mapping merged into it;
-    dotted keys (``"vehicle.airspeed_mps"``) address nested fields directly. Unknown keys
-    are an InputError, so a misspelt preset cannot pass unnoticed.
-
-    >>> merge(SurveyConfig(), {"vehicle.airspeed_mps": 20.0}).vehicle.airspeed_mps
-    20.0
-    """
-    names = {f.name for f in dataclasses.fields(cfg)}
-    grouped: dict = {}
-    for key, value in overrides.items():   # all changes of one nested part are applied at once
-        head, _, rest = str(key).partition(".")
-        if head not in names:
-            raise InputError(f"unknown configuration key {key!r} for {type(cfg).__name__}; "
-                             f"choose from {', '.join(sorted(names))}")
-        nested = isinstance(getattr(cfg, head), _Config)
-        if rest or (nested and isinstance(value, Mapping)):
-            if not nested:
-                raise InputError(f"configuration key {head!r} of {type(cfg).__name__} has no fields")
-            grouped.setdefault(head, {}).update({rest: value} if rest else value)
-        else:
-            if nested:
-                raise InputError(f"configuration key {head!r} takes a mapping of its fields, got {value!r}")
-            grouped[head] = value
-    changes = {h: merge(getattr(cfg, h), v) if isinstance(getattr(cfg, h), _Config) else v
-               for h, v in grouped.items()}
-    return dataclasses.replace(cfg, **changes)
-
-
-def default_of(cls, path: str):
-    """The declared default of a (dotted) field of a configuration class.
-
-    >>> default_of(SurveyConfig, "vehicle.airspeed_mps")
-    15.0
-    """
-    obj = cls()
-    for part in path.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
 # ------------------------------------------------------------------ the parts
 @dataclass(frozen=True)
-class ScenarioConfig(_Config):
+class ScenarioConfig(Config):
     """Where the run happens and its random seed (flattened into the top of ``config.yaml``)."""
 
     terrain: str = "valley"
@@ -181,7 +64,7 @@ class ScenarioConfig(_Config):
 
 
 @dataclass(frozen=True)
-class CameraConfig(_Config):
+class CameraConfig(Config):
     """The pinhole camera (:class:`~fisherview.camera.Camera`); the paper's by default."""
 
     width: int = 1440
@@ -204,7 +87,7 @@ class CameraConfig(_Config):
 
 
 @dataclass(frozen=True)
-class VehicleConfig(_Config):
+class VehicleConfig(Config):
     """Dubins-airplane limits of the fixed-wing aircraft (the paper's by default);
     :class:`~fisherview.vehicle.FixedWing` adds the motion model to these fields."""
 
@@ -235,7 +118,7 @@ class VehicleConfig(_Config):
 
 
 @dataclass(frozen=True)
-class SafetyConfig(_Config):
+class SafetyConfig(Config):
     """Flight safety limits checked along every path (:mod:`fisherview.safety`)."""
 
     clearance_m: float = 30.0
@@ -256,7 +139,7 @@ class SafetyConfig(_Config):
 
 
 @dataclass(frozen=True)
-class ActiveConfig(_Config):
+class ActiveConfig(Config):
     """The receding-horizon active planner (:mod:`fisherview.planners.active`)."""
 
     segment_s: float = 10.0
@@ -280,7 +163,7 @@ class ActiveConfig(_Config):
 
 
 @dataclass(frozen=True)
-class CoverageConfig(_Config):
+class CoverageConfig(Config):
     """The lawnmower baseline (:mod:`fisherview.planners.coverage`)."""
 
     agl_m: float = 100.0
@@ -300,7 +183,7 @@ class CoverageConfig(_Config):
 
 
 @dataclass(frozen=True)
-class StartConfig(_Config):
+class StartConfig(Config):
     """Where the survey starts."""
 
     agl_m: float = 100.0
@@ -314,7 +197,7 @@ class StartConfig(_Config):
 
 
 @dataclass(frozen=True)
-class CompleteConfig(_Config):
+class CompleteConfig(Config):
     """When a survey may stop early: ``fraction`` of the ROI has a bound below ``bound_m``."""
 
     bound_m: float = 0.5
@@ -324,7 +207,7 @@ class CompleteConfig(_Config):
 
 
 @dataclass(frozen=True)
-class InformationConfig(_Config):
+class InformationConfig(Config):
     """The information map (:class:`~fisherview.information.InformationMap`)."""
 
     criterion: str = "E"
@@ -338,7 +221,7 @@ class InformationConfig(_Config):
 
 
 @dataclass(frozen=True)
-class EvaluationConfig(_Config):
+class EvaluationConfig(Config):
     """The progress evaluator of a planning run."""
 
     evaluator: str = "fast"
@@ -364,7 +247,7 @@ def _flat(scenario: dict, rest: dict, head: tuple) -> dict:
 _SCENARIO_KEYS = tuple(f.name for f in dataclasses.fields(ScenarioConfig))
 
 
-class _StageConfig(_Config):
+class _StageConfig(Config):
     """A stage's configuration: ``to_dict`` adds ``command`` and flattens the scenario."""
 
     command: ClassVar[str] = ""
@@ -482,7 +365,7 @@ class NBVConfig(_StageConfig):
 
 
 @dataclass(frozen=True)
-class EvaluateConfig(_Config):
+class EvaluateConfig(Config):
     """``fisherview evaluate``: judge a run folder's views."""
 
     evaluator: str = "fast"
@@ -508,7 +391,7 @@ class EvaluateConfig(_Config):
 
 
 @dataclass(frozen=True)
-class ValidateConfig(_Config):
+class ValidateConfig(Config):
     """``fisherview validate``: the predicted bound against the evaluator's error."""
 
     evaluator: str = "fast"
@@ -520,7 +403,7 @@ class ValidateConfig(_Config):
 
 
 @dataclass(frozen=True)
-class TimingConfig(_Config):
+class TimingConfig(Config):
     """One task of ``fisherview experiment timing``: the planning cycle on the valley."""
 
     resolution: float = 5.0
@@ -530,7 +413,7 @@ class TimingConfig(_Config):
 
 
 @dataclass(frozen=True)
-class ExperimentConfig(_Config):
+class ExperimentConfig(Config):
     """``fisherview experiment``: a sweep of independent run folders on Dask."""
 
     kind: str = "nbv"

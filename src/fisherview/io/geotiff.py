@@ -16,8 +16,6 @@ cells are the same. :func:`dem_info` streams the file strip by strip (bounded me
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +76,19 @@ def _open(path):
         raise InputError(f"cannot read DEM {path}: not a readable raster ({msg})") from None
 
 
+def _probe(src, path) -> None:
+    """Read the first and the last pixel: a truncated or damaged file fails here, with a
+    message that says so, rather than as a missing CRS or half-way through a read."""
+    from rasterio.errors import RasterioError
+    from rasterio.windows import Window
+    try:
+        for c, r in ((0, 0), (src.width - 1, src.height - 1)):
+            src.read(1, window=Window(c, r, 1, 1))
+    except RasterioError as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else "unreadable"
+        raise InputError(f"cannot read DEM {path}: the file is damaged or truncated ({msg})") from None
+
+
 class _Grid:
     """The destination lattice of a whole-file read: working CRS, cell size, the
     top-left corner (L, T) and the size (NX, NY) in cells."""
@@ -88,6 +99,7 @@ class _Grid:
 
         if src.count < 1:
             raise InputError(f"DEM {path} has no raster band")
+        _probe(src, path)
         if src.crs is None:
             raise InputError(f"DEM {path} has no coordinate reference system")
         t = src.transform
@@ -307,7 +319,7 @@ def read_terrain(path, resolution: float | None = None, roi=None,
             (memory_check or _default_memory_check)(extent, res)
             out, sw = _read_cells(src, g, r0, r1, i0, i1)
         except RasterioError as exc:
-            raise InputError(f"cannot read DEM {path}: {exc}") from None
+            raise InputError(f"cannot read DEM {path}: the file is damaged or truncated ({exc})") from None
     finite = np.isfinite(out)
     if not finite.any():
         where = " in the window around the region of interest" if roi is not None else ""
@@ -400,18 +412,12 @@ def write_grid_geotiff(path, terrain: Terrain, values: np.ndarray, description: 
     ny, nx = terrain.shape
     xmin, ymin, xmax, ymax = terrain.bounds
     arr = np.asarray(values, dtype=np.float32)[::-1]
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".tif", dir=path.parent)
-    os.close(fd)
-    try:
+    from .runs import atomic_path
+    with atomic_path(path, ".tif") as tmp:
         with rasterio.open(tmp, "w", driver="GTiff", width=nx, height=ny, count=1, dtype="float32",
                            crs=terrain.crs, transform=from_origin(xmin, ymax, terrain.resolution, terrain.resolution),
                            nodata=np.nan, compress="deflate") as dst:
             dst.write(arr, 1)
             if description:
                 dst.set_band_description(1, description)
-        from .runs import publish
-        publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
