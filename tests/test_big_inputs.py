@@ -275,3 +275,33 @@ def test_check_budget_refuses_before_any_work(big):
     assert check_budget(dem) == budget.planning_bytes(ext, 10.0) + budget.truth_bytes(window_extent(big, 1.0, roi)[0], 1.0)
     with pytest.raises(InputError, match="^resolution 0.001 m needs"):
         check_budget({**dem, "resolution": 0.001})
+
+
+def test_core_does_not_import_io():
+    """terrain and budget are pure: no import of fisherview.io, rasterio or file access."""
+    import ast
+    from pathlib import Path
+    src = Path(fv.__file__).parent
+    for name in ("terrain.py", "budget.py"):
+        tree = ast.parse((src / name).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                mod = ("." * node.level) + (node.module or "")
+                assert not mod.lstrip(".").startswith(("io", "rasterio")), (name, mod)
+            elif isinstance(node, ast.Import):
+                assert not any(a.name.startswith(("rasterio", "fisherview.io")) for a in node.names), name
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+                assert node.func.id != "open", name
+    assert not hasattr(fv.Terrain, "from_geotiff")
+
+
+def test_truncated_dem_and_roi_smaller_than_a_cell(tmp_path):
+    good = write_tif(tmp_path / "good.tif", hills(40, 50))
+    trunc = tmp_path / "trunc.tif"
+    trunc.write_bytes(good.read_bytes()[:300])
+    with pytest.raises(InputError, match="damaged or truncated"):
+        fv.read_terrain(trunc)
+    from fisherview.scenario import terrain_from_spec
+    x, y = 562000.0 + 591, 5183000.0 + 606
+    with pytest.raises(InputError, match=r"holds no cell centre of the 10 m grid"):
+        terrain_from_spec("valley", 10.0, box(x + 1, y + 1, x + 4, y + 4))

@@ -86,8 +86,14 @@ def terrain_from_spec(spec: str, resolution: float = 5.0, roi=None, seed: int = 
                             memory_check=check)
     if roi is not None:
         from .io.roi import rasterize_roi, roi_in_crs
-        mask = rasterize_roi(roi_in_crs(roi, t.crs), t.centers_x, t.centers_y)
+        geom = roi_in_crs(roi, t.crs)
+        mask = rasterize_roi(geom, t.centers_x, t.centers_y)
         if not mask.any():
+            from shapely.geometry import box
+            if geom.intersects(box(*t.bounds)):
+                gx0, gy0, gx1, gy1 = geom.bounds
+                raise InputError(f"the region of interest ({gx1 - gx0:.0f} x {gy1 - gy0:.0f} m) holds no cell centre "
+                                 f"of the {t.resolution:g} m grid: choose a larger ROI or a finer --resolution")
             raise InputError("the region of interest does not overlap the built-in terrain")
         t = t.with_roi(mask)
     return t
