@@ -1,0 +1,106 @@
+"""The pure simulation core: a flight stepped, snapshotted and restored continues
+exactly; the core modules do no I/O; the attitude <-> camera rotation pair."""
+
+import ast
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import fisherview as fv
+from fisherview.camera import BODY_FROM_CAMERA, attitude_from_world_from_camera, world_from_body, \
+    world_from_camera_from_attitude
+from fisherview.planners.active import ActivePlanner, ActivePlannerConfig
+from fisherview.planners.coverage import plan_coverage
+from fisherview.safety import SafetyChecker, SafetyLimits
+from fisherview.simulate import ActiveFlight, fly_coverage, safe_start
+from fisherview.utilities import make_utility
+from fisherview.vehicle import FixedWing
+
+SRC = Path(fv.__file__).parent
+
+
+def _flight(terrain, camera, wind):
+    imap = fv.InformationMap(terrain, camera)
+    vehicle = FixedWing()
+    planner = ActivePlanner(make_utility("fisher", imap), vehicle, SafetyChecker(terrain, SafetyLimits()),
+                            ActivePlannerConfig(depth=1, maneuvers="5"), wind)
+    start, moved = safe_start(planner.loiter_is_safe, terrain, "sw", 100.0, vehicle.min_turn_radius_m)
+    return ActiveFlight(planner, imap, wind, 60.0, 0.5, 2.0, start)
+
+
+@pytest.mark.parametrize("cut", [1, 3])
+def test_active_flight_restored_from_a_snapshot_continues_exactly(cut):
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(160, 120, 90.0)
+    wind = (1.5, -0.5)
+    ref = _flight(t, cam, wind)
+    while not ref.finished:
+        ref.step()
+    a = _flight(t, cam, wind)
+    for _ in range(cut):
+        a.step()
+    snap = {k: np.array(v) for k, v in a.snapshot().items()}   # as saved and loaded
+    b = _flight(t, cam, wind)                                   # a fresh planner and map
+    b.restore(snap)
+    assert b.cycle == cut and b.n_images == a.n_images
+    while not b.finished:
+        b.step()
+    r, s = ref.result(), b.result()
+    assert ref.cycle == b.cycle == 6
+    np.testing.assert_array_equal(np.array(r.traj), np.array(s.traj))
+    np.testing.assert_array_equal(r.P, s.P)
+    np.testing.assert_array_equal(r.R, s.R)
+    np.testing.assert_array_equal(r.t, s.t)
+    assert r.modes == s.modes
+    np.testing.assert_array_equal(ref.imap.bounds(), b.imap.bounds())
+
+
+def test_coverage_flight_takes_images_on_the_lanes_and_reports_them():
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(160, 120, 90.0)
+    vehicle = FixedWing()
+    plan = plan_coverage(t, cam, vehicle)
+    imap = fv.InformationMap(t, cam)
+    seen = []
+    f = fly_coverage(plan, vehicle, imap, (0.0, 0.0), 60.0, on_image=lambda tt, n: seen.append((tt, n)))
+    assert len(f.P) == len(seen) > 3 and imap.counts().max() >= 2   # the images went into the map
+    assert [n for _, n in seen] == list(range(1, len(f.P) + 1))
+    assert f.traj[-1][0] <= 60.0 + 1e-9
+    agl = f.P[:, 2] - t.height_at(f.P[:, 0], f.P[:, 1])   # terrain following, slope-limited, tracked with lag
+    assert 85.0 < agl.min() and agl.max() < 140.0
+
+
+CORE = ["config.py", "_config_base.py", "plausibility.py", "simulate.py", "camera.py", "vehicle.py", "safety.py"]
+
+
+@pytest.mark.parametrize("name", CORE)
+def test_core_modules_do_no_io(name):
+    """No printing, no files, no io/jobs/cli imports in the pure core."""
+    tree = ast.parse((SRC / name).read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            assert node.func.id not in ("print", "open", "input"), (name, node.func.id, node.lineno)
+        if isinstance(node, ast.Attribute):
+            assert node.attr not in ("write_text", "savefig", "savez", "write_bytes", "mkdir"), (name, node.attr)
+        if isinstance(node, ast.ImportFrom):
+            mod = node.module or ""
+            assert not mod.startswith(("io", "jobs", "cli", "viz", "report")), (name, mod)
+            assert mod not in ("sys", "os", "tempfile", "shutil")
+        if isinstance(node, ast.Import):
+            assert not {a.name for a in node.names} & {"sys", "os", "tempfile", "shutil"}, name
+
+
+@settings(max_examples=200, deadline=None)
+@given(roll=st.floats(-3.1, 3.1), pitch=st.floats(-1.5, 1.5), yaw=st.floats(-3.1, 3.1))
+def test_attitude_and_camera_rotation_are_inverse(roll, pitch, yaw):
+    R = world_from_camera_from_attitude(roll, pitch, yaw)
+    np.testing.assert_array_equal(R, world_from_body(roll, pitch, yaw) @ BODY_FROM_CAMERA)  # the one definition
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    back = attitude_from_world_from_camera(R)
+    np.testing.assert_allclose(back, (roll, pitch, yaw), atol=1e-9)
+    v = fv.Viewpoint.from_rpy((0, 0, 0), math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
+    np.testing.assert_allclose(v.rpy_deg(), np.degrees([roll, pitch, yaw]), atol=1e-7)
