@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import InformationConfig
 from .errors import InputError
 from .io.runs import atomic_write_text, read_config, read_csv
 
@@ -79,9 +80,8 @@ def build_report(root: Path) -> Path:
         Z = t.elevation[::step, ::step]
         X, Y = t.centers_x[::step], t.centers_y[::step]
         x0, y0 = t.bounds[0], t.bounds[1]
-        info = cfg.get("information", {})
-        imap = InformationMap(t, cam, info.get("criterion", "E"), info.get("sigma_max", 1.0),
-                              info.get("sigma_k_deg", 30.0), info.get("occlusion", True))
+        info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
+        imap = InformationMap(t, cam, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
         imap.add((P, R))
         bound = imap.bounds()
         f3 = go.Figure()

@@ -21,6 +21,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from ..camera import Camera, attitude_from_world_from_camera, matrix_from_quaternion, quaternion_from_matrix
+from ..config import InformationConfig, VehicleConfig
 from ..errors import InputError
 from .runs import atomic_dir, atomic_write_text, read_csv
 
@@ -116,7 +117,7 @@ def _plan_json(cfg, home, items):
         if it["frame"] == MAV_FRAME_GLOBAL:
             d.update({"AMSLAltAboveTerrain": None, "Altitude": it["params"][6], "AltitudeMode": 2})
         out.append(d)
-    speed = float(cfg.get("vehicle", {}).get("airspeed_mps", 15.0))
+    speed = VehicleConfig.from_dict(cfg.get("vehicle")).airspeed_mps
     plan = {"fileType": "Plan", "version": 1, "groundStation": "fisherview",
             "geoFence": {"circles": [], "polygons": [], "version": 2},
             "rallyPoints": {"points": [], "version": 2},
@@ -208,9 +209,8 @@ def _colmap(folder: Path, P, R, camera: Camera):
 def _geotiffs(folder: Path, run_dir: Path, cfg, P, R, terrain, camera):
     from ..information import InformationMap
     from ..io.geotiff import write_grid_geotiff
-    info = cfg.get("information", {})
-    imap = InformationMap(terrain, camera, info.get("criterion", "E"), info.get("sigma_max", 1.0),
-                          info.get("sigma_k_deg", 30.0), info.get("occlusion", True))
+    info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
+    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
     imap.add((P, R))
     write_grid_geotiff(folder / "bound.tif", terrain, imap.bounds(), "Cramer-Rao bound (m)")
     write_grid_geotiff(folder / "observations.tif", terrain, imap.counts().astype(float), "views observing the cell")

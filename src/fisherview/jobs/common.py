@@ -34,9 +34,9 @@ def evaluation_columns(e_max):
 def make_fast_evaluator(cfg, camera):
     from ..evaluation import FastEvaluator, FastEvaluatorConfig
     from ..scenario import truth_terrain
-    ev_cfg = cfg.get("evaluation", {})
-    fcfg = FastEvaluatorConfig(seed=int(cfg.get("seed", 0)),
-                               landmarks_per_cell=int(ev_cfg.get("landmarks_per_cell", 2)))
+    from ..config import EvaluationConfig, ScenarioConfig
+    ev_cfg = EvaluationConfig.from_dict(cfg.get("evaluation"))   # older runs: the defaults
+    fcfg = FastEvaluatorConfig(seed=ScenarioConfig.from_dict(cfg).seed, landmarks_per_cell=ev_cfg.landmarks_per_cell)
     return FastEvaluator(truth_terrain(cfg), camera, fcfg)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import matrix_from_quaternion
-from ..config import EvaluateConfig, ValidateConfig
+from ..config import EvaluateConfig, InformationConfig, ValidateConfig
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_config, read_csv, save_npy, write_csv
 from ..scenario import camera_from_config, truth_terrain
@@ -100,20 +100,25 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
             raise InputError(f"rendering unavailable: {why}")
         cam = camera.scaled(image_scale) if image_scale != 1 else camera
         ortho, ob = _ortho_for(cfg, truth)
-        pipe = ColmapPipeline(run_dir / "colmap" / f"scale{image_scale:g}", truth, cam, ortho, ob)
+        pipe = ColmapPipeline(run_dir / "colmap" / f"scale{image_scale:g}", truth, cam, ortho, ob,
+                              poses=cfg_eval.poses, gnss_sigma_m=cfg_eval.gnss_sigma_m,
+                              seed=int(cfg.get("seed", 0)))
         with progress("rendering", len(P), show_progress) as adv:
             pipe.render(P, R, on_image=lambda k: adv())
         pipe.features_and_matches(P, R)
-        with progress("COLMAP triangulation", len(marks), show_progress) as adv:
+        stage = "COLMAP mapping + alignment" if cfg_eval.poses == "estimated" else "COLMAP triangulation"
+        with progress(stage, len(marks), show_progress) as adv:
             for n in marks:
-                mets, err, pts = pipe.evaluate(P, R, n, e_max)
-                rows += [dict(_row(n, m), n_points=len(pts)) for m in mets]
+                mets, err, pts, st = pipe.evaluate(P, R, n, e_max)
+                rows += [dict(_row(n, m), n_points=len(pts), poses=cfg_eval.poses,
+                              registered_fraction=st["registered_fraction"], align_rms_m=st["align_rms_m"],
+                              camera_rms_m=st["camera_rms_m"]) for m in mets]
                 adv()
     else:
         raise InputError(f"unknown evaluator {evaluator!r}; choose fast or colmap")
     cols = ["n_images", "e_max", "precision", "completeness", "fscore", "n_reconstructed", "n_roi"]
     if evaluator == "colmap":
-        cols.append("n_points")
+        cols += ["n_points", "poses", "registered_fraction", "align_rms_m", "camera_rms_m"]
     write_csv(run_dir / f"eval_{evaluator}.csv", cols, rows)
     from ..viz import plot_error_map
     plot_error_map(truth, err, run_dir / f"error_map_{evaluator}.png", e_max=max(e_max))
@@ -176,11 +181,10 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     err = np.load(err_file)
     P, R = load_views(run_dir)
     camera = camera_from_config(cfg["camera"])
-    info = cfg.get("information", {})
+    info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
                           cfg.get("origin"))
-    imap = InformationMap(terrain, camera, info.get("criterion", "E"), info.get("sigma_max", 1.0),
-                          info.get("sigma_k_deg", 30.0), info.get("occlusion", True))
+    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
     imap.add((P, R))
     bound = imap.bounds()
     truth = truth_terrain(cfg)
