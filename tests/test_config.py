@@ -300,3 +300,21 @@ def test_docstring_examples_run(module):
     import importlib
     res = doctest.testmod(importlib.import_module(module))
     assert res.failed == 0 and res.attempted > 0
+
+
+def test_a_run_folder_of_the_earlier_version_is_recognised_as_complete(tmp_path):
+    """tests/data holds config.yaml and summary.json of a survey run by the version before
+    the configuration tree; the same command on that folder reports it complete."""
+    import shutil
+    run = tmp_path / "old"
+    run.mkdir()
+    shutil.copy(DATA / "run_config_survey.yaml", run / "config.yaml")
+    shutil.copy(DATA / "run_summary_survey.json", run / "summary.json")
+    args = ["survey", "--planner", "active", "--terrain", "valley", "--resolution", "10", "--duration", "60",
+            "--width", "360", "--height", "270", "--depth", "2", "--eval-resolution", "4", "--quiet"]
+    p = run_cli(*args, "--out", run)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("complete: active survey, 30 images in 60 s"), p.stdout
+    assert sorted(x.name for x in run.iterdir()) == ["config.yaml", "summary.json"]   # nothing was flown
+    q = run_cli(*args, "--seed", "1", "--out", run)                                     # another configuration
+    assert q.returncode == 2 and "--overwrite" in q.stderr
