@@ -2,13 +2,10 @@
 over the defaults, the command line derived from it; the survey plausibility checks."""
 
 import dataclasses
-import math
 import subprocess
 import sys
-from argparse import Namespace
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from hypothesis import given, settings
