@@ -2,9 +2,9 @@
 
 * The **active** flight replans every segment from the true state (receding horizon) in
   a constant wind the planner knows. :class:`ActiveFlight` is a stepping object: the job
-  calls :meth:`ActiveFlight.step` once per planning cycle, saves
-  :meth:`ActiveFlight.snapshot` (plain arrays) after each, and a new flight
-  :meth:`ActiveFlight.restore`\\ s such a snapshot to continue exactly.
+  calls :meth:`ActiveFlight.step` once per planning cycle and saves
+  :meth:`ActiveFlight.snapshot` (plain arrays) after each; a new flight continues
+  exactly from such a snapshot with :meth:`ActiveFlight.restore`.
 * The **coverage** lawnmower (a :class:`~fisherview.planners.coverage.CoveragePlan`) is
   flown by an L1 path-following law with altitude hold (:func:`fly_coverage`), so wind
   pushes it off its lanes.
