@@ -186,7 +186,8 @@ def test_centimetre_dem_is_named_not_called_nodata(tmp_path):
 def test_budget_model_and_ladder():
     e = budget.GridExtent((1000.0, 1000.0), (400.0, 400.0))
     assert e.cells(10.0) == (10_000, 1_600)
-    assert budget.planning_bytes(e, 1.0) == pytest.approx(100 * budget.planning_bytes(e, 10.0), rel=1e-9)
+    grids = lambda r: budget.planning_bytes(e, r) - budget.RUNTIME_BYTES  # noqa: E731
+    assert grids(1.0) == pytest.approx(100 * grids(10.0), rel=1e-9)  # bytes per cell
     assert budget.truth_bytes(e, 1.0) < budget.planning_bytes(e, 1.0)
     need = budget.planning_bytes(e, 0.01)
     with pytest.raises(InputError) as ei:
@@ -218,11 +219,12 @@ def test_memory_limit_from_the_machine_or_the_environment(monkeypatch):
 
 
 def test_dem_too_fine_for_memory_is_refused_before_reading(big, monkeypatch):
-    monkeypatch.setenv("FISHERVIEW_MEMORY_GIB", "0.01")
+    monkeypatch.setenv("FISHERVIEW_MEMORY_GIB", "0.5")
     from fisherview.scenario import terrain_from_spec
-    with pytest.raises(InputError, match=r"resolution 1 m needs ~.* GiB for this ROI window, more than the "
-                                         r"~0.01 GiB this machine allows; \d+(\.\d+)? m needs"):
+    with pytest.raises(InputError, match=r"^resolution 1 m needs ~1.\d GiB for this ROI window, more than the "
+                                         r"~0.5 GiB this machine allows; 5 m needs ~0.4\d GiB$"):
         terrain_from_spec(str(big), 1.0)
+    assert terrain_from_spec(str(big), 5.0).shape == (240, 320)
 
 
 @pytest.mark.parametrize("cmd,extra", [("nbv", ["--select", "3", "--candidates", "5"]),

@@ -31,7 +31,7 @@ import os
 from .errors import InputError
 
 __all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW_CELL", "TRUTH_BYTES_PER_ROI_CELL",
-           "SAFETY_FRACTION", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes", "planning_bytes",
+           "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes", "planning_bytes",
            "truth_bytes", "format_bytes", "check_fits", "GridExtent"]
 
 #: peak bytes per terrain cell while a Terrain is built from a read window: the source
@@ -48,6 +48,10 @@ MAP_BYTES_PER_CELL = 110
 MAP_BYTES_PER_WINDOW_CELL = 360
 #: the fast evaluator: 2 landmarks per ROI cell of the truth grid (~100 bytes each)
 TRUTH_BYTES_PER_ROI_CELL = 200
+
+#: the process itself: Python, NumPy, rasterio/GDAL, the loaded Numba kernels (measured
+#: ~0.2 GiB after import, ~0.35 GiB once the planner's and the evaluator's kernels are in)
+RUNTIME_BYTES = 400 << 20
 
 #: the share of the machine's memory a run may plan to use (the rest: the OS, Python,
 #: Numba, other processes, and the error of this model)
@@ -104,10 +108,10 @@ class GridExtent:
 
 
 def planning_bytes(extent: GridExtent, resolution: float) -> int:
-    """Estimated peak bytes of the planning terrain, information map(s), planner and
-    safety checker at ``resolution``."""
+    """Estimated peak bytes of the process with the planning terrain, information map(s),
+    planner and safety checker at ``resolution`` (:data:`RUNTIME_BYTES` included)."""
     n, w = extent.cells(resolution)
-    return n * (TERRAIN_BYTES_PER_CELL + MAP_BYTES_PER_CELL) + w * MAP_BYTES_PER_WINDOW_CELL
+    return RUNTIME_BYTES + n * (TERRAIN_BYTES_PER_CELL + MAP_BYTES_PER_CELL) + w * MAP_BYTES_PER_WINDOW_CELL
 
 
 def truth_bytes(extent: GridExtent, resolution: float) -> int:
