@@ -41,10 +41,11 @@ def test_colmap_triangulates_rendered_views_with_small_error(tmp_path):
     views = [fv.Viewpoint.nadir((x + dx, y + dy, z), 90) for dx, dy in [(-30, -40), (-30, 0), (30, -40), (30, 0)]]
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
-    pipe = ColmapPipeline(tmp_path / "colmap", truth, cam)
+    pipe = ColmapPipeline(tmp_path / "colmap", truth, cam, poses="known")
     assert pipe.render(P, R) == 4 and pipe.render(P, R) == 0  # resumes: nothing rendered twice
     pipe.features_and_matches(P, R)
-    mets, err, pts = pipe.evaluate(P, R, 4)
+    mets, err, pts, st = pipe.evaluate(P, R, 4)
+    assert st["registered_fraction"] == 1.0
     assert len(pts) > 300, len(pts)
     e = pts[:, 2] - truth.height_at(pts[:, 0], pts[:, 1])
     assert np.median(np.abs(e)) < 0.15 and np.percentile(np.abs(e), 90) < 0.6
@@ -52,6 +53,72 @@ def test_colmap_triangulates_rendered_views_with_small_error(tmp_path):
     # cached: the second evaluation reads the saved points
     again = pipe.triangulate(P, R, 4)
     np.testing.assert_array_equal(again, pts)
+
+
+def _grid_views(truth, nx, ny, spacing, agl):
+    x0, y0, x1, y1 = truth.roi_bounds
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    views = []
+    for a in range(ny):
+        for b in range(nx):
+            x, y = cx + (b - (nx - 1) / 2) * spacing, cy + (a - (ny - 1) / 2) * spacing
+            views.append(fv.Viewpoint.nadir((x, y, float(truth.height_at(x, y)) + agl), 90))
+    return np.stack([v.position for v in views]), np.stack([v.world_from_camera for v in views])
+
+
+def test_estimated_poses_register_and_georegister_a_well_conditioned_block(tmp_path):
+    """Incremental mapping from the images alone, aligned to GNSS priors: every image of
+    an overlapping nadir block registers, the aligned cameras sit near the truth (the
+    alignment averages the prior noise), and the surface is as precise as with known
+    poses up to the alignment error."""
+    truth = fv.Terrain.synthetic("valley", resolution=2.0)
+    cam = fv.Camera(480, 360, 90.0)
+    P, R = _grid_views(truth, 4, 2, 40.0, 100.0)
+    pipe = ColmapPipeline(tmp_path / "colmap", truth, cam, poses="estimated", gnss_sigma_m=0.5, seed=3)
+    pipe.render(P, R)
+    pipe.features_and_matches(P, R)
+    mets, err, pts, st = pipe.evaluate(P, R, len(P), e_max=(1.0,))
+    assert st["n_registered"] == len(P) and st["registered_fraction"] == 1.0
+    # the priors are 0.5 m off per axis: their residual to the aligned model shows it,
+    # while the model's cameras are closer to the truth than the priors are
+    assert 0.3 < st["align_rms_m"] < 2.0
+    assert st["camera_rms_m"] < st["align_rms_m"]
+    e = pts[:, 2] - truth.height_at(pts[:, 0], pts[:, 1])
+    assert np.median(np.abs(e)) < 0.5
+    assert mets[0].precision > 0.8 and mets[0].completeness > 0.05
+    pri = np.loadtxt(tmp_path / "colmap" / "priors.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    np.testing.assert_allclose(pri, pipe.priors(P), atol=1e-3)
+    assert 0.2 < np.std(pri - P) < 0.8  # the priors really carry the stated noise
+    # cached per prefix and prior setting: a second evaluation reads the saved model
+    again = pipe.evaluate(P, R, len(P), e_max=(1.0,))
+    np.testing.assert_array_equal(again[2], pts)
+
+
+def test_images_that_match_nothing_score_zero_not_crash(tmp_path):
+    """Three views far apart over different parts of the map share no feature: nothing
+    registers, and the evaluation records a zero score."""
+    truth = fv.Terrain.synthetic("valley", resolution=4.0)
+    cam = fv.Camera(320, 240, 60.0)
+    P, R = _grid_views(truth, 3, 1, 150.0, 60.0)
+    pipe = ColmapPipeline(tmp_path / "colmap", truth, cam, poses="estimated")
+    pipe.render(P, R)
+    pipe.features_and_matches(P, R)
+    mets, err, pts, st = pipe.evaluate(P, R, len(P), e_max=(1.0,))
+    assert st["n_registered"] == 0 and st["registered_fraction"] == 0.0 and st["align_rms_m"] is None
+    assert len(pts) == 0 and mets[0].completeness == 0.0 and mets[0].precision == 0.0
+
+
+def test_priors_do_not_depend_on_the_number_of_images(tmp_path):
+    truth = fv.Terrain.synthetic("valley", resolution=10.0)
+    pipe = ColmapPipeline(tmp_path / "c", truth, fv.Camera(64, 48, 60.0), gnss_sigma_m=2.0, seed=5)
+    P = np.random.default_rng(0).uniform(0, 100, (12, 3))
+    np.testing.assert_array_equal(pipe.priors(P)[:5], pipe.priors(P[:5]))
+    assert not np.array_equal(pipe.priors(P), ColmapPipeline(tmp_path / "d", truth, fv.Camera(64, 48, 60.0),
+                                                             gnss_sigma_m=2.0, seed=6).priors(P))
+    with pytest.raises(fv.InputError, match="gnss"):
+        ColmapPipeline(tmp_path / "e", truth, fv.Camera(64, 48, 60.0), gnss_sigma_m=-1.0)
+    with pytest.raises(fv.InputError, match="poses"):
+        ColmapPipeline(tmp_path / "e", truth, fv.Camera(64, 48, 60.0), poses="magic")
 
 
 def run_cli(*args):
@@ -83,11 +150,12 @@ def test_evaluate_and_validate_cli(nbv_run):
 
 def test_evaluate_colmap_cli_small(nbv_run):
     p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "4", "--every", "4",
-                "--image-scale", "0.75", "--quiet")
+                "--image-scale", "0.75", "--poses", "known", "--quiet")
     assert p.returncode == 0, p.stderr
-    rows = (nbv_run / "eval_colmap.csv").read_text().splitlines()
-    assert len(rows) == 2 and "n_points" in rows[0]
-    assert int(rows[1].split(",")[-1]) > 50
+    from fisherview.io.runs import read_csv
+    rows = read_csv(nbv_run / "eval_colmap.csv")
+    assert len(rows) == 1 and rows[0]["poses"] == "known" and float(rows[0]["registered_fraction"]) == 1.0
+    assert int(rows[0]["n_points"]) > 50
     assert (nbv_run / "colmap" / "scale0.75" / "database.db").is_file()
 
 

@@ -93,6 +93,10 @@ EVALUATE = [
     Opt("--max-images", "max_images", dict(type=int, help="only the first N images")),
     Opt("--image-scale", "image_scale", dict(type=float, help="render at this fraction of the resolution")),
     Opt("--emax", "e_max", dict(type=float, nargs="+", help="error thresholds, metres"), from_cfg=list),
+    Opt("--poses", "poses", dict(choices=["estimated", "known"],
+                                 help="COLMAP poses: estimated from the images + GNSS alignment, or the truth "
+                                      "(an upper bound)")),
+    Opt("--gnss-sigma", "gnss_sigma_m", dict(type=float, help="COLMAP: GNSS position prior noise, m per axis")),
 ]
 
 VALIDATE = [

@@ -378,8 +378,19 @@ class EvaluateConfig(Config):
     """Render at this fraction of the camera resolution, in (0, 1]."""
     e_max: tuple[float, ...] = (1.0,)
     """Error thresholds, metres."""
+    poses: str = "estimated"
+    """COLMAP: ``estimated`` (incremental mapping from the images, then georegistration
+    to the GNSS position priors, as photogrammetrists run it) or ``known`` (triangulation
+    with the true poses: an upper bound)."""
+    gnss_sigma_m: float = 1.0
+    """COLMAP: noise of the image position priors, metres per axis (1 σ). 1 m is a survey
+    drone's standard GNSS receiver without RTK; RTK/PPK: about 0.03."""
 
     def validate(self):
+        if self.poses not in ("estimated", "known"):
+            raise InputError(f"unknown --poses {self.poses!r}; choose estimated or known")
+        if not (self.gnss_sigma_m >= 0) or self.gnss_sigma_m != self.gnss_sigma_m or self.gnss_sigma_m > 1000:
+            raise InputError(f"--gnss-sigma must be between 0 and 1000 m, got {self.gnss_sigma_m}")
         if self.max_images is not None and self.max_images < 1:
             raise InputError("--max-images must be at least 1")
         if self.every < 1:

@@ -15,6 +15,7 @@ import math
 import os
 import shutil
 import tempfile
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -53,14 +54,15 @@ def atomic_path(path, suffix: str | None = None):
             fig.savefig(tmp)
     """
     path = Path(path)
-    tmp = None
+    # the name is chosen before the file exists, so an interruption at any point (a
+    # signal turned into an exception) leaves nothing behind
+    tmp = path.parent / f".tmp-{uuid.uuid4().hex[:12]}{path.suffix if suffix is None else suffix}"
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
-        os.close(fd)
-        yield Path(tmp)
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        yield tmp
         publish(tmp, path)
     finally:
-        if tmp is not None and os.path.exists(tmp):
+        if os.path.exists(tmp):
             os.remove(tmp)
 
 
@@ -70,8 +72,9 @@ def atomic_dir(path):
     umask's permissions (its files too) and replaces ``path`` (an existing file or
     folder there is removed first); when the block raises it is removed."""
     path = Path(path)
-    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=path.parent))
+    tmp = path.parent / f".tmp-{uuid.uuid4().hex[:12]}"
     try:
+        os.mkdir(tmp, 0o700)
         yield tmp
         mask = _umask()
         for root, dirs, files in os.walk(tmp):
@@ -85,7 +88,7 @@ def atomic_dir(path):
         os.replace(tmp, path)
     finally:
         if tmp.exists():
-            shutil.rmtree(tmp)
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def atomic_write_text(path, text: str) -> Path:
