@@ -49,7 +49,9 @@ def test_colmap_triangulates_rendered_views_with_small_error(tmp_path):
     assert len(pts) > 300, len(pts)
     e = pts[:, 2] - truth.height_at(pts[:, 0], pts[:, 1])
     assert np.median(np.abs(e)) < 0.15 and np.percentile(np.abs(e), 90) < 0.6
-    assert mets[0].precision > 0.9 and mets[0].completeness > 0.03  # four images cover ~10 % of the ROI
+    # four images see ~10 % of the ROI; with realistic texture, noise and a sparse model
+    # about a third of it is reconstructed
+    assert mets[0].precision > 0.9 and mets[0].completeness > 0.015
     # cached: the second evaluation reads the saved points
     again = pipe.triangulate(P, R, 4)
     np.testing.assert_array_equal(again, pts)
@@ -149,14 +151,14 @@ def test_evaluate_and_validate_cli(nbv_run):
 
 
 def test_evaluate_colmap_cli_small(nbv_run):
-    p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "4", "--every", "4",
-                "--image-scale", "0.75", "--poses", "known", "--quiet")
+    p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "6", "--every", "6",
+                "--poses", "known", "--quiet")
     assert p.returncode == 0, p.stderr
     from fisherview.io.runs import read_csv
     rows = read_csv(nbv_run / "eval_colmap.csv")
     assert len(rows) == 1 and rows[0]["poses"] == "known" and float(rows[0]["registered_fraction"]) == 1.0
     assert int(rows[0]["n_points"]) > 50
-    assert (nbv_run / "colmap" / "scale0.75" / "database.db").is_file()
+    assert (nbv_run / "colmap" / "scale1" / "database.db").is_file()
 
 
 @pytest.mark.parametrize("setup,words", [
@@ -249,3 +251,42 @@ def test_rendering_unavailable_names_the_missing_package(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake)
     ok, why = rendering_available()
     assert not ok and "moderngl" in why and "make install" in why
+
+
+def test_rendering_is_band_limited_noisy_and_blurred_as_stated():
+    """A view from 300 m sees less fine detail than one from 100 m (no aliasing: the
+    texture's octaves below 2 pixels fade out); sensor noise is seeded; motion blur
+    follows ground speed x exposure over the pixel footprint."""
+    from fisherview.evaluation.render import EXPOSURE_S
+    t = fv.Terrain.flat((0, 0, 1200, 1200), 2.0, elevation=100.0)
+    cam = fv.Camera(320, 240, 60.0)
+    r = TerrainRenderer(t, cam, crop_m=None)
+    R = fv.Viewpoint.nadir((0, 0, 0), 90).world_from_camera
+
+    def fine_energy(agl):
+        img = r.render((600, 600, 100 + agl), R).astype(float).mean(axis=2)
+        # high-pass at the scale of 2 pixels of the 100 m view, on a 30 m patch in the middle
+        gsd = agl / cam.focal_px
+        c = int(round(15.0 / gsd))
+        patch = img[120 - c:120 + c, 160 - c:160 + c]
+        from scipy.ndimage import zoom
+        p = zoom(patch, 60.0 / patch.shape[0], order=1)  # same ground sampling for both
+        return float(np.var(p - __import__("scipy.ndimage", fromlist=["uniform_filter"]).uniform_filter(p, 3)))
+    assert fine_energy(300) < 0.5 * fine_energy(100)
+    a = r.render((600, 600, 200), R, noise_seed=[1, 2])
+    b = r.render((600, 600, 200), R, noise_seed=[1, 2])
+    c = r.render((600, 600, 200), R, noise_seed=[1, 3])
+    clean = r.render((600, 600, 200), R)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert 0.5 < np.std(a.astype(float) - clean) < 5.0
+    dx, dy = r.blur_length_px((600, 600, 200), R, np.array([0.0, 15.0, 0.0]))
+    assert abs(np.hypot(dx, dy) - 15.0 * EXPOSURE_S * cam.focal_px / 100.0) < 1e-9
+    blurred = r.render((600, 600, 200), R, velocity=np.array([0.0, 2000.0, 0.0]))  # a streak of ~11 px
+    g = blurred.astype(float).mean(axis=2)
+    g0 = clean.astype(float).mean(axis=2)
+    gy, gx = np.abs(np.diff(g, axis=0)).mean(), np.abs(np.diff(g, axis=1)).mean()
+    gy0, gx0 = np.abs(np.diff(g0, axis=0)).mean(), np.abs(np.diff(g0, axis=1)).mean()
+    # image top is north for yaw 90: motion along y smears the image along its columns
+    assert abs(gy0 - gx0) < 0.1 * gx0  # the texture itself is isotropic
+    assert gy < 0.8 * gx and gy < 0.6 * gy0
+    r.release()

@@ -106,8 +106,10 @@ class ColmapPipeline:
         return f"img{k:05d}.png"
 
     # --------------------------------------------------------------- stage 1
-    def render(self, P, R, on_image=None) -> int:
-        """Render missing images; returns how many were rendered now."""
+    def render(self, P, R, on_image=None, velocities=None) -> int:
+        """Render missing images (with the motion blur of ``velocities`` (n, 3) m/s, world
+        frame, when given, and sensor noise seeded by (seed, image)); returns how many
+        were rendered now."""
         from PIL import Image
 
         from .render import TerrainRenderer
@@ -118,7 +120,7 @@ class ColmapPipeline:
         r = TerrainRenderer(self.truth, self.camera, self.ortho, self.ortho_bounds)
         try:
             for k in todo:
-                img = r.render(P[k], R[k])
+                img = r.render(P[k], R[k], None if velocities is None else velocities[k], noise_seed=[self.seed, k])
                 with atomic_path(self.images / self.name(k)) as tmp:
                     Image.fromarray(img).save(tmp, format="PNG")
                 if on_image:

@@ -1,10 +1,19 @@
 """Headless rendering of textured terrain at camera poses (moderngl on Mesa EGL, CPU).
 
 The terrain mesh (two triangles per patch between cell centres) is drawn with the
-camera's pinhole intrinsics (OpenCV conventions: x right, y down, z forward). Colour:
-an orthophoto when given (sampled by world position), modulated by procedural value
-noise over wavelengths from a few ground pixels up to tens of metres, so that features
-exist at the camera's ground sampling distance, and by a fixed sun for relief shading.
+camera's pinhole intrinsics (OpenCV conventions: x right, y down, z forward). What a
+camera would take:
+
+* texture: on the built-in terrains, value-noise octaves with a 1/f-like spectrum (an
+  octave's amplitude ~ wavelength^0.25, :data:`DETAIL_BETA`) from 64 m down to 3 cm on
+  the ground (grass, gravel: :data:`DETAIL_MIN_M`); on real DEMs their orthophoto (mipmapped) plus the octaves finer
+  than its pixels as the fine-detail layer;
+* band-limited by the pixel footprint: octaves shorter than 2 pixels of the fragment's
+  ground footprint (its longer axis, so foreshortening counts) fade out, so a view from
+  300 m sees less detail than one from 100 m instead of aliasing;
+* sun shading (a fixed sun in the south-west, 40° high), sensor noise (seeded, signal
+  dependent) and the motion blur of the ground speed over the exposure time.
+
 Coordinates are taken relative to the map centre so float32 keeps millimetres.
 """
 
@@ -31,9 +40,13 @@ void main() {
 
 _FS = """
 #version 330
-uniform float min_wl;
-uniform vec4 ortho_box;   // x0, y0, 1/width, 1/height (relative coordinates)
+uniform float detail_min_m;   // finest texture wavelength on the ground (grass, gravel)
+uniform float detail_max_m;   // coarsest texture wavelength
+uniform float beta;           // an octave's amplitude ~ wavelength^beta (1/f-like spectrum)
+uniform vec4 ortho_box;       // x0, y0, 1/width, 1/height (relative coordinates)
 uniform int has_ortho;
+uniform float ortho_res_m;    // ground size of an orthophoto pixel
+uniform vec3 sun;             // unit vector towards the sun
 uniform sampler2D ortho;
 in vec3 v_pos;
 out vec4 f_color;
@@ -53,33 +66,54 @@ float vnoise(vec2 p) {
 }
 void main() {
     vec2 q = v_pos.xy;
+    // ground size of this pixel along its longer axis (foreshortening included): octaves
+    // shorter than 2 pixels fade out (band limit), so a coarse view sees less detail
+    // instead of aliasing
+    float fp = max(length(dFdx(q)), length(dFdy(q)));
     float n = 0.0;
-    float amp = 0.5;
-    float wl = 40.0;
     float norm = 0.0;
-    for (int o = 0; o < 12; o++) {
-        if (wl < min_wl) break;
-        n += amp * vnoise(q / wl + vec2(float(o) * 17.1, float(o) * 3.7));
+    float wl = detail_max_m;
+    for (int o = 0; o < 16; o++) {
+        if (wl < detail_min_m) break;
+        float amp = pow(wl / detail_max_m, beta);
+        float w = smoothstep(2.0, 4.0, wl / fp);
+        // with an orthophoto its own pixels carry the coarse texture: only finer octaves
+        if (has_ortho == 1) w *= 1.0 - smoothstep(0.5, 1.0, wl / ortho_res_m);
+        n += w * amp * (vnoise(q / wl + vec2(float(o) * 17.1, float(o) * 3.7)) - 0.5);
         norm += amp;
-        amp *= 0.85;
-        wl *= 0.55;
+        wl *= 0.5;
     }
-    n /= max(norm, 1e-6);
-    n = clamp(0.5 + 3.5 * (n - 0.5), 0.0, 1.0);   // high contrast: blobs SIFT can find
+    n = clamp(0.5 + 2.5 * n / max(norm, 1e-6), 0.0, 1.0);
     vec3 dx = dFdx(v_pos);
     vec3 dy = dFdy(v_pos);
     vec3 nrm = normalize(cross(dx, dy));
     if (nrm.z < 0.0) nrm = -nrm;
-    float shade = 0.55 + 0.45 * max(dot(nrm, normalize(vec3(-0.4, 0.5, 0.75))), 0.0);
-    vec3 base = vec3(0.45, 0.5, 0.4);
+    float shade = 0.35 + 0.65 * max(dot(nrm, sun), 0.0);
+    vec3 base = vec3(0.45, 0.5, 0.4) * (0.25 + 1.5 * n);
     if (has_ortho == 1) {
         vec2 uv = vec2((q.x - ortho_box.x) * ortho_box.z, (q.y - ortho_box.y) * ortho_box.w);
-        base = texture(ortho, uv).rgb;
+        base = texture(ortho, uv).rgb * (0.55 + 0.9 * n);
     }
-    vec3 col = base * (0.15 + 1.7 * n) * shade;
-    f_color = vec4(clamp(col, 0.0, 1.0), 1.0);
+    f_color = vec4(clamp(base * shade, 0.0, 1.0), 1.0);
 }
 """
+
+#: the texture of the built-in terrains (and the fine-detail layer under an orthophoto):
+#: value-noise octaves from DETAIL_MAX_M down to DETAIL_MIN_M on the ground, an octave's
+#: amplitude proportional to wavelength^DETAIL_BETA. A 1/f amplitude spectrum (natural
+#: images) is 0.5; 0.25 is a little flatter, since ground cover (grass, gravel, stones)
+#: keeps its contrast down to centimetres. Each octave fades out below 2 pixels of the
+#: view's footprint.
+DETAIL_MIN_M = 0.03
+DETAIL_MAX_M = 64.0
+DETAIL_BETA = 0.25
+#: unit vector towards the sun (south-west, 40° above the horizon)
+SUN = (-0.54, -0.54, 0.64)
+#: exposure time, s: motion blur is the ground speed times this, over the pixel footprint
+EXPOSURE_S = 1.0 / 500.0
+#: sensor noise: standard deviation sqrt(READ² + GAIN * I) in 8-bit levels (I the level)
+NOISE_READ_DN = 1.0
+NOISE_GAIN_DN = 0.03
 
 
 def rendering_available() -> tuple[bool, str]:
@@ -101,7 +135,8 @@ class TerrainRenderer:
     """Renders RGB images (uint8, (H, W, 3), row 0 = image top) of a terrain."""
 
     def __init__(self, terrain: Terrain, camera: Camera, ortho: np.ndarray | None = None,
-                 ortho_bounds=None, crop_m: float | None = 400.0, min_wavelength_m: float | None = None):
+                 ortho_bounds=None, crop_m: float | None = 400.0, detail_min_m: float = DETAIL_MIN_M,
+                 exposure_s: float = EXPOSURE_S, noise: bool = True):
         ok, why = rendering_available()
         if not ok:
             raise InputError(f"rendering unavailable: {why}")
@@ -136,8 +171,12 @@ class TerrainRenderer:
         W, H = camera.width, camera.height
         self.fbo = ctx.simple_framebuffer((W, H), components=3)
         self.depth_fbo = None
-        gsd100 = 100.0 / camera.focal_px
-        self.prog["min_wl"].value = float(min_wavelength_m or 3.0 * gsd100)
+        self.prog["detail_min_m"].value = float(detail_min_m)
+        self.prog["detail_max_m"].value = float(DETAIL_MAX_M)
+        self.prog["beta"].value = float(DETAIL_BETA)
+        self.prog["sun"].value = tuple(float(v) for v in np.asarray(SUN) / np.linalg.norm(SUN))
+        self.exposure_s = float(exposure_s)
+        self.noise = bool(noise)
         if ortho is not None:
             o = np.ascontiguousarray(ortho[..., :3]).astype("u1")
             tex = ctx.texture((o.shape[1], o.shape[0]), 3, o.tobytes())
@@ -148,9 +187,11 @@ class TerrainRenderer:
                                             1.0 / (oy1 - oy0))
             self.prog["has_ortho"].value = 1
             self.prog["ortho"].value = 0
+            self.prog["ortho_res_m"].value = float((ox1 - ox0) / o.shape[1])
         else:
             self.prog["has_ortho"].value = 0
             self.prog["ortho_box"].value = (0.0, 0.0, 1.0, 1.0)
+            self.prog["ortho_res_m"].value = 1.0
 
     def _mvp(self, position, world_from_camera, near=1.0, far=5000.0):
         cam = self.camera
@@ -167,7 +208,47 @@ class TerrainRenderer:
         view[:3, 3] = -R.T @ (np.asarray(position) - self.origin)
         return proj @ view
 
-    def render(self, position, world_from_camera) -> np.ndarray:
+    def render(self, position, world_from_camera, velocity=None, noise_seed=None) -> np.ndarray:
+        """The image (H, W, 3) uint8 seen from ``position`` with rotation
+        ``world_from_camera``; ``velocity`` (world, m/s) blurs it along the motion over the
+        exposure time; ``noise_seed`` adds seeded sensor noise (None: no noise)."""
+        img = self._draw(position, world_from_camera)
+        if velocity is not None:
+            img = self._motion_blur(img, position, world_from_camera, np.asarray(velocity, dtype=float))
+        if self.noise and noise_seed is not None:
+            rng = np.random.default_rng(noise_seed)
+            f = img.astype(np.float32)
+            f += rng.standard_normal(f.shape, dtype=np.float32) * np.sqrt(NOISE_READ_DN ** 2 + NOISE_GAIN_DN * f)
+            img = np.clip(np.rint(f), 0, 255).astype(np.uint8)
+        return img
+
+    def blur_length_px(self, position, world_from_camera, velocity) -> tuple[float, float]:
+        """Image motion over the exposure, pixels (dx right, dy down): the ground speed's
+        component across the optical axis over the distance to the ground along it."""
+        R = np.asarray(world_from_camera)
+        t = self.terrain
+        g = float(t.height_at(position[0], position[1]))
+        if not np.isfinite(g):
+            g = float(np.nanmean(t.elevation))
+        depth = max(position[2] - g, 1.0) / max(-R[2, 2], 0.3)
+        vc = R.T @ velocity
+        k = self.exposure_s * self.camera.focal_px / depth
+        return float(vc[0] * k), float(vc[1] * k)
+
+    def _motion_blur(self, img, position, R, velocity):
+        from scipy.ndimage import shift
+        dx, dy = self.blur_length_px(position, R, velocity)
+        L = float(np.hypot(dx, dy))
+        if L < 0.25:
+            return img
+        K = max(2, int(np.ceil(2.0 * L)) + 1)
+        f = img.astype(np.float32)
+        acc = np.zeros_like(f)
+        for a in np.linspace(-0.5, 0.5, K):
+            acc += shift(f, (a * dy, a * dx, 0.0), order=1, mode="nearest")
+        return np.clip(np.rint(acc / K), 0, 255).astype(np.uint8)
+
+    def _draw(self, position, world_from_camera) -> np.ndarray:
         import moderngl
         ctx = self.ctx
         self.fbo.use()

@@ -30,6 +30,23 @@ def load_views(run_dir: Path):
     return P, R
 
 
+def view_velocities(run_dir: Path, P):
+    """Ground velocity (n, 3) m/s of each image from the flight's image times (central
+    differences; a survey's ``t`` column), or None for views without times (NBV)."""
+    rows = read_csv(Path(run_dir) / "views.csv")
+    if not rows or "t" not in rows[0] or len(P) < 2:
+        return None
+    t = np.array([float(r["t"]) for r in rows])[:len(P)]
+    V = np.zeros_like(P)
+    for k in range(len(P)):
+        a, b = max(k - 1, 0), min(k + 1, len(P) - 1)
+        if t[b] > t[a]:
+            V[k] = (P[b] - P[a]) / (t[b] - t[a])
+    # a jump between two segments' images is not a velocity: keep aircraft speeds only
+    V[np.linalg.norm(V, axis=1) > 60.0] = 0.0
+    return V
+
+
 def _ortho_for(cfg, truth):
     """The orthophoto (RGB uint8, north-up) and its bounds, reprojected to the truth
     grid when it is on another grid or CRS; None for built-in terrains."""
@@ -104,7 +121,7 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
                               poses=cfg_eval.poses, gnss_sigma_m=cfg_eval.gnss_sigma_m,
                               seed=int(cfg.get("seed", 0)))
         with progress("rendering", len(P), show_progress) as adv:
-            pipe.render(P, R, on_image=lambda k: adv())
+            pipe.render(P, R, on_image=lambda k: adv(), velocities=view_velocities(run_dir, P))
         pipe.features_and_matches(P, R)
         stage = "COLMAP mapping + alignment" if cfg_eval.poses == "estimated" else "COLMAP triangulation"
         with progress(stage, len(marks), show_progress) as adv:
@@ -151,7 +168,7 @@ def run_render(run_dir: Path, image_scale: float = 1.0, max_images=None, show_pr
     ortho, ob = _ortho_for(cfg, truth)
     pipe = ColmapPipeline(Path(run_dir) / "colmap" / f"scale{image_scale:g}", truth, cam, ortho, ob)
     with progress("rendering", len(P), show_progress) as adv:
-        n = pipe.render(P, R, on_image=lambda k: adv())
+        n = pipe.render(P, R, on_image=lambda k: adv(), velocities=view_velocities(run_dir, P))
     return n
 
 
