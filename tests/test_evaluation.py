@@ -8,7 +8,7 @@ import pytest
 
 import fisherview as fv
 from fisherview.evaluation import FastEvaluator, FastEvaluatorConfig, metrics_from_errors
-from fisherview.evaluation.fast import render_depth, triangulate
+from fisherview.evaluation.fast import observation_sigma, render_depth, triangulate
 from conftest import hills_terrain
 
 
@@ -23,32 +23,92 @@ def _pixel_crb(X, views, cam, sigma_px):
     return math.sqrt(np.linalg.eigvalsh(np.linalg.inv(F))[-1])
 
 
+def _pixel_crb_cov(X, views, cam, sigmas):
+    """Cramér-Rao covariance of a point from pixel observations of std ``sigmas``."""
+    F = np.zeros((3, 3))
+    f = cam.focal_px
+    for v, s in zip(views, sigmas):
+        c = v.to_camera(X)
+        Jc = f / c[2] * np.array([[1, 0, -c[0] / c[2]], [0, 1, -c[1] / c[2]]])
+        J = Jc @ v.world_from_camera.T
+        F += J.T @ J / s ** 2
+    return np.linalg.inv(F)
+
+
+def _pixel_crb(X, views, cam, sigmas):
+    return math.sqrt(np.linalg.eigvalsh(_pixel_crb_cov(X, views, cam, sigmas))[-1])
+
+
+def _cos_incidence(X, views, normal=(0.0, 0.0, 1.0)):
+    return np.array([np.dot(normal, v.position - X) / np.linalg.norm(v.position - X) for v in views])
+
+
 def test_two_view_monte_carlo_spread_matches_cramer_rao():
+    """The evaluator's noise model: sigma_px / cos(incidence)^noise_growth per view, and
+    triangulation weighted by it. The Monte Carlo spread matches the bound computed with
+    that noise (unequal for an oblique and a nadir view), the estimate is unbiased, and
+    for a symmetric nadir pair the information map agrees given the same angular noise."""
     cam = fv.Camera(1440, 1080, 90.0, sigma_px=1.0)
-    views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))]
-    X = np.array([0.0, 25.0, 0.0])
-    P = np.stack([v.position for v in views])
-    R = np.stack([v.world_from_camera for v in views])
-    rng = np.random.default_rng(0)
-    uv0 = np.stack([cam.project(v.to_camera(X)) for v in views])
-    est = []
-    for _ in range(3000):
-        uv = uv0 + rng.normal(0, cam.sigma_px, uv0.shape)
-        ok, x, y, z, n = triangulate(P, R, np.array([0, 1]), 2, uv, cam.focal_px, 720.0, 540.0, 10, 1e9, 1.0)
-        assert ok
-        est.append((x, y, z))
-    est = np.array(est)
-    spread = math.sqrt(np.linalg.eigvalsh(np.cov(est.T))[-1])
-    crb = _pixel_crb(X, views, cam, cam.sigma_px)
-    assert spread == pytest.approx(crb, rel=0.10)
-    assert np.linalg.norm(est.mean(axis=0) - X) < 0.1 * crb  # (nearly) unbiased
-    # the information map's bearing model agrees when given the same angular noise
-    # (one pixel at the image centre is 1/f rad; the paper's unit is hfov/width)
+    growth = FastEvaluatorConfig().noise_growth
+    cases = [([fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))], np.array([0.0, 25.0, 0.0])),
+             ([fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.from_rpy((-80, 0, 80), 0, 45, 0)],
+              np.array([0.0, 10.0, 0.0]))]
+    for views, X in cases:
+        P = np.stack([v.position for v in views])
+        R = np.stack([v.world_from_camera for v in views])
+        sig = observation_sigma(cam.sigma_px, _cos_incidence(X, views), max(growth, 1.0))
+        rng = np.random.default_rng(0)
+        uv0 = np.stack([cam.project(v.to_camera(X)) for v in views])
+        est = []
+        for _ in range(3000):
+            uv = uv0 + rng.normal(0, 1, uv0.shape) * sig[:, None]
+            ok, x, y, z, n = triangulate(P, R, np.array([0, 1]), 2, uv, sig, cam.focal_px, 720.0, 540.0, 10, 1e9,
+                                         1.0)
+            assert ok
+            est.append((x, y, z))
+        est = np.array(est)
+        spread = math.sqrt(np.linalg.eigvalsh(np.cov(est.T))[-1])
+        crb = _pixel_crb(X, views, cam, sig)
+        assert spread == pytest.approx(crb, rel=0.10)
+        assert np.linalg.norm(est.mean(axis=0) - X) < 0.1 * crb  # (nearly) unbiased
+    # the oblique case really has unequal noise: the equal-noise bound would be wrong
+    assert sig[1] > 1.3 * sig[0]
+    assert _pixel_crb(X, views, cam, [1.0, 1.0]) < 0.9 * crb
+    # the information map's bearing model agrees when given the same angular noise (both
+    # views of the nadir pair see the point at the same incidence: one pixel at the
+    # image centre is 1/f rad; the paper's unit is hfov/width)
+    views, X = cases[0]
+    s0 = observation_sigma(cam.sigma_px, _cos_incidence(X, views), max(growth, 1.0))[0]
     t = fv.Terrain.flat((-50.5, -50.5, 50.5, 100.5), 1.0)
-    sig_equiv = (1 / cam.focal_px) / cam.pixel_angle_rad
+    sig_equiv = s0 * (1 / cam.focal_px) / cam.pixel_angle_rad
     imap = fv.InformationMap(t, fv.Camera(1440, 1080, 90.0, sigma_px=sig_equiv), sigma_max=1e9, sigma_k_deg=1e6)
     imap.add(views)
-    assert imap.bound_at(0.0, 25.0) == pytest.approx(spread, rel=0.10)
+    assert imap.bound_at(0.0, 25.0) == pytest.approx(_pixel_crb(X, views, cam, [s0, s0]), rel=0.10)
+
+
+def test_evaluator_errors_follow_its_own_bound():
+    """End to end: each reconstructed landmark's error, whitened by the Cramér-Rao
+    covariance of its two views with the evaluator's incidence-dependent noise, is
+    chi-square with 3 degrees of freedom (mean 3); the 1 px-everywhere bound is not."""
+    t = fv.Terrain.flat((-60, -60, 60, 60), 1.0)
+    cam = fv.Camera(720, 540, 60.0, sigma_px=1.0)
+    views = [fv.Viewpoint.from_rpy((-55, 0, 70), 0, 38, 0), fv.Viewpoint.from_rpy((-45, 25, 75), 0, 32, -15)]
+    cfg = FastEvaluatorConfig(landmarks_per_cell=1, max_reprojection_px=1e9, features_per_mpx=1e6,
+                              noise_growth=1.0)
+    ev = FastEvaluator(t, cam, cfg)
+    P = np.stack([v.position for v in views])
+    R = np.stack([v.world_from_camera for v in views])
+    X, nobs, ntrack = ev.reconstruct(P, R)
+    ok = np.isfinite(X[:, 0])
+    assert ok.sum() > 500
+    m_own, m_flat = [], []
+    for L, Xl in zip(ev.landmarks[ok][:800], X[ok][:800]):
+        ci = _cos_incidence(L, views)
+        e = Xl - L
+        m_own.append(e @ np.linalg.solve(_pixel_crb_cov(L, views, cam, observation_sigma(1.0, ci, 1.0)), e))
+        m_flat.append(e @ np.linalg.solve(_pixel_crb_cov(L, views, cam, [1.0, 1.0]), e))
+    assert np.mean(m_own) == pytest.approx(3.0, rel=0.12)
+    assert np.mean(m_flat) > 1.4 * np.mean(m_own)
 
 
 def _ray_cast_depth(t, view, cam, u, v, scale):
@@ -104,7 +164,7 @@ def test_depth_buffer_matches_ray_casting():
 
 def test_flat_two_views_reconstruct_the_overlap_only():
     t = fv.Terrain.flat((-150, -150, 150, 200), 1.0)
-    cam = fv.Camera(720, 540, 90.0)
+    cam = fv.Camera(1440, 1080, 90.0)
     ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1))
     views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))]
     P = np.stack([v.position for v in views])
@@ -113,12 +173,16 @@ def test_flat_two_views_reconstruct_the_overlap_only():
     # nadir, yaw 0: the 90° image width spans y (±100 m), the height x (±75 m)
     xs, ys = np.abs(t.centers_x)[None, :], t.centers_y[:, None]
     overlap = (xs < 74) & (ys > -49) & (ys < 99)
+    inner = (xs < 66) & (ys > -41) & (ys < 91)
     rec = np.isfinite(err)
-    assert rec[overlap].mean() > 0.97
+    # a pixel is 0.14 m: about one detectable feature per 10 m² of ground, so the
+    # surface (8 m edges) covers most of the overlap, nothing outside it
+    n_points = np.isfinite(X[:, 0]).sum()
+    assert 0.05 * overlap.sum() < n_points < 0.2 * overlap.sum()
+    assert rec[inner].mean() > 0.8 and rec[overlap].mean() > 0.75
     assert rec[(xs > 77) | (ys < -51) | (ys > 101)].mean() == 0
-    # 720 px at 100-140 m: one pixel is 0.3-0.4 m, so the overlap borders are noisy
     assert np.nanmedian(err) < 0.5 and mets[0].precision > 0.85
-    assert mets[0].completeness == pytest.approx(overlap.mean() * mets[0].precision, abs=0.03)
+    assert mets[0].completeness == pytest.approx(rec.mean() * mets[0].precision, abs=0.01)
     # one view reconstructs nothing
     m1, e1, _ = ev.evaluate(P, R, n_views=1)
     assert m1[0].completeness == 0 and np.isnan(e1).all()
@@ -160,6 +224,16 @@ def test_same_seed_same_result_any_thread_count():
     np.testing.assert_array_equal(a, b)
     c = FastEvaluator(t, cam, FastEvaluatorConfig(seed=1)).reconstruct(P, R)[0]
     assert not np.array_equal(np.nan_to_num(a), np.nan_to_num(c))
+    # a prefix of the views gives what those views alone give (counter-based draws keyed
+    # on landmark and view indices: detection, noise, matches)
+    ev = FastEvaluator(t, cam)
+    k = len(P) // 2
+    np.testing.assert_array_equal(ev.reconstruct(P, R, n_views=k)[0], ev.reconstruct(P[:k], R[:k])[0])
+    assert np.isfinite(a[:, 0]).sum() > 100
+    # another evaluator of the same truth with other parameters shares the landmarks
+    other = ev.with_config(FastEvaluatorConfig(features_per_mpx=ev.config.features_per_mpx * 4))
+    assert other.landmarks is ev.landmarks
+    assert np.isfinite(other.reconstruct(P, R)[0][:, 0]).sum() > np.isfinite(a[:, 0]).sum()
 
 
 def test_metrics_formula():
@@ -171,3 +245,109 @@ def test_metrics_formula():
     assert m.n_reconstructed == 7 and m.n_roi == 9
     assert m.precision == pytest.approx(5 / 7) and m.completeness == pytest.approx(5 / 9)
     assert m.fscore == pytest.approx(2 * (5 / 7) * (5 / 9) / (5 / 7 + 5 / 9))
+
+
+# ---------------------------------------------------------------- the matching model
+def _pair(views):
+    return np.stack([v.position for v in views]), np.stack([v.world_from_camera for v in views])
+
+
+def _looking_at(target, azimuth_deg, off_nadir_deg, distance):
+    """A camera ``distance`` from ``target``, ``off_nadir_deg`` from the vertical towards
+    ``azimuth_deg`` (counter-clockwise from east), its optical axis on the target."""
+    a, b = math.radians(azimuth_deg), math.radians(off_nadir_deg)
+    pos = np.asarray(target, float) + distance * np.array([math.cos(a) * math.sin(b), math.sin(a) * math.sin(b),
+                                                           math.cos(b)])
+    z = (np.asarray(target, float) - pos) / distance
+    x = np.cross(z, [0.0, 0.0, 1.0]) if abs(z[2]) < 0.999 else np.array([0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return fv.Viewpoint(pos, np.column_stack([x, np.cross(z, x), z]))
+
+
+_FLAT = fv.Terrain.flat((-200, -200, 200, 200), 1.0)
+_CAM = fv.Camera(720, 540, 40.0)
+
+
+def _n_reconstructed(views, terrain=_FLAT, cam=_CAM, **cfg):
+    ev = FastEvaluator(terrain, cam, FastEvaluatorConfig(landmarks_per_cell=1, **cfg))
+    X, nobs, _ = ev.reconstruct(*_pair(views))
+    return int(np.isfinite(X[:, 0]).sum()), int((nobs >= 2).sum())
+
+
+def test_a_well_conditioned_pair_is_reconstructed():
+    views = [_looking_at((0, 0, 0), 0, 8, 120), _looking_at((0, 0, 0), 180, 8, 120)]
+    n, both = _n_reconstructed(views)
+    # a pixel is 0.12 m on the ground: about one detectable feature per 7 m² (the
+    # landmarks are 1 per m²), nearly all of them matched
+    assert both > 4000 and n > 0.08 * both
+    ev = FastEvaluator(_FLAT, _CAM, FastEvaluatorConfig(landmarks_per_cell=1))
+    mets, err, _ = ev.evaluate(*_pair(views))
+    assert mets[0].precision > 0.95 and np.isfinite(err).sum() > 0.7 * both
+
+
+def test_nothing_from_views_60_degrees_apart_nor_from_grazing_views():
+    # the overlap is seen from directions 58-60° apart (narrow field of view)
+    apart = [_looking_at((0, 0, 0), 0, 30, 300), _looking_at((0, 0, 0), 180, 30, 300)]
+    for limit in (FastEvaluatorConfig().max_view_angle_deg, 55.0):
+        n, both = _n_reconstructed(apart, cam=fv.Camera(720, 540, 8.0), max_view_angle_deg=limit)
+        assert both > 1000 and n == 0
+    # the same pair 20° apart is reconstructed
+    assert _n_reconstructed([_looking_at((0, 0, 0), 0, 10, 300), _looking_at((0, 0, 0), 180, 10, 300)],
+                            cam=fv.Camera(720, 540, 8.0))[0] > 100
+    # two grazing views (incidence 76-84° over the footprint), 6° apart
+    narrow = fv.Camera(720, 540, 8.0)
+    grazing = [_looking_at((0, 0, 0), 0, 80, 300), _looking_at((0, 0, 0), 6, 80, 300)]
+    assert _n_reconstructed(grazing, cam=narrow) == (0, 0)
+    # and detection thins out towards grazing incidence before the hard limit: the
+    # fraction of the landmarks both views see that is reconstructed
+    frac = {}
+    for a in (15, 65):
+        n, both = _n_reconstructed([_looking_at((0, 0, 0), 0, a, 150), _looking_at((0, 0, 0), 6, a, 150)])
+        frac[a] = n / both
+    assert frac[65] < 0.6 * frac[15]
+
+
+def test_a_pair_at_5x_scale_ratio_gives_under_a_tenth():
+    near = [_looking_at((0, 0, 0), 0, 10, 100), _looking_at((0, 0, 0), 180, 10, 100)]
+    far = [near[0], _looking_at((0, 0, 0), 180, 10, 500)]
+    one, _ = _n_reconstructed(near)
+    five, both = _n_reconstructed(far)
+    assert one > 300 and both > 3000
+    assert five < 0.1 * one
+    # also with a generous scale limit: detection in the coarse view alone thins it
+    five_wide, _ = _n_reconstructed(far, max_scale_ratio=8.0)
+    assert five_wide < 0.1 * one
+
+
+def test_bad_parameters_are_input_errors():
+    for bad in (dict(features_per_mpx=0), dict(max_view_angle_deg=-1), dict(max_scale_ratio=1.0),
+                dict(noise_growth=-0.5), dict(max_edge_m=float("nan")), dict(landmarks_per_cell=0),
+                dict(features_per_mpx="many")):
+        with pytest.raises(fv.InputError):
+            FastEvaluatorConfig(**bad)
+
+
+def test_defaults_come_from_the_calibration_file():
+    from fisherview.evaluation.fast import CALIBRATED, calibration
+    cal = calibration()
+    c = FastEvaluatorConfig()
+    for k in CALIBRATED:
+        assert getattr(c, k) == cal["parameters"][k]
+    assert "fitted" in cal["provenance"]
+
+
+def test_truth_has_relief_the_planning_prior_has_not():
+    from fisherview.scenario import terrain_from_spec, truth_terrain
+    cfg = {"terrain": "valley", "resolution": 5.0, "evaluation": {"resolution": 2.0}}
+    truth = truth_terrain(cfg)
+    prior = terrain_from_spec("valley", 2.0)
+    d = truth.elevation - prior.elevation
+    assert 0.8 < d[truth.roi_mask].std() < 1.5          # the undulation: about a metre
+    assert d.max() > 3.0                                  # boulders on crests
+    np.testing.assert_array_equal(truth_terrain(cfg).elevation, truth.elevation)  # deterministic
+    other = truth_terrain(dict(cfg, terrain_seed=1))
+    assert not np.array_equal(other.elevation, truth.elevation)
+    # the same ground at another evaluation resolution (up to sampling of the boulders)
+    fine = truth_terrain(dict(cfg, evaluation={"resolution": 1.0}))
+    X, Y = np.meshgrid(truth.centers_x, truth.centers_y)
+    assert np.median(np.abs(fine.height_at(X, Y) - truth.elevation)) < 0.05

@@ -8,8 +8,8 @@ from .errors import InputError
 from .io.geotiff import DEFAULT_GEOFENCE_MARGIN_M
 from .terrain import DEFAULT_SYNTHETIC_ORIGIN, SYNTHETIC_KINDS, Terrain, _check_resolution, synthetic_shape
 
-__all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "check_budget", "camera_from_config", "FLAT_SPEC",
-           "DEFAULT_GEOFENCE_MARGIN_M"]
+__all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "truth_relief", "TRUTH_RELIEF", "check_budget",
+           "camera_from_config", "FLAT_SPEC", "DEFAULT_GEOFENCE_MARGIN_M"]
 
 #: the built-in "flat" scenario: a level 1200 m map with a 400 m square ROI in its centre
 FLAT_SPEC = dict(size=1200.0, roi=400.0, elevation=1500.0)
@@ -109,17 +109,97 @@ def terrain_from_config(cfg: dict) -> Terrain:
                              cfg.get("origin"), geofence_margin_m=_margin(cfg))
 
 
+#: relief the built-in terrains' ground truth has and their planning prior does not
+#: (hummocks and boulders, as on a real alpine slope): undulation, a sum of sinusoids of
+#: wavelengths 12-60 m whose single peak-to-trough heights grow from 1 m to 5 m with the
+#: wavelength (seeded directions and phases; the sum: 1.1 m standard deviation, 4-5 m
+#: from trough to peak within 30 m, slopes of 10° median), and boulders, rounded caps (half
+#: ellipsoids) of radius 0.75-2.5 m (log-uniform) and height 0.5-0.9 radius, 25 per
+#: hectare on average (one candidate per 10 m lattice cell, probability 1/4). Both are
+#: functions of the position relative to the map's south-west corner and of
+#: ``terrain_seed``, so every evaluation resolution samples the same ground.
+TRUTH_RELIEF = dict(undulation_wavelength_m=(12.0, 60.0), undulation_peak_to_trough_m=(1.0, 5.0),
+                    undulation_components=8, boulder_radius_m=(0.75, 2.5), boulder_height_ratio=(0.5, 0.9),
+                    boulder_lattice_m=10.0, boulder_probability=0.25)
+
+
+def _hash01(seed: int, a, b, salt: int):
+    """Uniform [0, 1) from integer arrays (a, b): splitmix64 of (seed, salt, a, b)."""
+    import numpy as np
+
+    def mix(z):
+        z = z + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+    with np.errstate(over="ignore"):
+        a = np.asarray(a, dtype=np.int64).astype(np.uint64)
+        b = np.asarray(b, dtype=np.int64).astype(np.uint64)
+        h = mix(mix(np.full(a.shape, (int(seed) * 1000003 + salt) % 2 ** 64, dtype=np.uint64)) ^ a)
+        h = mix(h ^ (b * np.uint64(0x9E3779B1)))
+    return (h >> np.uint64(11)).astype(np.float64) * (1.0 / 2 ** 53)
+
+
+def truth_relief(terrain: Terrain, seed: int = 0):
+    """The :data:`TRUTH_RELIEF` (metres, shape of ``terrain``) at the cell centres of
+    ``terrain``, a built-in map, relative to its south-west corner."""
+    import numpy as np
+    rp = TRUTH_RELIEF
+    X, Y = np.meshgrid(terrain.centers_x - terrain.x0, terrain.centers_y - terrain.y0)
+    rng = np.random.default_rng([int(seed), 0x7A07])
+    n = rp["undulation_components"]
+    wl = np.geomspace(*rp["undulation_wavelength_m"], n)
+    lo, hi = rp["undulation_wavelength_m"]
+    h0, h1 = rp["undulation_peak_to_trough_m"]
+    amp = 0.5 * (h0 + (h1 - h0) * (wl - lo) / (hi - lo))   # half of the peak-to-trough height
+    theta = rng.uniform(0, np.pi, n)
+    phase = rng.uniform(0, 2 * np.pi, n)
+    z = np.zeros_like(X)
+    for a, w, th, ph in zip(amp, wl, theta, phase):
+        z += a * np.sin(2 * np.pi / w * (np.cos(th) * X + np.sin(th) * Y) + ph)
+    z *= 0.8 / np.sqrt(n / 2)   # standard deviation 1.1 m; peak to trough within 30 m: 4-5 m
+    # boulders: one candidate per lattice cell
+    L = rp["boulder_lattice_m"]
+    res = terrain.resolution
+    ny, nx = terrain.shape
+    ca, cb = np.meshgrid(np.arange(int(np.ceil(nx * res / L)) + 1), np.arange(int(np.ceil(ny * res / L)) + 1))
+    ca, cb = ca.ravel(), cb.ravel()
+    take = _hash01(seed, ca, cb, 1) < rp["boulder_probability"]
+    ca, cb = ca[take], cb[take]
+    bx = (ca + _hash01(seed, ca, cb, 2)) * L
+    by = (cb + _hash01(seed, ca, cb, 3)) * L
+    r0, r1 = rp["boulder_radius_m"]
+    rad = r0 * (r1 / r0) ** _hash01(seed, ca, cb, 4)
+    q0, q1 = rp["boulder_height_ratio"]
+    hgt = rad * (q0 + (q1 - q0) * _hash01(seed, ca, cb, 5))
+    cx = terrain.centers_x - terrain.x0
+    cy = terrain.centers_y - terrain.y0
+    for x, y, r, h in zip(bx, by, rad, hgt):
+        i0, i1 = np.searchsorted(cx, x - r), np.searchsorted(cx, x + r)
+        j0, j1 = np.searchsorted(cy, y - r), np.searchsorted(cy, y + r)
+        if i1 <= i0 or j1 <= j0:
+            continue
+        d2 = ((cx[None, i0:i1] - x) ** 2 + (cy[j0:j1, None] - y) ** 2) / (r * r)
+        z[j0:j1, i0:i1] += h * np.sqrt(np.clip(1.0 - d2, 0.0, None))
+    return z
+
+
 def truth_terrain(cfg: dict) -> Terrain:
     """The ground truth for evaluation: the same terrain (the same window of a DEM) at the
-    evaluation resolution. Refused before any allocation when the planning grid and the
-    truth together would not fit in memory (:func:`fisherview.budget.truth_bytes`)."""
+    evaluation resolution. On the built-in terrains (valley, slope, flat) the truth also
+    has the :data:`TRUTH_RELIEF` (undulation and boulders, seeded by ``terrain_seed``)
+    that the planner's smooth prior does not have; a DEM is its own truth. Refused
+    before any allocation when the planning grid and the truth together would not fit in
+    memory (:func:`fisherview.budget.truth_bytes`)."""
     ev = cfg.get("evaluation", {})
     spec = cfg["terrain"]
     check = _truth_check(cfg.get("resolution"))
     if spec in SYNTHETIC_KINDS or spec == "flat":
         res = float(ev.get("resolution", 1.0))
-        return terrain_from_spec(spec, res, cfg.get("roi"), int(cfg.get("terrain_seed", 0)), cfg.get("origin"),
-                                 memory_check=check)
+        seed = int(cfg.get("terrain_seed", 0))
+        t = terrain_from_spec(spec, res, cfg.get("roi"), seed, cfg.get("origin"), memory_check=check)
+        return Terrain(t.elevation + truth_relief(t, seed), t.resolution, t.x0, t.y0, t.roi_mask, t.crs,
+                       t.source_crs, t.name, t.source_window)
     return terrain_from_spec(spec, ev.get("resolution"), cfg.get("roi"), geofence_margin_m=_margin(cfg),
                              memory_check=check)
 

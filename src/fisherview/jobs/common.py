@@ -31,13 +31,18 @@ def evaluation_columns(e_max):
     return cols
 
 
-def make_fast_evaluator(cfg, camera):
+def make_fast_evaluator(cfg, camera, **overrides):
+    """The fast evaluator of a run configuration: its truth (:func:`~fisherview.scenario.truth_terrain`,
+    with the built-ins' relief), its seed and landmark density; the model's parameters
+    from ``fast_evaluator_calibration.yaml`` unless given in ``overrides`` (fields of
+    :class:`~fisherview.evaluation.FastEvaluatorConfig`)."""
     from ..evaluation import FastEvaluator, FastEvaluatorConfig
     from ..scenario import truth_terrain
     from ..config import EvaluationConfig, ScenarioConfig
     ev_cfg = EvaluationConfig.from_dict(cfg.get("evaluation"))   # older runs: the defaults
-    fcfg = FastEvaluatorConfig(seed=ScenarioConfig.from_dict(cfg).seed, landmarks_per_cell=ev_cfg.landmarks_per_cell)
-    return FastEvaluator(truth_terrain(cfg), camera, fcfg)
+    fields = dict(seed=ScenarioConfig.from_dict(cfg).seed, landmarks_per_cell=ev_cfg.landmarks_per_cell)
+    fields.update(overrides)
+    return FastEvaluator(truth_terrain(cfg), camera, FastEvaluatorConfig(**fields))
 
 
 def metrics_row(evaluator, P, R, n, e_max):
