@@ -351,3 +351,70 @@ def test_truth_has_relief_the_planning_prior_has_not():
     fine = truth_terrain(dict(cfg, evaluation={"resolution": 1.0}))
     X, Y = np.meshgrid(truth.centers_x, truth.centers_y)
     assert np.median(np.abs(fine.height_at(X, Y) - truth.elevation)) < 0.05
+
+
+# ---------------------------------------------------------------- calibration script
+def _calibration_script():
+    import importlib.util
+    from pathlib import Path
+    p = Path(__file__).resolve().parents[1] / "scripts" / "calibrate_fast_evaluator.py"
+    spec = importlib.util.spec_from_file_location("calibrate_fast_evaluator", p)
+    mod = importlib.util.module_from_spec(spec)
+    import sys
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _fake_colmap_run(folder, features_per_mpx):
+    """A run folder whose eval_colmap.csv is what a fast evaluator with other parameters
+    says (a stand-in for COLMAP with a known answer)."""
+    from fisherview.io.runs import write_config, write_csv
+    from fisherview.jobs.common import make_fast_evaluator
+    from fisherview.scenario import camera_from_config
+    folder.mkdir()
+    cfg = {"command": "nbv", "terrain": "flat", "resolution": 20.0, "seed": 0,
+           "camera": {"width": 1440, "height": 1080, "hfov_deg": 90.0, "sigma_px": 1.0},
+           "evaluation": {"resolution": 2.0}}
+    write_config(folder / "config.yaml", cfg)
+    ox, oy = fv.terrain.DEFAULT_SYNTHETIC_ORIGIN[1:]
+    views = [fv.Viewpoint.nadir((ox + 600 + dx, oy + 600 + dy, 1600.0), 90) for dy in (-40, 0, 40) for dx in (-30, 30)]
+    write_csv(folder / "views.csv", ["x", "y", "z", "qw", "qx", "qy", "qz"],
+              [dict(zip("xyz", v.position), **dict(zip(["qw", "qx", "qy", "qz"], v.quaternion))) for v in views])
+    ev = make_fast_evaluator(cfg, camera_from_config(cfg["camera"]), features_per_mpx=features_per_mpx)
+    P, R = _pair(views)
+    rows = []
+    for n in (2, 4, 6):
+        m = ev.evaluate(P, R, n_views=n)[0][0]
+        rows.append({"n_images": n, "e_max": 1.0, "precision": m.precision, "completeness": m.completeness,
+                     "fscore": m.fscore, "n_reconstructed": m.n_reconstructed, "n_roi": m.n_roi,
+                     "poses": "estimated"})
+    write_csv(folder / "eval_colmap.csv", list(rows[0]), rows)
+    return folder
+
+
+def test_calibration_script_fits_and_records_its_flights(tmp_path, capsys):
+    import yaml
+    cal = _calibration_script()
+    k0 = FastEvaluatorConfig().features_per_mpx
+    a = _fake_colmap_run(tmp_path / "cal_a", 3 * k0)
+    b = _fake_colmap_run(tmp_path / "val_b", 3 * k0)
+    out = tmp_path / "calibration.yaml"
+    assert cal.main([str(a), "--validate", str(b), "--fit", "features_per_mpx", "--max-evals", "10",
+                     "--out", str(out)]) == 0
+    d = yaml.safe_load(out.read_text())
+    prov = d["provenance"]
+    assert prov["fitted"] is True and prov["date_utc"].endswith("Z")
+    assert [r["run"] for r in prov["calibration_runs"]] == [str(a)]
+    assert [r["run"] for r in prov["validation_runs"]] == [str(b)]
+    assert prov["objective_fitted"] < prov["objective_start"]
+    assert d["parameters"]["features_per_mpx"] > 1.5 * k0
+    assert set(d["parameters"]) == {"features_per_mpx", "max_view_angle_deg", "max_scale_ratio", "noise_growth"}
+    # the defaults can be built from what it wrote
+    FastEvaluatorConfig(**d["parameters"])
+    # calibration and validation flights apart; a folder without COLMAP results refused
+    assert cal.main([str(a), "--validate", str(a), "--out", str(out)]) == 2
+    (tmp_path / "bare").mkdir()
+    (tmp_path / "bare" / "config.yaml").write_text((a / "config.yaml").read_text())
+    assert cal.main([str(tmp_path / "bare"), "--out", str(out)]) == 2
+    assert "error:" in capsys.readouterr().err
