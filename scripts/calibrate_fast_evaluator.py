@@ -264,6 +264,8 @@ def main(argv=None):
             "validation_runs": val,
             "command": "scripts/calibrate_fast_evaluator.py " + " ".join(sys.argv[1:] if argv is None else argv),
         }
+        from fisherview.evaluation import FastEvaluatorConfig
+        FastEvaluatorConfig(**{k: best[k] for k in CALIBRATED})   # what the defaults will be: valid
         if a.dry_run:
             print("dry run: nothing written")
         else:

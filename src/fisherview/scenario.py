@@ -140,24 +140,29 @@ def _hash01(seed: int, a, b, salt: int):
     return (h >> np.uint64(11)).astype(np.float64) * (1.0 / 2 ** 53)
 
 
-def truth_relief(terrain: Terrain, seed: int = 0):
+def truth_relief(terrain: Terrain, seed: int = 0, out=None):
     """The :data:`TRUTH_RELIEF` (metres, shape of ``terrain``) at the cell centres of
-    ``terrain``, a built-in map, relative to its south-west corner."""
+    ``terrain``, a built-in map, relative to its south-west corner; added into ``out``
+    (in place, block by block: no full-grid temporaries) when given."""
     import numpy as np
     rp = TRUTH_RELIEF
-    X, Y = np.meshgrid(terrain.centers_x - terrain.x0, terrain.centers_y - terrain.y0)
+    cx = terrain.centers_x - terrain.x0
+    cy = terrain.centers_y - terrain.y0
+    z = np.zeros(terrain.shape) if out is None else out
     rng = np.random.default_rng([int(seed), 0x7A07])
     n = rp["undulation_components"]
     wl = np.geomspace(*rp["undulation_wavelength_m"], n)
     lo, hi = rp["undulation_wavelength_m"]
     h0, h1 = rp["undulation_peak_to_trough_m"]
     amp = 0.5 * (h0 + (h1 - h0) * (wl - lo) / (hi - lo))   # half of the peak-to-trough height
+    amp *= 0.8 / np.sqrt(n / 2)   # the sum: standard deviation 1.1 m, 4-5 m peak to trough within 30 m
     theta = rng.uniform(0, np.pi, n)
     phase = rng.uniform(0, 2 * np.pi, n)
-    z = np.zeros_like(X)
-    for a, w, th, ph in zip(amp, wl, theta, phase):
-        z += a * np.sin(2 * np.pi / w * (np.cos(th) * X + np.sin(th) * Y) + ph)
-    z *= 0.8 / np.sqrt(n / 2)   # standard deviation 1.1 m; peak to trough within 30 m: 4-5 m
+    for r0 in range(0, len(cy), 256):
+        yb = cy[r0:r0 + 256, None]
+        blk = z[r0:r0 + 256]
+        for a, w, th, ph in zip(amp, wl, theta, phase):
+            blk += a * np.sin(2 * np.pi / w * (np.cos(th) * cx[None, :] + np.sin(th) * yb) + ph)
     # boulders: one candidate per lattice cell
     L = rp["boulder_lattice_m"]
     res = terrain.resolution
@@ -172,8 +177,6 @@ def truth_relief(terrain: Terrain, seed: int = 0):
     rad = r0 * (r1 / r0) ** _hash01(seed, ca, cb, 4)
     q0, q1 = rp["boulder_height_ratio"]
     hgt = rad * (q0 + (q1 - q0) * _hash01(seed, ca, cb, 5))
-    cx = terrain.centers_x - terrain.x0
-    cy = terrain.centers_y - terrain.y0
     for x, y, r, h in zip(bx, by, rad, hgt):
         i0, i1 = np.searchsorted(cx, x - r), np.searchsorted(cx, x + r)
         j0, j1 = np.searchsorted(cy, y - r), np.searchsorted(cy, y + r)
@@ -198,8 +201,12 @@ def truth_terrain(cfg: dict) -> Terrain:
         res = float(ev.get("resolution", 1.0))
         seed = int(cfg.get("terrain_seed", 0))
         t = terrain_from_spec(spec, res, cfg.get("roi"), seed, cfg.get("origin"), memory_check=check)
-        return Terrain(t.elevation + truth_relief(t, seed), t.resolution, t.x0, t.y0, t.roi_mask, t.crs,
-                       t.source_crs, t.name, t.source_window)
+        import numpy as np
+        elev = np.array(t.elevation, dtype=np.float64)
+        truth_relief(t, seed, out=elev)
+        keep = (t.resolution, t.x0, t.y0, t.roi_mask, t.crs, t.source_crs, t.name, t.source_window)
+        del t   # its normals and areas: the new terrain's peak stays within the estimate
+        return Terrain(elev, *keep)
     return terrain_from_spec(spec, ev.get("resolution"), cfg.get("roi"), geofence_margin_m=_margin(cfg),
                              memory_check=check)
 

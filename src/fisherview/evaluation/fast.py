@@ -87,12 +87,18 @@ def calibration() -> dict:
     from importlib.resources import files
 
     import yaml
+    path = files("fisherview").joinpath("data/fast_evaluator_calibration.yaml")
     try:
-        d = yaml.safe_load(files("fisherview").joinpath("data/fast_evaluator_calibration.yaml").read_text()) or {}
+        d = yaml.safe_load(path.read_text()) or {}
     except FileNotFoundError:
         d = {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path} is not valid YAML: {exc}") from None
     par = dict(_PRIOR)
-    par.update({k: float(v) for k, v in (d.get("parameters") or {}).items() if k in CALIBRATED})
+    try:
+        par.update({k: float(v) for k, v in (d.get("parameters") or {}).items() if k in CALIBRATED})
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"{path}: the parameters must be numbers ({exc})") from None
     return {"parameters": par, "provenance": d.get("provenance") or {}}
 
 
