@@ -135,30 +135,56 @@ def bench_fast_evaluator(results, repeats):
     results["fast_eval_100_views_1m_s"] = med
 
 
-def bench_colmap(results):
-    from fisherview.evaluation.colmap import ColmapPipeline
-    truth = fv.Terrain.synthetic("valley", resolution=2.0)
-    cam = fv.PAPER_CAMERA
+def lawnmower_views(truth, cam, n, agl=100.0, side_overlap=0.75, forward_overlap=0.8, speed=15.0):
+    """``n`` nadir views of a lawnmower over the ROI (lanes east-west, image top along the
+    lane), with their ground velocities: what a coverage flight gives COLMAP."""
+    fw, fh = cam.footprint_m(agl)
     x0, y0, x1, y1 = truth.roi_bounds
-    xs = np.linspace(x0 + 120, x1 - 120, 2)
-    ys = np.linspace(y0 + 100, y0 + 220, 3)
-    P = np.array([[x, y, float(truth.height_at(x, y)) + 100] for x in xs for y in ys])
-    R = np.stack([fv.Viewpoint.nadir(p, 90).world_from_camera for p in P])
+    P, R, V = [], [], []
+    for lane, y in enumerate(np.arange(y0 + fw / 4, y1, fw * (1 - side_overlap))):
+        xs = np.arange(x0, x1 + 1e-9, fh * (1 - forward_overlap))
+        d = 1.0 if lane % 2 == 0 else -1.0
+        for x in (xs if d > 0 else xs[::-1]):
+            p = np.array([x, y, float(truth.height_at(x, y)) + agl])
+            P.append(p)
+            R.append(fv.Viewpoint.nadir(p, 0.0 if d > 0 else 180.0).world_from_camera)
+            V.append([d * speed, 0.0, 0.0])
+    return np.array(P[:n]), np.stack(R[:n]), np.array(V[:n])
+
+
+def bench_colmap(results):
+    """The COLMAP route as the evaluation runs it (estimated poses, GNSS alignment) on a
+    100-image lawnmower at half the paper camera's resolution: time per image of each
+    stage and of the whole flight."""
+    from fisherview.evaluation.colmap import ColmapPipeline
+    truth = fv.Terrain.synthetic("valley", resolution=1.0)
+    cam = fv.PAPER_CAMERA.scaled(0.5)
+    P, R, V = lawnmower_views(truth, cam, 100)
+    n = len(P)
     with tempfile.TemporaryDirectory() as d:
         pipe = ColmapPipeline(Path(d), truth, cam)
         t0 = time.perf_counter()
-        pipe.render(P, R)
+        pipe.render(P, R, velocities=V)
         t1 = time.perf_counter()
-        pipe.features_and_matches(P, R)
+        pipe.extract_features([pipe.name(k) for k in range(n)])
         t2 = time.perf_counter()
-        mets, err, pts = pipe.evaluate(P, R, len(P))
+        pipe.features_and_matches(P, R)  # priors and spatial matching (features are there)
         t3 = time.perf_counter()
-    n = len(P)
-    print(f"{'COLMAP path per image, 1440 x 1080, valley':58s} render {(t1 - t0) / n:.2f} s, SIFT+matching "
-          f"{(t2 - t1) / n:.2f} s, triangulation+surface {(t3 - t2) / n:.2f} s ({len(pts)} points from {n} images)")
+        mets, err, pts, st = pipe.evaluate(P, R, n)
+        t4 = time.perf_counter()
+    total = t4 - t0
+    print(f"{'COLMAP route per image, 720 x 540, 100-image lawnmower':58s} render {(t1 - t0) / n:.2f} s, SIFT "
+        f"{(t2 - t1) / n:.2f} s, matching {(t3 - t2) / n:.2f} s, mapping + alignment + surface "
+        f"{(t4 - t3) / n:.2f} s")
+    print(f"{'COLMAP route, whole 100-image flight (target <= 10 min)':58s} {total / 60:10.1f} min  "
+        f"({st['n_registered']}/{n} registered, alignment rms {st['align_rms_m'] or float('nan'):.2f} m, "
+        f"completeness {mets[0].completeness:.3f} at 1 m)")
     results["colmap_render_s_per_image"] = (t1 - t0) / n
-    results["colmap_sift_match_s_per_image"] = (t2 - t1) / n
-    results["colmap_triangulate_s_per_image"] = (t3 - t2) / n
+    results["colmap_sift_s_per_image"] = (t2 - t1) / n
+    results["colmap_match_s_per_image"] = (t3 - t2) / n
+    results["colmap_map_s_per_image"] = (t4 - t3) / n
+    results["colmap_100_images_half_res_min"] = total / 60
+    results["colmap_100_images_registered"] = st["n_registered"]
 
 
 def terrain_of_area(area_km2, res):

@@ -127,3 +127,22 @@ def test_no_oversized_modules():
     big = {str(p.relative_to(SRC)): n for _, p in _modules()
            if (n := len(p.read_text(encoding="utf-8").splitlines())) > 500}
     assert not big, f"modules over 500 lines: {big}"
+
+
+def test_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path):
+    """Numba keys a cached kernel on its own file only; the package drops all its cached
+    kernels when any of its sources changes (a helper inlined from another module)."""
+    from fisherview.kernels._cache import invalidate_stale_cache
+    (tmp_path / "_a.py").write_text("x = 1\n")
+    (tmp_path / "_b.py").write_text("y = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    (cache / "_a.f-1.py311.nbi").write_text("stale")
+    assert invalidate_stale_cache(tmp_path)            # first sight: no stamp, drop
+    assert not (cache / "_a.f-1.py311.nbi").exists()
+    (cache / "_a.f-1.py311.nbc").write_text("fresh")
+    assert not invalidate_stale_cache(tmp_path)        # unchanged sources keep the cache
+    assert (cache / "_a.f-1.py311.nbc").exists()
+    (tmp_path / "_b.py").write_text("y = 2\n")           # another module changed
+    assert invalidate_stale_cache(tmp_path)
+    assert not (cache / "_a.f-1.py311.nbc").exists()

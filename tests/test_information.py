@@ -270,7 +270,8 @@ def test_line_of_sight_kernels_match_reference_on_many_segments(seed):
         want = ref.line_of_sight_clear(t, L, P)
         got = K.segment_clear(sc, prm, j, i, *P, zmax)
         assert got == want, (L, P)
-        walk = K.line_of_sight_clear(sc, prm, *L, *P, zmax)
+        walk = K.line_of_sight_clear(K.Relief(sc.elev, sc.mip, sc.mip_off, sc.mip_shape, t.x0, t.y0, t.resolution),
+                                     *L, *P, zmax)
         assert walk == want, (L, P)
         n_blocked += not want
         n_far += np.hypot(*(P - L)[:2]) > 8 * t.resolution

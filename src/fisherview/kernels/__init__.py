@@ -2,7 +2,7 @@
 
 | module | what | oracle (``tests/reference.py``) |
 |---|---|---|
-| ``_types`` | the named bundles :class:`Scene`, :class:`Params`, :class:`MapState` | — |
+| ``_types`` | the named bundles :class:`Scene`, :class:`Relief`, :class:`Params`, :class:`MapState` | — |
 | ``_horizons`` | max-mip pyramid, near/far horizons per sector | ``bilinear`` |
 | ``_los`` | exact line of sight (horizons, ladder, mip walk) | ``line_of_sight_clear`` |
 | ``_bound`` | Cramér-Rao bound of a 3 x 3 information matrix | ``bound`` |
@@ -16,23 +16,28 @@ Everything here works on plain arrays and named bundles; the public, documented 
 point is :class:`fisherview.information.InformationMap`.
 """
 
-from ._bound import _G, _eig_series, _g_of_r, bound_from_info
-from ._footprint import ZBLOCK, build_roi_elevation_blocks, footprint, row_span, segment_boxes
-from ._horizons import FAR_RADIUS_M, HORIZON_RADIUS, HQ, N_SECTORS, build_occlusion_tables, horizon_tables
-from ._los import cell_clear, ladder_clear, line_of_sight_clear, ray_sector, segment_clear, view_zclear
-from ._map import (add_from_observations, add_views, collect_observations, count_observations, gains_from_observations,
+from ._cache import invalidate_stale_cache
+
+invalidate_stale_cache()  # before the kernels below load their compiled code
+
+from ._bound import _G, _eig_series, _g_of_r, bound_from_info  # noqa: E402
+from ._footprint import ZBLOCK, build_roi_elevation_blocks, footprint, row_span, segment_boxes  # noqa: E402
+from ._horizons import FAR_RADIUS_M, HORIZON_RADIUS, HQ, N_SECTORS, build_occlusion_tables, horizon_tables  # noqa: E402
+from ._los import (cell_clear, clear_from_tables, ladder_clear, line_of_sight_clear, ray_sector, relief_of,  # noqa: E402
+                   segment_clear, view_zclear)
+from ._map import (add_from_observations, add_views, collect_observations, count_observations, gains_from_observations,  # noqa: E402
                    gains_sets, gains_single, observation_weights)
-from ._scene import build_scene, roi_window
-from ._tree import TreeWork, balance_units, leaf_segment_ids, tree_gains
-from ._types import CRITERIA, JIT, W_DEG, MapState, Params, Scene, make_params
-from ._walk import cell_info, observe_row, view_begin, visible_row, walk_buffers
-from ._weight import _estrin_np, weight_series
+from ._scene import build_scene, roi_window  # noqa: E402
+from ._tree import TreeWork, balance_units, leaf_segment_ids, tree_gains  # noqa: E402
+from ._types import CRITERIA, JIT, W_DEG, MapState, Params, Relief, Scene, make_params  # noqa: E402
+from ._walk import cell_info, observe_row, view_begin, visible_row, walk_buffers  # noqa: E402
+from ._weight import _estrin_np, weight_series  # noqa: E402
 
 __all__ = [
-    "Scene", "Params", "MapState", "TreeWork", "make_params", "build_scene", "roi_window", "CRITERIA", "JIT",
+    "Scene", "Relief", "Params", "MapState", "TreeWork", "make_params", "build_scene", "roi_window", "CRITERIA", "JIT",
     "W_DEG", "ZBLOCK", "FAR_RADIUS_M", "HORIZON_RADIUS", "HQ", "N_SECTORS",
     "build_occlusion_tables", "horizon_tables", "build_roi_elevation_blocks",
-    "ray_sector", "line_of_sight_clear", "ladder_clear", "segment_clear", "cell_clear", "view_zclear",
+    "ray_sector", "relief_of", "clear_from_tables", "line_of_sight_clear", "ladder_clear", "segment_clear", "cell_clear", "view_zclear",
     "bound_from_info", "weight_series", "footprint", "row_span", "segment_boxes",
     "observe_row", "cell_info", "walk_buffers", "view_begin", "visible_row",
     "gains_single", "gains_sets", "add_views", "observation_weights", "count_observations", "collect_observations",

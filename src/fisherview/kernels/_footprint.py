@@ -132,6 +132,9 @@ def footprint(sc, prm, px, py, pz, R, pts):
 def row_span(sc, prm, pts, npts, y, i0, i1):
     """Index range [a, b) of window row cells (centre ordinate ``y``) inside the convex
     hull of ``pts[:npts]``, clipped to [i0, i1)."""
+    # fields first: a bundle still needed after a loop of an inlined helper is copied
+    # at every call (measured: 2.5x slower row spans)
+    x0, res, wi0, wnx = prm.x0, prm.res, sc.wi0, sc.wnx
     if npts == 0:
         return i0, i1
     xl = np.inf
@@ -153,8 +156,8 @@ def row_span(sc, prm, pts, npts, y, i0, i1):
                 xr = max(xr, x)
     if xl > xr:
         return 0, 0
-    slack = 1e-6 * prm.res + 1e-9 * (abs(xl) + abs(xr))
-    a, b = _index_range(xl - slack, xr + slack, prm.x0, prm.res, sc.wi0, sc.wnx)
+    slack = 1e-6 * res + 1e-9 * (abs(xl) + abs(xr))
+    a, b = _index_range(xl - slack, xr + slack, x0, res, wi0, wnx)
     return max(a, i0), min(b, i1)
 
 

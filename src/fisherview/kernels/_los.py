@@ -20,6 +20,7 @@ import numpy as np
 
 from ._horizons import HORIZON_RADIUS, HQ
 from ._types import JIT as _JIT
+from ._types import Relief
 
 
 @nb.njit(inline="always", **_JIT)
@@ -51,12 +52,18 @@ def _bilinear(elev, fx, fy):
 
 
 @nb.njit(inline="always", **_JIT)
-def _ray_setup(prm, lx, ly, dxh, dyh, dist):
+def relief_of(sc, prm):
+    """The :class:`Relief` of a scene: what the ray tests read."""
+    return Relief(sc.elev, sc.mip, sc.mip_off, sc.mip_shape, prm.x0, prm.y0, prm.res)
+
+
+@nb.njit(inline="always", **_JIT)
+def _ray_setup(rl, lx, ly, dxh, dyh, dist):
     """Node coordinates of the ray's foot and their change per horizontal metre:
     ``(fx0, fy0, ax, ay)``. Every sample test uses these same expressions, so the fast
     paths decide exactly as the sample-by-sample walk does."""
-    res = prm.res
-    return (lx - prm.x0) / res - 0.5, (ly - prm.y0) / res - 0.5, dxh / dist / res, dyh / dist / res
+    res = rl.res
+    return (lx - rl.x0) / res - 0.5, (ly - rl.y0) / res - 0.5, dxh / dist / res, dyh / dist / res
 
 
 @nb.njit(inline="always", **_JIT)
@@ -82,17 +89,17 @@ def _piece_max(mip, mip_off, mip_shape, xa, xb, ya, yb, lev):
 
 
 @nb.njit(**_JIT)
-def ladder_clear(sc, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear):
+def ladder_clear(rl, lx, ly, lz, dxh, dyh, dist, kz, zclear):
     """Line of sight of a rising ray (kz >= 0) beyond its first HORIZON_RADIUS cells,
     exactly (module doc). The ray is cut into pieces of 2^lev cells, each tested against
     the (at most 2 x 2) level-``lev`` max-mip blocks covering it: a clear piece advances
     the ray and lets the next piece be twice as long (up to the distance travelled, a
     geometric ladder); a failing one is retried one level finer, and at single patches its
-    samples are tested one by one."""
-    res = prm.res
+    samples are tested one by one. ``rl`` is the scene's :class:`Relief`."""
+    res = rl.res
     step = 0.5 * res
     inv_step = 1.0 / step
-    fx0, fy0, ax, ay = _ray_setup(prm, lx, ly, dxh, dyh, dist)
+    fx0, fy0, ax, ay = _ray_setup(rl, lx, ly, dxh, dyh, dist)
     s = HORIZON_RADIUS * res
     lev = 2  # 2^2 = HORIZON_RADIUS
     while s < dist:
@@ -100,7 +107,7 @@ def ladder_clear(sc, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear):
         if za >= zclear:
             return True
         sb = min(dist, s + (1 << lev) * res)
-        if za >= _piece_max(sc.mip, sc.mip_off, sc.mip_shape, fx0 + ax * s, fx0 + ax * sb, fy0 + ay * s,
+        if za >= _piece_max(rl.mip, rl.mip_off, rl.mip_shape, fx0 + ax * s, fx0 + ax * sb, fy0 + ay * s,
                             fy0 + ay * sb, lev):
             s = sb
             if (2 << lev) * res <= s:
@@ -112,22 +119,23 @@ def ladder_clear(sc, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear):
                 sk = k * step
                 if sk >= dist:
                     break
-                if lz + kz * sk < _bilinear(sc.elev, fx0 + ax * sk, fy0 + ay * sk):
+                if lz + kz * sk < _bilinear(rl.elev, fx0 + ax * sk, fy0 + ay * sk):
                     return False
             s = sb
     return True
 
 
 @nb.njit(**_JIT)
-def line_of_sight_clear(sc, prm, lx, ly, lz, px, py, pz, zclear):
+def line_of_sight_clear(rl, lx, ly, lz, px, py, pz, zclear):
     """True when the segment from (lx, ly, lz) to (px, py, pz) is not blocked (module doc).
 
     Returns exactly what testing every sample would: runs of samples are skipped only
     when they provably lie above the terrain (a max-mip pyramid walk). ``zclear`` is an
     upper bound of the terrain under the whole segment: a rising ray above it is clear.
     :func:`segment_clear` uses it for descending rays; rising ones take the ladder.
+    ``rl`` is the scene's :class:`Relief`.
     """
-    res = prm.res
+    res = rl.res
     dxh = px - lx
     dyh = py - ly
     dist = math.sqrt(dxh * dxh + dyh * dyh)
@@ -136,11 +144,11 @@ def line_of_sight_clear(sc, prm, lx, ly, lz, px, py, pz, zclear):
     step = 0.5 * res
     dz = pz - lz
     kz = dz / dist          # rise per horizontal metre
-    fx0, fy0, ax, ay = _ray_setup(prm, lx, ly, dxh, dyh, dist)
+    fx0, fy0, ax, ay = _ray_setup(rl, lx, ly, dxh, dyh, dist)
     inv_ax = 1.0 / ax if ax != 0.0 else 0.0
     inv_ay = 1.0 / ay if ay != 0.0 else 0.0
     inv_step = 1.0 / step
-    mip, mip_off, mip_shape = sc.mip, sc.mip_off, sc.mip_shape
+    mip, mip_off, mip_shape = rl.mip, rl.mip_off, rl.mip_shape
     k = 2
     lev = 0
     nlev = mip_shape.shape[0]
@@ -160,7 +168,7 @@ def line_of_sight_clear(sc, prm, lx, ly, lz, px, py, pz, zclear):
             k += 1  # off the grid: nothing blocks here
             continue
         if lev < 0:
-            h = _bilinear(sc.elev, fx, fy)
+            h = _bilinear(rl.elev, fx, fy)
             if z < h:
                 return False
             k += 1
@@ -190,38 +198,47 @@ def line_of_sight_clear(sc, prm, lx, ly, lz, px, py, pz, zclear):
 @nb.njit(inline="always", **_JIT)
 def segment_clear(sc, prm, j, i, px, py, pz, zclear):
     """Line of sight from grid cell (j, i) (inside the ROI window) to P, exactly as the
-    module doc defines it: the near samples by the near horizon of the ray's sector (or
-    one by one where it is steep), the rest by the far horizon when it suffices, else by
-    the ladder."""
-    res = prm.res
-    lx = prm.x0 + (i + 0.5) * res
-    ly = prm.y0 + (j + 0.5) * res
-    lz = sc.elev[j, i]
+    module doc defines it (see :func:`clear_from_tables`)."""
+    return clear_from_tables(sc.elev, sc.hnear, sc.hfar, sc.mip, sc.mip_off, sc.mip_shape, prm.x0, prm.y0, prm.res,
+                             sc.wj0, sc.wi0, sc.far_m, j, i, px, py, pz, zclear)
+
+
+@nb.njit(inline="always", **_JIT)
+def clear_from_tables(elev, hnear, hfar, mip, mip_off, mip_shape, x0, y0, res, wj0, wi0, far_m, j, i, px, py, pz,
+                      zclear):
+    """:func:`segment_clear` on the scene's arrays and scalars (the per-cell entry: a
+    bundle kept alive through an inlined helper's loop is copied at every call): the near
+    samples by the near horizon of the ray's sector (or one by one where it is steep),
+    the rest by the far horizon when it suffices, else by the ladder."""
+    lx = x0 + (i + 0.5) * res
+    ly = y0 + (j + 0.5) * res
+    lz = elev[j, i]
     dxh = px - lx
     dyh = py - ly
     dist = math.sqrt(dxh * dxh + dyh * dyh)
     if dist < 1e-9:
         return True
     kz = (pz - lz) / dist
+    rl = Relief(elev, mip, mip_off, mip_shape, x0, y0, res)
     if kz < 0.0:  # descending ray (camera below the cell): the plain walk
-        return line_of_sight_clear(sc, prm, lx, ly, lz, px, py, pz, zclear)
+        return line_of_sight_clear(rl, lx, ly, lz, px, py, pz, zclear)
     sec = ray_sector(dxh, dyh)
-    jj = j - sc.wj0
-    ii = i - sc.wi0
+    jj = j - wj0
+    ii = i - wi0
     kq = kz * res * HQ
-    if not (kq > sc.hnear[sec, jj, ii]):
+    if not (kq > hnear[sec, jj, ii]):
         # steep terrain near the cell in the ray's sector: its samples one by one
         step = 0.5 * res
-        fx0, fy0, ax, ay = _ray_setup(prm, lx, ly, dxh, dyh, dist)
+        fx0, fy0, ax, ay = _ray_setup(rl, lx, ly, dxh, dyh, dist)
         for k in range(2, 2 * HORIZON_RADIUS + 1):
             s = k * step
             if s >= dist:
                 return True
-            if lz + kz * s < _bilinear(sc.elev, fx0 + ax * s, fy0 + ay * s):
+            if lz + kz * s < _bilinear(elev, fx0 + ax * s, fy0 + ay * s):
                 return False
-    if dist <= sc.far_m and kq > sc.hfar[sec, jj, ii]:
+    if dist <= far_m and kq > hfar[sec, jj, ii]:
         return True  # the far horizon covers the rest of the ray
-    return ladder_clear(sc, prm, lx, ly, lz, dxh, dyh, dist, kz, zclear)
+    return ladder_clear(rl, lx, ly, lz, dxh, dyh, dist, kz, zclear)
 
 
 @nb.njit(inline="always", **_JIT)

@@ -31,6 +31,22 @@ CRITERIA = {"E": 0, "diag": 1, "A": 2, "D": 3}
 W_DEG = 16
 
 
+class Relief(NamedTuple):
+    """What a ray test reads: the terrain, its max-mip pyramid and the grid's placement.
+    Small on purpose: the ray tests are calls per cell, and a bundle is passed field by
+    field (the whole :class:`Scene` per call cost ~8 % of a planning cycle). Built on the
+    fly from the scene by ``relief_of`` (a tuple of references: no allocation); not a field
+    of the Scene, as Numba's parallel loops refuse nested tuples."""
+
+    elev: np.ndarray        #: (ny, nx) float64 elevation, m, grid (j, i); NaN = no data
+    mip: np.ndarray         #: max-mip pyramid of the bilinear terrain, levels packed in 1D
+    mip_off: np.ndarray     #: (nlev,) int64 offset of each level in ``mip``
+    mip_shape: np.ndarray   #: (nlev, 2) int64 (rows, columns) of each level, in patches
+    x0: float               #: west edge of the grid, m
+    y0: float               #: south edge of the grid, m
+    res: float              #: cell size, m
+
+
 class Scene(NamedTuple):
     """The terrain and its precomputed tables (read-only for every kernel)."""
 

@@ -30,7 +30,7 @@ import numba as nb
 import numpy as np
 
 from ._footprint import footprint, row_span
-from ._los import cell_clear, view_zclear
+from ._los import clear_from_tables, view_zclear
 from ._types import JIT as _JIT
 
 
@@ -51,31 +51,28 @@ def _cell_geometry(erow, n0, n1, n2, rrow, ii, wi0, x0, res, dy, px, pz, r00, r0
     return ok, cosa, idist
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def observe_row(sc, prm, j, jj, a, b, px, py, pz, R, W, ID):
     """Visibility tests without the line of sight, for window cells [a, b) of window row
     ``jj`` (grid row ``j``), seen from P with rotation R: ``W[ii]`` = incidence weight
     when the cell is in the ROI, inside the image, facing the camera and within range,
-    else -1; ``ID[ii]`` = 1 / |L - P|. Branch-free, so it runs in SIMD lanes (LLVM stops
-    vectorising a loop that writes more than two arrays: keep it at W and ID)."""
-    res = prm.res
-    x0 = prm.x0
-    wi0 = sc.wi0
-    dy = (prm.y0 + (j + 0.5) * res) - py
-    tanh = prm.tanh
-    tanv = prm.tanv
+    else -1; ``ID[ii]`` = 1 / |L - P|. The work is :func:`_row_pass` on the row's slices."""
     rng = prm.max_range
-    rng2 = rng * rng
+    _row_pass(sc.elev[j], sc.normals[0, j], sc.normals[1, j], sc.normals[2, j], sc.roi_w[jj], sc.wi0, prm.x0,
+              prm.res, (prm.y0 + (j + 0.5) * prm.res) - py, px, pz, R, prm.tanh, prm.tanv, rng * rng, prm.wpoly,
+              prm.wc, prm.twosk2, a, b, W, ID)
+
+
+@nb.njit(**_JIT)
+def _row_pass(erow, n0, n1, n2, rrow, wi0, x0, res, dy, px, pz, R, tanh, tanv, rng2, wpoly, wc, twosk2, a, b, W, ID):
+    """The branch-free row pass of :func:`observe_row`, so it runs in SIMD lanes (LLVM
+    stops vectorising a loop that writes more than two arrays: keep it at W and ID). It
+    takes the row's 1D slices and scalars, not the bundles: it is called once per row,
+    and a call passes a bundle field by field (the Scene is ~85 machine words)."""
     r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
     r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
     r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
-    erow = sc.elev[j]
-    n0 = sc.normals[0, j]
-    n1 = sc.normals[1, j]
-    n2 = sc.normals[2, j]
-    rrow = sc.roi_w[jj]
-    if prm.wpoly:
-        wc = prm.wc
+    if wpoly:
         a0, a1, a2, a3 = wc[0], wc[1], wc[2], wc[3]
         a4, a5, a6, a7 = wc[4], wc[5], wc[6], wc[7]
         a8, a9, a10, a11 = wc[8], wc[9], wc[10], wc[11]
@@ -96,7 +93,6 @@ def observe_row(sc, prm, j, jj, a, b, px, py, pz, R, W, ID):
             W[ii] = w if ok else -1.0
             ID[ii] = idist
     else:
-        twosk2 = prm.twosk2
         for ii in range(a, b):
             ok, cosa, idist = _cell_geometry(erow, n0, n1, n2, rrow, ii, wi0, x0, res, dy, px, pz, r00, r01, r02, r10,
                                              r11, r12, r20, r21, r22, tanh, tanv, rng2)
@@ -172,9 +168,13 @@ def visible_row(sc, prm, px, py, pz, R, view, jj, buf):
     j = jj + sc.wj0
     a, b = row_span(sc, prm, pts, npts, prm.y0 + (j + 0.5) * prm.res, i0, i1)
     observe_row(sc, prm, j, jj, a, b, px, py, pz, R, W, ID)
+    # the cell loop reads arrays and scalars only (no bundle alive through it: see row_span)
+    elev, hnear, hfar, mip, mip_off, mip_shape = sc.elev, sc.hnear, sc.hfar, sc.mip, sc.mip_off, sc.mip_shape
+    x0, y0, res, wj0, wi0, far_m, occlusion = prm.x0, prm.y0, prm.res, sc.wj0, sc.wi0, sc.far_m, prm.occlusion
     n = 0
     for ii in range(a, b):
-        if W[ii] >= 0.0 and cell_clear(sc, prm, j, ii + sc.wi0, px, py, pz, zc):
+        if W[ii] >= 0.0 and (not occlusion or clear_from_tables(elev, hnear, hfar, mip, mip_off, mip_shape, x0, y0,
+                                                                res, wj0, wi0, far_m, j, ii + wi0, px, py, pz, zc)):
             IDX[n] = ii
             n += 1
     return n
