@@ -161,6 +161,31 @@ class ColmapPipeline:
         if have and not have <= set(names):
             self.db.unlink()  # a database of other images: start it again
             have = set()
+        self.extract_features(names)
+        self._write_priors(P, names)
+        mo = pycolmap.FeatureMatchingOptions()
+        mo.use_gpu = False
+        mo.num_threads = 1  # one thread: the same matches every time
+        vo = pycolmap.TwoViewGeometryOptions()
+        vo.ransac.random_seed = 0
+        vo.ransac.num_threads = 1
+        if mode == "exhaustive":
+            pycolmap.match_exhaustive(str(self.db), matching_options=mo, verification_options=vo,
+                                      device=pycolmap.Device.cpu)
+        else:
+            po = pycolmap.SpatialPairingOptions()
+            po.max_num_neighbors = self.spatial_neighbors
+            po.max_distance = self._spatial_reach(P)
+            po.ignore_z = True
+            po.num_threads = 1
+            pycolmap.match_spatial(str(self.db), matching_options=mo, pairing_options=po, verification_options=vo,
+                                   device=pycolmap.Device.cpu)
+        atomic_write_text(stamp, "ok\n")
+
+    def extract_features(self, names, have=None):
+        """SIFT features of the images ``names`` not yet in the database."""
+        import pycolmap
+        have = self._db_image_names() if have is None else have
         cam = self.camera
         ro = pycolmap.ImageReaderOptions()
         ro.camera_model = "SIMPLE_PINHOLE"  # square pixels: one focal length, as a real camera's
@@ -181,25 +206,6 @@ class ColmapPipeline:
             pycolmap.extract_features(str(self.db), str(self.images), image_names=[name],
                                       camera_mode=pycolmap.CameraMode.SINGLE, reader_options=ro,
                                       extraction_options=eo, device=pycolmap.Device.cpu)
-        self._write_priors(P, names)
-        mo = pycolmap.FeatureMatchingOptions()
-        mo.use_gpu = False
-        mo.num_threads = 1  # one thread: the same matches every time
-        vo = pycolmap.TwoViewGeometryOptions()
-        vo.ransac.random_seed = 0
-        vo.ransac.num_threads = 1
-        if mode == "exhaustive":
-            pycolmap.match_exhaustive(str(self.db), matching_options=mo, verification_options=vo,
-                                      device=pycolmap.Device.cpu)
-        else:
-            po = pycolmap.SpatialPairingOptions()
-            po.max_num_neighbors = self.spatial_neighbors
-            po.max_distance = self._spatial_reach(P)
-            po.ignore_z = True
-            po.num_threads = 1
-            pycolmap.match_spatial(str(self.db), matching_options=mo, pairing_options=po, verification_options=vo,
-                                   device=pycolmap.Device.cpu)
-        atomic_write_text(stamp, "ok\n")
 
     def _write_priors(self, P, names):
         """The GNSS priors into the database (replacing others) and ``priors.csv``."""
