@@ -382,9 +382,11 @@ class EvaluateConfig(Config):
     """COLMAP: ``estimated`` (incremental mapping from the images, then georegistration
     to the GNSS position priors, as photogrammetrists run it) or ``known`` (triangulation
     with the true poses: an upper bound)."""
-    gnss_sigma_m: float = 1.0
-    """COLMAP: noise of the image position priors, metres per axis (1 σ). 1 m is a survey
-    drone's standard GNSS receiver without RTK; RTK/PPK: about 0.03."""
+    gnss_sigma_m: float = 0.05
+    """COLMAP: noise of the image position priors, metres per axis (1 σ). 0.05 m is the
+    RTK/PPK GNSS of survey fixed-wings (eBee X, WingtraOne, Trinity F90+), which an
+    accuracy requirement below a metre needs (or ground control points); a standard
+    receiver is about 1 m, and then the georegistration alone costs about that much."""
 
     def validate(self):
         if self.poses not in ("estimated", "known"):

@@ -34,9 +34,10 @@ from .surface import rasterize_points
 
 __all__ = ["ColmapPipeline", "colmap_available", "GNSS_SIGMA_M", "POSES"]
 
-#: default noise of the image position priors, metres (1 σ per axis): a survey drone's
-#: standard GNSS receiver without RTK (metre-level); RTK/PPK drones: about 0.03
-GNSS_SIGMA_M = 1.0
+#: default noise of the image position priors, metres (1 σ per axis): the RTK/PPK GNSS
+#: of survey fixed-wings, which sub-metre accuracy needs without ground control points;
+#: a standard receiver (~1 m) limits the absolute accuracy to about a metre
+GNSS_SIGMA_M = 0.05
 #: how camera poses are obtained: estimated from the images (the default) or the truth
 POSES = ("estimated", "known")
 
@@ -216,14 +217,15 @@ class ColmapPipeline:
         if not tag.is_file():
             with pycolmap.Database.open(str(self.db)) as db:
                 db.clear_pose_priors()
-                db.clear_matches()
-                db.clear_two_view_geometries()
+                if len(names) > self.exhaustive_max:  # spatial pairs depend on the priors
+                    db.clear_matches()
+                    db.clear_two_view_geometries()
                 by_name = {im.name: im for im in db.read_all_images()}
                 for k, name in enumerate(names):
                     db.write_pose_prior(pycolmap.PosePrior(
                         corr_data_id=by_name[name].data_id, position=pri[k] - self.origin, position_covariance=cov,
                         coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN))
-            for old in self.dir.glob("matched_*.done"):
+            for old in self.dir.glob("matched_*_spatial_*.done"):
                 old.unlink()
             atomic_write_text(self.dir / "priors.csv", "image,x,y,z\n" + "".join(
                 f"{name},{x:.4f},{y:.4f},{z:.4f}\n" for name, (x, y, z) in zip(names, pri)))
