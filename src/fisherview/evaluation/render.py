@@ -6,8 +6,9 @@ camera would take:
 
 * texture: on the built-in terrains, value-noise octaves with a 1/f-like spectrum (an
   octave's amplitude ~ wavelength^0.25, :data:`DETAIL_BETA`) from 64 m down to 3 cm on
-  the ground (grass, gravel: :data:`DETAIL_MIN_M`); on real DEMs their orthophoto (mipmapped) plus the octaves finer
-  than its pixels as the fine-detail layer;
+  the ground (grass, gravel: :data:`DETAIL_MIN_M`); on real DEMs their orthophoto
+  (mipmapped) plus, as the fine-detail layer, the octaves up to its pixel size (fading out
+  at twice it), normalised among themselves so they keep their contrast;
 * band-limited by the pixel footprint: octaves shorter than 2 pixels of the fragment's
   ground footprint (its longer axis, so foreshortening counts) fade out, so a view from
   300 m sees less detail than one from 100 m instead of aliasing;
@@ -76,9 +77,10 @@ void main() {
     for (int o = 0; o < 16; o++) {
         if (wl < detail_min_m) break;
         float amp = pow(wl / detail_max_m, beta);
+        // with an orthophoto its own pixels carry the coarse texture: only finer octaves,
+        // normalised among themselves (the detail layer keeps its contrast)
+        if (has_ortho == 1) amp *= 1.0 - smoothstep(1.0, 2.0, wl / ortho_res_m);
         float w = smoothstep(2.0, 4.0, wl / fp);
-        // with an orthophoto its own pixels carry the coarse texture: only finer octaves
-        if (has_ortho == 1) w *= 1.0 - smoothstep(0.5, 1.0, wl / ortho_res_m);
         n += w * amp * (vnoise(q / wl + vec2(float(o) * 17.1, float(o) * 3.7)) - 0.5);
         norm += amp;
         wl *= 0.5;
