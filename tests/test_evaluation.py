@@ -165,7 +165,8 @@ def test_depth_buffer_matches_ray_casting():
 def test_flat_two_views_reconstruct_the_overlap_only():
     t = fv.Terrain.flat((-150, -150, 150, 200), 1.0)
     cam = fv.Camera(1440, 1080, 90.0)
-    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1))
+    # the feature density pinned (not the calibration file's): the counts below follow it
+    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1, features_per_mpx=2000.0))
     views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))]
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
