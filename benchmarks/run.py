@@ -283,7 +283,8 @@ def main(argv=None):
     p.add_argument("--json", action="store_true",
                    help="print only the results as JSON on stdout (the progress lines go to stderr)")
     p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--quick", action="store_true", help="skip the slow parts (1 m cycle naive, COLMAP, memory)")
+    p.add_argument("--quick", action="store_true",
+                   help="skip the slow parts (1 m cycle naive, COLMAP, memory, large ROIs)")
     p.add_argument("--out", default=str(ROOT / "bench-output"))
     a = p.parse_args(argv)
     out = Path(a.out)
@@ -315,6 +316,8 @@ def run_all(a, out):
         bench_memory(results)
     import runpy  # issue 18: a regional DEM with a small ROI (benchmarks/big_dem.py)
     runpy.run_path(str(Path(__file__).with_name("big_dem.py")))["bench_big_dem"](results)
+    if not a.quick:  # issue 18: a 4 km² ROI, and the judges' scaling with ROI area (~2.5 min)
+        runpy.run_path(str(Path(__file__).with_name("large_roi.py")))["bench_large_roi"](results)
     print("cell-view updates per second:")
     print(f"  measured (5 m cycle): {results['cycle_ms_5m_updates_per_s'] / 1e6:,.1f} M/s")
     peak_estimate(results)

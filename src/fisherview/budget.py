@@ -31,8 +31,10 @@ import os
 from .errors import InputError
 
 __all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW_CELL", "TRUTH_BYTES_PER_ROI_CELL",
-           "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes", "planning_bytes",
-           "truth_bytes", "format_bytes", "check_fits", "GridExtent"]
+           "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes",
+           "planning_bytes", "truth_bytes", "format_bytes", "check_fits", "GridExtent", "TimeEstimate",
+           "planning_cycle_s", "evaluations_s", "survey_time", "nbv_time", "active_footprint_agl", "format_duration",
+           "long_run_note", "LONG_RUN_S"]
 
 #: peak bytes per terrain cell while a Terrain is built from a read window: the source
 #: window (float32 read + float64 copy + mask, ~21), elevation (8), normals (24), area
@@ -151,3 +153,160 @@ def check_fits(estimate, resolution: float, what: str = "resolution", limit: int
         if other <= limit:
             raise InputError(f"{head}; {r:g} m needs {format_bytes(other)}")
     raise InputError(f"{head}; even {RESOLUTION_LADDER[-1]:g} m does not fit: use a smaller region of interest")
+
+
+# --------------------------------------------------------------------------- wall time
+
+#: the planning cycle's cost per cell-view update of the planning tree (seconds) and per
+#: distinct tree segment (the tree's build and safety checks), fitted to the measured
+#: cycle on the valley with the paper tree (7 maneuvers, depth 3, 5 views per segment,
+#: 100 m above ground): 42 ms at 5 m and 922 ms at 1 m (``make bench``, 2 cores)
+CYCLE_S_PER_UPDATE = 62e-9
+CYCLE_S_PER_SEGMENT = 13e-6
+#: the fast evaluator's cost per (view, landmark under its footprint) and per landmark of
+#: the ROI and evaluation: 1.1 s for 100 views at 1 m (2 landmarks per cell, 200 x 150 m
+#: footprints) on the 16 ha valley; 0.7 s for 10 views and 1.5 s for 60 over 4 km²
+EVAL_S_PER_LANDMARK = 0.1e-6
+EVAL_S_PER_VIEW_LANDMARK = (1.1 - EVAL_S_PER_LANDMARK * 2 * 157_000) / (100 * 2 * 30_000)
+#: building the evaluation truth or the fast evaluator, per cell of the truth grid: 3.6 s
+#: each for the 3120 x 3120 cells of the 4 km² benchmark window at 1 m
+TRUTH_S_PER_CELL = 0.37e-6
+#: one greedy next-best-view step, per (candidate, cell under its footprint): 2.3 ms at
+#: 5 m and 70 ms at 1 m for 100 candidates on the valley
+NBV_S_PER_CANDIDATE_CELL = 23e-9
+#: runs estimated above this many seconds get a ``note:`` line with shorter settings
+LONG_RUN_S = 600.0
+
+
+class TimeEstimate:
+    """Estimated wall time (seconds) of a run's long part, by component."""
+
+    def __init__(self, planning_s: float = 0.0, evaluation_s: float = 0.0, n_cycles: int = 0,
+                 n_evaluations: int = 0, cycle_s: float = 0.0):
+        self.planning_s, self.evaluation_s = float(planning_s), float(evaluation_s)
+        self.n_cycles, self.n_evaluations, self.cycle_s = int(n_cycles), int(n_evaluations), float(cycle_s)
+
+    @property
+    def total_s(self) -> float:
+        return self.planning_s + self.evaluation_s
+
+    def to_dict(self) -> dict:
+        return {"estimated_wall_time_s": round(self.total_s, 1), "estimated_planning_s": round(self.planning_s, 1),
+                "estimated_evaluation_s": round(self.evaluation_s, 1), "estimated_planning_cycles": self.n_cycles,
+                "estimated_evaluations": self.n_evaluations}
+
+
+def _footprint_cells(footprint_m, roi_area_m2: float, resolution: float) -> float:
+    """ROI cells under one footprint (at most the ROI)."""
+    return min(float(footprint_m[0]) * float(footprint_m[1]), float(roi_area_m2)) / float(resolution) ** 2
+
+
+def active_footprint_agl(start_agl_m: float, max_agl_m: float) -> float:
+    """The height above ground at which the active planner's tree footprints are counted:
+    the middle of the start height and the height limit (the tree's climbing branches
+    reach up, and the planner climbs when that pays: the 4 km² benchmark survey went from
+    100 m to 380 m above ground in 120 s, its cycles from 0.3 s to 2-3 s at 5 m; the 400 s
+    valley survey at 5 m: 40 cycles estimated 16 s, measured ~19 s)."""
+    return 0.5 * (float(start_agl_m) + max(float(start_agl_m), float(max_agl_m)))
+
+
+def planning_cycle_s(roi_area_m2: float, footprint_m, resolution: float, maneuvers: int = 7, depth: int = 3,
+                     segment_s: float = 10.0, view_interval_s: float = 2.0, airspeed_mps: float = 15.0) -> float:
+    """One planning cycle: the tree's ``sum M^l`` distinct segments, each with its views,
+    each view updating the ROI cells under its footprint; the footprints of a tree that
+    reaches ``depth x segment x airspeed`` metres cover the ROI in proportion to its share
+    of that reach's disc (the measured growth with ROI area up to ~1 km², flat beyond, and
+    the growth with depth, 3.2x and 4.4x per level)."""
+    segments = sum(int(maneuvers) ** (level + 1) for level in range(int(depth)))
+    views = max(1, int(round(segment_s / view_interval_s)))
+    reach = depth * segment_s * airspeed_mps
+    coverage = min(1.0, roi_area_m2 / (math.pi * reach * reach))
+    updates = segments * views * _footprint_cells(footprint_m, roi_area_m2, resolution) * coverage
+    return CYCLE_S_PER_SEGMENT * segments + CYCLE_S_PER_UPDATE * updates
+
+
+def evaluations_s(n_images: int, every: int, roi_area_m2: float, footprint_m, resolution: float,
+                  landmarks_per_cell: int = 2) -> tuple[float, int]:
+    """(seconds, count) of the fast evaluator run on every ``every``-th image prefix and
+    on the whole flight, each evaluation costing in proportion to its views x landmarks
+    under a footprint."""
+    n_images, every = max(0, int(n_images)), max(1, int(every))
+    marks = list(range(every, n_images + 1, every))
+    if n_images and (not marks or marks[-1] != n_images):
+        marks.append(n_images)
+    per_view = EVAL_S_PER_VIEW_LANDMARK * landmarks_per_cell * _footprint_cells(footprint_m, roi_area_m2, resolution)
+    per_eval = EVAL_S_PER_LANDMARK * landmarks_per_cell * float(roi_area_m2) / float(resolution) ** 2
+    return per_view * sum(marks) + per_eval * len(marks), len(marks)
+
+
+def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: float, eval_resolution: float | None,
+                planner: str = "active", maneuvers: int = 9, depth: int = 3, segment_s: float = 10.0,
+                view_interval_s: float = 2.0, airspeed_mps: float = 15.0, every: int = 10,
+                landmarks_per_cell: int = 2, n_images: int | None = None,
+                map_area_m2: float | None = None, eval_footprint_m=None) -> TimeEstimate:
+    """Estimated wall time of a survey: ``duration / segment`` planning cycles
+    (:func:`planning_cycle_s`; none for the coverage planner) and the progress
+    evaluations (:func:`evaluations_s`, plus building the truth twice, for the evaluator
+    and the error map, and the evaluator once over the ``map_area_m2`` window, default
+    the ROI; none when ``eval_resolution`` is None, i.e. ``--evaluator none``).
+    ``n_images`` defaults to one image per ``view_interval_s``; ``eval_footprint_m`` (the
+    flown images' footprint; default ``footprint_m``, the planning tree's) counts the
+    evaluations' landmarks."""
+    n_cycles = int(math.ceil(duration_s / segment_s)) if planner == "active" else 0
+    cyc = planning_cycle_s(roi_area_m2, footprint_m, resolution, maneuvers, depth, segment_s, view_interval_s,
+                           airspeed_mps) if n_cycles else 0.0
+    n_img = int(duration_s / view_interval_s) if n_images is None else int(n_images)
+    ev_s, n_ev = (0.0, 0)
+    if eval_resolution is not None:
+        ev_s, n_ev = evaluations_s(n_img, every, roi_area_m2, footprint_m if eval_footprint_m is None else
+                                   eval_footprint_m, eval_resolution, landmarks_per_cell)
+        ev_s += 3 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
+    return TimeEstimate(n_cycles * cyc, ev_s, n_cycles, n_ev, cyc)
+
+
+def nbv_time(roi_area_m2: float, footprint_m, resolution: float, eval_resolution: float | None, candidates: int,
+             select: int, every: int = 5, landmarks_per_cell: int = 2,
+             map_area_m2: float | None = None) -> TimeEstimate:
+    """Estimated wall time of a next-best-view run: ``select`` greedy steps over
+    ``candidates`` (each in proportion to candidates x cells under a footprint) and the
+    evaluations of every ``every``-th selected prefix (and building the truth and the
+    evaluator over the ``map_area_m2`` window)."""
+    step = NBV_S_PER_CANDIDATE_CELL * candidates * _footprint_cells(footprint_m, roi_area_m2, resolution)
+    ev_s, n_ev = (0.0, 0)
+    if eval_resolution is not None:
+        ev_s, n_ev = evaluations_s(select, every, roi_area_m2, footprint_m, eval_resolution, landmarks_per_cell)
+        ev_s += 2 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
+    return TimeEstimate(select * step, ev_s, select, n_ev, step)
+
+
+def format_duration(s: float) -> str:
+    """``~0.8 s``, ``~40 s``, ``~12 min``, ``~3.5 h``."""
+    if s < 10:
+        return f"~{s:.2g} s"
+    if s < 90:
+        return f"~{s:.0f} s"
+    if s < 5400:
+        return f"~{s / 60:.0f} min"
+    return f"~{s / 3600:.1f} h"
+
+
+def long_run_note(what: str, estimate: TimeEstimate, alternatives, threshold_s: float | None = None) -> str | None:
+    """One ``note:`` line when ``estimate`` exceeds ``threshold_s``, else None.
+
+    ``alternatives`` is a list of (option text, :class:`TimeEstimate`) of shorter settings;
+    those that are shorter are named with their estimates. ``threshold_s`` defaults to
+    :data:`LONG_RUN_S`."""
+    if estimate.total_s <= (LONG_RUN_S if threshold_s is None else threshold_s):
+        return None
+    e = estimate
+    parts = []
+    if e.n_cycles and e.planning_s:
+        parts.append(f"{e.n_cycles} planning cycles of {format_duration(e.cycle_s).lstrip('~')} each"
+                     if what == "survey" else f"{e.n_cycles} greedy steps")
+    if e.n_evaluations:
+        parts.append(f"{e.n_evaluations} evaluations, {format_duration(e.evaluation_s)} in all")
+    faster = [f"{opt} ({format_duration(a.total_s)})" for opt, a in alternatives if a.total_s < e.total_s * 0.9]
+    line = f"note: this {what} will take about {format_duration(e.total_s).lstrip('~')} ({'; '.join(parts)})"
+    if faster:
+        line += "; shorter: " + ", ".join(faster)
+    return line

@@ -57,3 +57,27 @@ def metrics_row(evaluator, P, R, n, e_max):
     row["precision"] = first.precision
     row["completeness"] = first.completeness
     return row, err
+
+
+def announce_long_run(what: str, estimate_at, resolution: float, eval_resolution: float | None):
+    """Estimate the run's wall time with ``estimate_at(resolution, eval_resolution)`` (a
+    :class:`~fisherview.budget.TimeEstimate`; ``eval_resolution`` None = no evaluator)
+    and, when it is long (:data:`~fisherview.budget.LONG_RUN_S`), print one ``note:``
+    line on stderr with the settings that would make it shorter. Never refuses. Returns
+    the estimate."""
+    from .. import budget
+    est = estimate_at(resolution, eval_resolution)
+    if est.total_s <= budget.LONG_RUN_S:
+        return est
+
+    def coarser(r):
+        return next((x for x in budget.RESOLUTION_LADDER if x >= 2 * r), 2 * r)
+    alts = [(f"--resolution {coarser(resolution):g}", estimate_at(coarser(resolution), eval_resolution))]
+    if eval_resolution is not None:
+        alts.append((f"--eval-resolution {coarser(eval_resolution):g}",
+                     estimate_at(resolution, coarser(eval_resolution))))
+        alts.append(("--evaluator none", estimate_at(resolution, None)))
+    note = budget.long_run_note(what, est, alts)
+    if note:
+        print(note, file=sys.stderr)
+    return est

@@ -15,7 +15,7 @@ from ..io.runs import prepare_run_dir, read_csv, run_is_complete, write_config, 
 from ..nbv import greedy_select, nbv_candidates
 from ..scenario import check_budget, terrain_from_spec
 from ..utilities import UTILITIES, make_utility
-from .common import evaluation_columns, make_fast_evaluator, metrics_row, progress
+from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
 
 VIEW_COLUMNS = ["order", "x", "y", "z", "qw", "qx", "qy", "qz", "agl", "utility", "candidate"]
 
@@ -25,6 +25,22 @@ def nbv_is_complete(cfg: NBVConfig, out: Path) -> bool:
     if not run_is_complete(out, cfg.to_dict(), ["progress.csv", "views.csv"]):
         return False
     return len(read_csv(Path(out) / "progress.csv")) == cfg.select
+
+
+def nbv_time_estimate(cfg: NBVConfig, terrain, camera):
+    """The run's estimated wall time (:func:`fisherview.budget.nbv_time`: greedy steps and
+    evaluations) and its ``note:`` line when long."""
+    from .. import budget
+    roi_area = float(np.count_nonzero(terrain.roi_mask)) * terrain.resolution ** 2
+    map_area = float(terrain.shape[0] * terrain.shape[1]) * terrain.resolution ** 2
+    fp = camera.footprint_m(float(np.mean(cfg.agl_m)))
+    ev = cfg.evaluation
+
+    def at(res, ev_res):
+        return budget.nbv_time(roi_area, fp, res, ev_res, cfg.candidates, cfg.select, ev.every,
+                               ev.landmarks_per_cell, map_area)
+    ev_res = (ev.resolution or terrain.resolution) if ev.evaluator == "fast" else None
+    return announce_long_run("next-best-view run", at, terrain.resolution, ev_res)
 
 
 def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: bool = True) -> Path:
@@ -44,6 +60,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
     status = prepare_run_dir(out, d, overwrite)
     if status == "same" and nbv_is_complete(cfg, out):
         return out
+    nbv_time_estimate(cfg, terrain, camera)
     info = cfg.information
     mk = lambda: InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
     imap = mk()

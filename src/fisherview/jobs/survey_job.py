@@ -25,7 +25,7 @@ from ..scenario import check_budget, terrain_from_spec
 from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start
 from ..utilities import UTILITIES, make_utility
 from ..vehicle import FixedWing
-from .common import evaluation_columns, make_fast_evaluator, metrics_row, progress
+from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
 
 __all__ = ["run_survey", "survey_is_complete", "VIEW_COLUMNS", "TRAJ_COLUMNS"]
 
@@ -95,6 +95,30 @@ def check_survey(cfg: SurveyConfig, terrain, camera) -> None:
     check_time_budget(est, cfg.duration_s, cfg.vehicle.airspeed_mps)
 
 
+def survey_time_estimate(cfg: SurveyConfig, terrain, camera):
+    """The survey's estimated wall time (:func:`fisherview.budget.survey_time`) and its
+    ``note:`` line when long (:func:`~.common.announce_long_run`)."""
+    from .. import budget
+    a, ev = cfg.active, cfg.evaluation
+    roi_area = float(np.count_nonzero(terrain.roi_mask)) * terrain.resolution ** 2
+    map_area = float(terrain.shape[0] * terrain.shape[1]) * terrain.resolution ** 2
+    agl = (cfg.coverage.agl_m if cfg.planner == "coverage" else
+           budget.active_footprint_agl(cfg.start.agl_m, cfg.safety.max_agl_m))
+    fp = camera.footprint_m(agl)
+    fp_flown = camera.footprint_m(cfg.coverage.agl_m if cfg.planner == "coverage" else cfg.start.agl_m)
+    n_images = None
+    if cfg.planner == "coverage":   # one image per forward-overlap spacing of the footprint
+        n_images = int(cfg.duration_s * cfg.vehicle.airspeed_mps / (fp[1] * (1 - cfg.coverage.forward_overlap)))
+
+    def at(res, ev_res):
+        return budget.survey_time(roi_area, fp, cfg.duration_s, res, ev_res, cfg.planner, int(a.maneuvers), a.depth,
+                                  a.segment_s, a.view_interval_s,
+                                  cfg.vehicle.airspeed_mps, ev.every, ev.landmarks_per_cell, n_images, map_area,
+                                  fp_flown)
+    ev_res = (ev.resolution or terrain.resolution) if ev.evaluator == "fast" else None
+    return announce_long_run("survey", at, terrain.resolution, ev_res)
+
+
 def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progress: bool = True) -> Path:
     """Fly the survey of ``cfg`` into the run folder ``out`` and return it.
 
@@ -123,6 +147,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     if status == "new":
         (out / "checkpoint.npz").unlink(missing_ok=True)
     write_config(out / "config.yaml", d)
+    estimate = survey_time_estimate(cfg, terrain, camera)
     info = cfg.information
     imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
     safety = SafetyChecker(terrain, limits)
@@ -168,7 +193,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_csv(out / "trajectory.csv", TRAJ_COLUMNS, [[*r, a] for r, a in zip(traj, agl)])
     summary = {"planner": cfg.planner, "n_images": int(len(P)), "flight_time_s": float(T[-1, 0]),
                "min_clearance_m": float(clear.min()), "clearance_violations": violations,
-               "final_uncertainty_m": replay.uncertainty(), **extra}
+               "final_uncertainty_m": replay.uncertainty(), **extra, **estimate.to_dict()}
     for level in (0.9, 0.95):
         tt, prec = time_to(rows, "completeness", level)
         summary[f"time_to_{int(level * 100)}_s"] = tt
