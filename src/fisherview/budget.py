@@ -246,8 +246,8 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
                 map_area_m2: float | None = None, eval_footprint_m=None) -> TimeEstimate:
     """Estimated wall time of a survey: ``duration / segment`` planning cycles
     (:func:`planning_cycle_s`; none for the coverage planner) and the progress
-    evaluations (:func:`evaluations_s`, plus building the truth twice, for the evaluator
-    and the error map, and the evaluator once over the ``map_area_m2`` window, default
+    evaluations (:func:`evaluations_s`, plus building the truth and the evaluator over
+    the ``map_area_m2`` window, default
     the ROI; none when ``eval_resolution`` is None, i.e. ``--evaluator none``).
     ``n_images`` defaults to one image per ``view_interval_s``; ``eval_footprint_m`` (the
     flown images' footprint; default ``footprint_m``, the planning tree's) counts the
@@ -260,7 +260,7 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
     if eval_resolution is not None:
         ev_s, n_ev = evaluations_s(n_img, every, roi_area_m2, footprint_m if eval_footprint_m is None else
                                    eval_footprint_m, eval_resolution, landmarks_per_cell)
-        ev_s += 3 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
+        ev_s += 2 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
     return TimeEstimate(n_cycles * cyc, ev_s, n_cycles, n_ev, cyc)
 
 

@@ -207,9 +207,8 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     plot_survey_progress(rows, out / "progress.png", title=f"{sc.terrain} · {cfg.planner}")
     if err is not None:
         from ..viz import plot_error_map
-        from ..scenario import truth_terrain
         from .evaluate_job import _save_error
-        plot_error_map(truth_terrain(d), err, out / "error_map.png")
+        plot_error_map(evaluator.truth, err, out / "error_map.png")   # the evaluator's truth: not built twice
         _save_error(out, "fast", err)
     write_config(out / "config.yaml", d)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
