@@ -90,10 +90,9 @@ def cmd_nbv(args):
 def cmd_survey(args):
     import json
 
-    from .cli_options import SCENARIO, SURVEY, config_from_args
-    from .config import SurveyConfig
+    from .cli_options import SCENARIO, SURVEY, survey_config_from_args
     from .jobs.survey_job import run_survey, survey_is_complete
-    cfg = config_from_args(SurveyConfig, args, SCENARIO + SURVEY)
+    cfg = survey_config_from_args(args, SCENARIO + SURVEY)
     out = Path(args.out)
     complete = survey_is_complete(cfg, out)
     res = json.loads((run_survey(cfg, out, args.overwrite, show_progress=not args.quiet) / "summary.json").read_text())

@@ -3,17 +3,21 @@
 Each option names the (dotted) field it sets; its argparse default and the default in
 its help text come from the dataclass default, so no default is written twice. A few
 options convert on the way (``--climb-rate C`` is the climb set ``(-C, 0, C)``,
-``--no-occlusion`` clears ``information.occlusion``).
+``--no-occlusion`` clears ``information.occlusion``). Options marked ``derived`` follow
+the survey's requirement (``--accuracy`` / ``--gsd``, :mod:`fisherview.requirement`)
+unless the user gives them: the parser records which ones were given
+(:func:`explicit_paths`).
 """
 
 from __future__ import annotations
 
+import argparse
 from typing import Callable, NamedTuple
 
 from . import config as C
 
 __all__ = ["Opt", "SCENARIO", "SURVEY", "NBV", "EVALUATE", "VALIDATE", "EXPERIMENT", "add_options",
-           "config_from_args"]
+           "config_from_args", "explicit_paths", "survey_config_from_args"]
 
 
 class Opt(NamedTuple):
@@ -22,6 +26,7 @@ class Opt(NamedTuple):
     kw: dict                                    # argparse keywords (type, choices, help, ...)
     to_cfg: Callable | None = None              # option value -> field value
     from_cfg: Callable | None = None            # field default -> option default
+    derived: str | None = None                  # follows the requirement: what it becomes then
 
     @property
     def dest(self) -> str:
@@ -50,7 +55,7 @@ SCENARIO = [
         to_cfg=lambda v: not v, from_cfg=lambda d: not d),
     Opt("--evaluator", "evaluation.evaluator", dict(choices=["fast", "none"], help="progress evaluator")),
     Opt("--emax", "evaluation.e_max", dict(type=float, nargs="+", help="error thresholds, metres"),
-        from_cfg=list),
+        from_cfg=list, derived="the survey's --accuracy"),
     Opt("--eval-resolution", "evaluation.resolution", dict(type=float, help="evaluation grid, metres")),
 ]
 
@@ -80,10 +85,17 @@ SURVEY = [
     Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
     Opt("--side-overlap", "coverage.side_overlap", dict(type=float, help="coverage lanes' side overlap")),
     Opt("--forward-overlap", "coverage.forward_overlap", dict(type=float, help="coverage images' forward overlap")),
+    Opt("--agl", "coverage.agl_m", dict(type=float, help="coverage height above ground, m"),
+        derived="the highest meeting --accuracy / --gsd"),
+    Opt("--accuracy", "accuracy_m", dict(type=float, help="vertical accuracy the survey needs, m: sets --agl, "
+                                                          "--complete-bound, the bound's clamp (2x) and --emax")),
+    Opt("--gsd", "gsd_cm", dict(type=float, help="ground sampling distance, cm per pixel (height = GSD x focal "
+                                                 "length in px); with --accuracy it must not miss it")),
     Opt("--grid-angle", "coverage.grid_angle_deg", dict(type=float, help="coverage lane direction, degrees from east")),
     Opt("--start-agl", "start.agl_m", dict(type=float, help="start height above ground, m")),
     Opt("--start-corner", "start.corner", dict(choices=["sw", "se", "ne", "nw"], help="start corner of the ROI")),
-    Opt("--complete-bound", "complete.bound_m", dict(type=float, help="stop when this bound (m) ...")),
+    Opt("--complete-bound", "complete.bound_m", dict(type=float, help="stop when this bound (m) ..."),
+        derived="the --accuracy"),
     Opt("--complete-fraction", "complete.fraction", dict(type=float, help="... covers this ROI fraction")),
 ]
 
@@ -115,12 +127,27 @@ EXPERIMENT = [
 ]
 
 
+#: the parsed namespace's attribute holding the dests of the derived options given
+GIVEN = "derived_options_given"
+
+
+class _Given(argparse.Action):
+    """``store``, and note the option's dest in the namespace's :data:`GIVEN` set."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        setattr(namespace, GIVEN, set(getattr(namespace, GIVEN, set())) | {self.dest})
+
+
 def add_options(parser, cls, opts):
     """Add ``opts`` to an argparse parser with the defaults of configuration class ``cls``."""
     for o in opts:
         kw = dict(o.kw)
         d = C.default_of(cls, o.path)
         d = o.from_cfg(d) if o.from_cfg else d
+        if o.derived:    # remember that the user gave it: the requirement must not replace it
+            kw["action"] = _Given
+            kw["help"] = kw.get("help", "") + f" (default %(default)s; with a requirement {o.derived})"
         if kw.get("action") != "store_true":
             kw["default"] = d
             if d is not None and "(default" not in kw.get("help", ""):
@@ -140,3 +167,17 @@ def config_from_args(cls, args, opts, base=None):
         cam = camera_from_preset(preset, args.sigma_px)
         overrides.update({"camera.width": cam.width, "camera.height": cam.height, "camera.hfov_deg": cam.hfov_deg})
     return C.merge(base if base is not None else cls(), overrides)
+
+
+def explicit_paths(args, opts) -> set[str]:
+    """The fields of the ``derived`` options the user gave on the command line."""
+    given = getattr(args, GIVEN, set())
+    return {o.path for o in opts if o.derived and o.dest in given}
+
+
+def survey_config_from_args(args, opts):
+    """``fisherview survey``'s configuration: the options, then the settings the
+    requirement (``--accuracy`` / ``--gsd``) implies where the user set none
+    (:func:`fisherview.requirement.resolve_requirement`)."""
+    from .requirement import resolve_requirement
+    return resolve_requirement(config_from_args(C.SurveyConfig, args, opts), explicit_paths(args, opts))

@@ -293,8 +293,26 @@ class SurveyConfig(_StageConfig):
     complete: CompleteConfig = field(default_factory=CompleteConfig)
     information: InformationConfig = field(default_factory=InformationConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    accuracy_m: float | None = None
+    """The vertical accuracy the user needs, metres (``--accuracy``); None: no requirement.
+    :func:`fisherview.requirement.resolve_requirement` derives the coverage height, the
+    completion bound, the bound's clamp and the evaluation thresholds from it. Written to
+    ``config.yaml`` only when set."""
+    gsd_cm: float | None = None
+    """The ground sampling distance the user asks for, cm per pixel (``--gsd``); None: none.
+    Written to ``config.yaml`` only when set."""
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        for k in ("accuracy_m", "gsd_cm"):
+            if d[k] is None:
+                del d[k]
+        return d
 
     def validate(self):
+        for name, v in (("--accuracy", self.accuracy_m), ("--gsd", self.gsd_cm)):
+            if v is not None and (not (v > 0) or not math.isfinite(v)):
+                raise InputError(f"{name} must be a positive finite number, got {v:g}")
         if self.planner not in ("active", "coverage"):
             raise InputError(f"unknown planner {self.planner!r}; choose active or coverage")
         if not (self.duration_s > 0):

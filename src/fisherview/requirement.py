@@ -1,0 +1,161 @@
+"""The user's accuracy requirement and the settings it implies (pure: no I/O).
+
+``fisherview survey --accuracy METRES`` (the vertical error the user needs) and/or
+``--gsd CM`` (ground sampling distance, centimetres per pixel) drive both planners
+(:func:`resolve_requirement`): the lawnmower's height above ground, the active planner's
+completion test and clamp of the bound, and the evaluation thresholds.
+
+The rule (:func:`stereo_depth_error`)
+-------------------------------------
+A nadir stereo pair of a pinhole camera with focal length ``f`` pixels, baseline ``b``
+at height ``h`` above flat ground sees a ground point with disparity ``d = f b / h``
+pixels, so ``h = f b / d`` and an error ``σ_px`` of the matched disparity gives
+
+    σ_z = |∂h/∂d| σ_px = f b / d² · σ_px = h² σ_px / (f b).
+
+Consecutive lawnmower images are ``b = (1 - forward_overlap) · L`` apart, with ``L``
+the along-track footprint ``h · H / f`` (``H`` the image height in pixels: the image
+top points along the lane), so ``f`` cancels and the error is linear in the height:
+
+    σ_z = h σ_px / ((1 - forward_overlap) H),   h(σ_z) = σ_z (1 - forward_overlap) H / σ_px.
+
+The ground sampling distance is ``GSD = h / f``. Example, the paper's camera
+(1440 x 1080 px, 90° → f = 720 px, σ_px = 1) at 80 % forward overlap: ``h = 216 σ_z``,
+so 0.5 m needs 108 m above ground (GSD 15 cm), 0.25 m needs 54 m, and 1 m 216 m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .errors import InputError
+
+__all__ = ["SIGMA_MAX_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
+           "requirement_settings", "resolve_requirement"]
+
+#: The active planner's clamp of the bound (``information.sigma_max``) is this multiple
+#: of the accuracy, its completion bound (``complete.bound_m``) the accuracy itself: the
+#: defaults' ratio (0.5 m bound, 1 m clamp), so ``--accuracy 0.5`` gives today's defaults.
+SIGMA_MAX_FACTOR = 2.0
+
+
+def stereo_depth_error(agl_m: float, focal_px: float, height_px: float, sigma_px: float,
+                       forward_overlap: float) -> float:
+    """Vertical error σ_z (metres) of a nadir stereo pair at ``agl_m`` metres above
+    ground, one forward-overlap spacing apart (the rule of the module docstring):
+    ``σ_z = h² σ_px / (f b)`` with ``b = (1 - forward_overlap) h H / f``.
+
+    >>> round(stereo_depth_error(100.0, 720.0, 1080, 1.0, 0.8), 4)   # the paper's camera
+    0.463
+    """
+    baseline = (1.0 - forward_overlap) * agl_m * height_px / focal_px
+    return agl_m * agl_m * sigma_px / (focal_px * baseline)
+
+
+def height_for_accuracy(accuracy_m: float, height_px: float, sigma_px: float, forward_overlap: float) -> float:
+    """The highest height above ground (metres) whose :func:`stereo_depth_error` is at
+    most ``accuracy_m``: ``σ_z (1 - forward_overlap) H / σ_px``.
+
+    >>> round(height_for_accuracy(0.5, 1080, 1.0, 0.8), 6)
+    108.0
+    """
+    return accuracy_m * (1.0 - forward_overlap) * height_px / sigma_px
+
+
+def height_for_gsd(gsd_cm: float, focal_px: float) -> float:
+    """Height above ground (metres) of a ground sampling distance of ``gsd_cm`` cm/px: ``GSD f``."""
+    return gsd_cm / 100.0 * focal_px
+
+
+def _positive(name: str, v) -> float:
+    v = float(v)
+    if not (v > 0) or not math.isfinite(v):
+        raise InputError(f"{name} must be a positive finite number, got {v:g}")
+    return v
+
+
+def _up(x: float, digits: int = 3) -> float:
+    """``x`` rounded up to ``digits`` decimals (a feasible value to suggest)."""
+    s = 10 ** digits
+    return math.ceil(x * s - 1e-9) / s
+
+
+def requirement_settings(camera, forward_overlap: float, clearance_m: float, max_agl_m: float,
+                         accuracy_m: float | None = None, gsd_cm: float | None = None) -> tuple[float, float]:
+    """(height above ground, accuracy) of a requirement, metres: the highest height that
+    meets ``accuracy_m`` (by :func:`stereo_depth_error`) and, when given, the height of
+    ``gsd_cm``, at most ``max_agl_m``; the accuracy is ``accuracy_m`` or, with only a
+    GSD, the accuracy at the GSD's height. InputError when the height is below the
+    terrain clearance or the GSD's height misses the accuracy (the message names the
+    nearest feasible value)."""
+    f, H, s = camera.focal_px, camera.height, camera.sigma_px
+    fo = forward_overlap
+    heights = []
+    if accuracy_m is not None:
+        acc = _positive("--accuracy", accuracy_m)
+        h = height_for_accuracy(acc, H, s, fo)
+        if h < clearance_m:
+            best = stereo_depth_error(clearance_m, f, H, s, fo) if clearance_m > 0 else 0.0
+            raise InputError(f"--accuracy {acc:g} m needs a height of {h:.1f} m above ground, below the terrain "
+                             f"clearance {clearance_m:g} m: this camera reaches about {_up(best)} m at the "
+                             f"clearance (image height {H} px, sigma {s:g} px, forward overlap {fo:g})")
+        heights.append(h)
+    if gsd_cm is not None:
+        gsd = _positive("--gsd", gsd_cm)
+        h = height_for_gsd(gsd, f)
+        if h < clearance_m:
+            raise InputError(f"--gsd {gsd:g} cm needs a height of {h:.1f} m above ground, below the terrain clearance "
+                             f"{clearance_m:g} m: this camera's GSD at the clearance is about "
+                             f"{_up(clearance_m / f * 100, 2)} cm")
+        err = stereo_depth_error(h, f, H, s, fo)
+        if accuracy_m is not None and err > accuracy_m * (1 + 1e-9):
+            finest = _gsd_floor(heights[0] / f * 100)
+            raise InputError(f"--gsd {gsd:g} cm and --accuracy {accuracy_m:g} m contradict: at the GSD's height "
+                             f"({h:.1f} m above ground) the vertical error is {err:.3f} m, worse than "
+                             f"{accuracy_m:g} m; for {accuracy_m:g} m choose --gsd {finest:g} or finer")
+        heights.append(h)
+        if accuracy_m is None:
+            accuracy_m = round(err, 6)
+    if not heights:
+        raise InputError("a requirement needs --accuracy or --gsd")
+    h = min(min(heights), max_agl_m)
+    return math.floor(h * 1000 + 1e-6) / 1000, float(accuracy_m)   # down to the millimetre: still meets it
+
+
+def _gsd_floor(cm: float) -> float:
+    return math.floor(cm * 100 + 1e-6) / 100
+
+
+def resolve_requirement(cfg, explicit=frozenset()):
+    """``cfg`` (a :class:`~fisherview.config.SurveyConfig`) with the settings its
+    requirement (``accuracy_m`` / ``gsd_cm``) implies, except those whose dotted paths
+    are in ``explicit`` (set by the user):
+
+    * ``coverage.agl_m``: the height of :func:`requirement_settings`;
+    * ``complete.bound_m``: the accuracy; ``information.sigma_max``:
+      :data:`SIGMA_MAX_FACTOR` x the accuracy;
+    * ``evaluation.e_max``: ``(accuracy,)``.
+
+    Without a requirement ``cfg`` is returned as it is. An explicit ``coverage.agl_m``
+    below the terrain clearance is an InputError, with or without a requirement.
+    """
+    explicit = set(explicit)
+    clearance = cfg.safety.clearance_m
+    if "coverage.agl_m" in explicit:
+        agl = _positive("--agl", cfg.coverage.agl_m)
+        if agl < clearance:
+            raise InputError(f"--agl {agl:g} m is below the terrain clearance {clearance:g} m; fly at least "
+                             f"{clearance:g} m above ground (or lower --clearance)")
+    if cfg.accuracy_m is None and cfg.gsd_cm is None:
+        return cfg
+    h, acc = requirement_settings(cfg.camera.camera(), cfg.coverage.forward_overlap, clearance, cfg.safety.max_agl_m,
+                                  cfg.accuracy_m, cfg.gsd_cm)
+    parts = {"coverage": {"agl_m": h}, "complete": {"bound_m": acc},
+             "information": {"sigma_max": SIGMA_MAX_FACTOR * acc}, "evaluation": {"e_max": (acc,)}}
+    changes = {}
+    for part, fields in parts.items():
+        keep = {k: v for k, v in fields.items() if f"{part}.{k}" not in explicit}
+        if keep:
+            changes[part] = dataclasses.replace(getattr(cfg, part), **keep)
+    return dataclasses.replace(cfg, **changes)
