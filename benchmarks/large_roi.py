@@ -120,24 +120,12 @@ def bench_fast_judge_area(results: dict) -> None:
 
 def bench_colmap_area(results: dict) -> None:
     import fisherview as fv
-    from fisherview.evaluation.colmap import ColmapPipeline
-    from run import lawnmower_views, terrain_of_area
+    from run import colmap_route_times, terrain_of_area
     cam = fv.PAPER_CAMERA.scaled(0.5)
     rows = []
     for area in (0.16, 1.0):
         truth = terrain_of_area(area, 1.0)
-        P, R, V = lawnmower_views(truth, cam, 20)
-        n = len(P)
-        with tempfile.TemporaryDirectory() as d:
-            pipe = ColmapPipeline(Path(d), truth, cam)
-            t0 = time.perf_counter()
-            pipe.render(P, R, velocities=V)
-            t1 = time.perf_counter()
-            pipe.extract_features([pipe.name(k) for k in range(n)])
-            pipe.features_and_matches(P, R)
-            t2 = time.perf_counter()
-            mets, err, pts, st = pipe.evaluate(P, R, n)
-            t3 = time.perf_counter()
+        n, (t0, t1, _, t2, t3), mets, st = colmap_route_times(truth, cam, 20)
         rows.append({"area_km2": area, "n_images": n, "s_per_image": (t3 - t0) / n, "render_s_per_image": (t1 - t0) / n,
                      "features_matching_s_per_image": (t2 - t1) / n, "mapping_s_per_image": (t3 - t2) / n,
                      "registered": st["n_registered"]})

@@ -152,26 +152,34 @@ def lawnmower_views(truth, cam, n, agl=100.0, side_overlap=0.75, forward_overlap
     return np.array(P[:n]), np.stack(R[:n]), np.array(V[:n])
 
 
+def colmap_route_times(truth, cam, n):
+    """The COLMAP route on an ``n``-image lawnmower over ``truth`` in a temporary folder:
+    ``(n, (t0, after render, after SIFT, after matching, after mapping), metrics,
+    stats)`` with ``time.perf_counter`` stamps."""
+    from fisherview.evaluation.colmap import ColmapPipeline
+    P, R, V = lawnmower_views(truth, cam, n)
+    n = len(P)
+    with tempfile.TemporaryDirectory() as d:
+        pipe = ColmapPipeline(Path(d), truth, cam)
+        t = [time.perf_counter()]
+        pipe.render(P, R, velocities=V)
+        t.append(time.perf_counter())
+        pipe.extract_features([pipe.name(k) for k in range(n)])
+        t.append(time.perf_counter())
+        pipe.features_and_matches(P, R)  # priors and spatial matching (features are there)
+        t.append(time.perf_counter())
+        mets, err, pts, st = pipe.evaluate(P, R, n)
+        t.append(time.perf_counter())
+    return n, tuple(t), mets, st
+
+
 def bench_colmap(results):
     """The COLMAP route as the evaluation runs it (estimated poses, GNSS alignment) on a
     100-image lawnmower at half the paper camera's resolution: time per image of each
     stage and of the whole flight."""
-    from fisherview.evaluation.colmap import ColmapPipeline
     truth = fv.Terrain.synthetic("valley", resolution=1.0)
     cam = fv.PAPER_CAMERA.scaled(0.5)
-    P, R, V = lawnmower_views(truth, cam, 100)
-    n = len(P)
-    with tempfile.TemporaryDirectory() as d:
-        pipe = ColmapPipeline(Path(d), truth, cam)
-        t0 = time.perf_counter()
-        pipe.render(P, R, velocities=V)
-        t1 = time.perf_counter()
-        pipe.extract_features([pipe.name(k) for k in range(n)])
-        t2 = time.perf_counter()
-        pipe.features_and_matches(P, R)  # priors and spatial matching (features are there)
-        t3 = time.perf_counter()
-        mets, err, pts, st = pipe.evaluate(P, R, n)
-        t4 = time.perf_counter()
+    n, (t0, t1, t2, t3, t4), mets, st = colmap_route_times(truth, cam, 100)
     total = t4 - t0
     print(f"{'COLMAP route per image, 720 x 540, 100-image lawnmower':58s} render {(t1 - t0) / n:.2f} s, SIFT "
         f"{(t2 - t1) / n:.2f} s, matching {(t3 - t2) / n:.2f} s, mapping + alignment + surface "

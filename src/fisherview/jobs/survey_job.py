@@ -39,9 +39,9 @@ def survey_is_complete(cfg: SurveyConfig, out: Path) -> bool:
 
 
 def _fly_active(cfg: SurveyConfig, terrain, imap, vehicle, safety, wind, checkpoint: Path, show_progress: bool):
-    from ..planners.active import ActivePlanner, ActivePlannerConfig
+    from ..planners.active import ActivePlanner
     utility = make_utility(cfg.metric, imap, cfg.scenario.seed)
-    planner = ActivePlanner(utility, vehicle, safety, ActivePlannerConfig(**cfg.active.to_dict()), wind)
+    planner = ActivePlanner(utility, vehicle, safety, cfg.active, wind)
     start, moved = safe_start(planner.loiter_is_safe, terrain, cfg.start.corner, cfg.start.agl_m,
                               vehicle.min_turn_radius_m)
     if moved:

@@ -15,13 +15,13 @@ loiter circle, so it never goes below the clearance.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 
 from ..camera import BODY_FROM_CAMERA
-from ..errors import InputError
+from ..config import ActiveConfig
 from ..safety import SafetyChecker, _path_ok
 from ..utilities import Utility, tree_gains_by_sequences
 from ..vehicle import FixedWing, Maneuver, _propagate, maneuver_set, sample_segment
@@ -29,24 +29,8 @@ from ..vehicle import FixedWing, Maneuver, _propagate, maneuver_set, sample_segm
 __all__ = ["ActivePlannerConfig", "ActivePlanner", "PlanResult"]
 
 
-@dataclass(frozen=True)
-class ActivePlannerConfig:
-    segment_s: float = 10.0        # duration of one motion primitive
-    depth: int = 3                 # segments per candidate sequence
-    view_interval_s: float = 2.0   # an image every ... seconds (5 per segment)
-    maneuvers: str = "9"           # primitive set, see vehicle.maneuver_set
-    gimbal: bool = False           # keep the camera nadir
-
-    def __post_init__(self):
-        if not (self.segment_s > 0):
-            raise InputError("segment duration must be positive")
-        if not (1 <= self.depth <= 5):
-            raise InputError("planning depth must be between 1 and 5")
-        if not (0 < self.view_interval_s <= self.segment_s):
-            raise InputError("the view interval must be positive and at most one segment")
-
-    def to_dict(self):
-        return asdict(self)
+#: the planner's parameters are the configuration tree's (one declaration, one validation)
+ActivePlannerConfig = ActiveConfig
 
 
 @dataclass
