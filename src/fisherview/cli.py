@@ -177,7 +177,7 @@ def cmd_experiment(args):
     from .jobs.experiment_job import run_experiment
     cfg = config_from_args(ExperimentConfig, args, EXPERIMENT, base=merge(ExperimentConfig(), {"kind": args.kind}))
     out = run_experiment(cfg, Path(args.out), show_progress=not args.quiet)
-    print((out / f"{cfg.kind}_summary.md").read_text())
+    print((out / f"{cfg.kind.replace('-', '_')}_summary.md").read_text())
     return 0
 
 
@@ -247,7 +247,7 @@ def build_parser():
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("experiment", help="reproduce the paper's studies as a resumable Dask sweep")
-    s.add_argument("kind", help="nbv | resolution | survey | timing")
+    s.add_argument("kind", help="nbv | resolution | survey | timing | survey-fair")
     add_options(s, ExperimentConfig, EXPERIMENT)
     s.add_argument("--out", required=True)
     s.add_argument("--quiet", action="store_true")

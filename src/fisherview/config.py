@@ -173,13 +173,33 @@ class CoverageConfig(Config):
     forward_overlap: float = 0.80
     """Overlap of consecutive images along a lane, fraction in [0, 1)."""
     grid_angle_deg: float | None = None
-    """Lane direction, degrees counter-clockwise from east; None: along the ROI's long side."""
+    """Lane direction, degrees counter-clockwise from east; None: by ``lane_direction``."""
+    lane_order: str = "boustrophedon"
+    """``boustrophedon``, ``alternate`` (every other lane, then back) or ``shortest`` (least flight)."""
+    lane_direction: str = "long-side"
+    """``long-side`` (of the ROI), ``contour`` (along the terrain's contours) or ``fastest`` (least flight time)."""
+    turn_images: bool = False
+    """Trigger images in the turns too (same spacing)."""
+    crosshatch: bool = False
+    """Fly a second grid at +90° after the first (same lane order rule)."""
+    fly_from_start: bool = False
+    """Fly from the survey's start (``start``) to the cheapest lane entry; False: start on the first lane."""
+    CHOICES: ClassVar[dict] = {"lane_order": ("boustrophedon", "alternate", "shortest"),
+                               "lane_direction": ("long-side", "contour", "fastest")}
+    _NEW: ClassVar[tuple] = ("lane_order", "lane_direction", "turn_images", "crosshatch", "fly_from_start")
+
+    def to_dict(self) -> dict:   # the newer options only when set: config.yaml of older runs unchanged
+        d = super().to_dict()
+        return {k: v for k, v in d.items() if k not in self._NEW or v != default_of(CoverageConfig, k)}
 
     def validate(self):
         if not (0 <= self.side_overlap < 1) or not (0 <= self.forward_overlap < 1):
             raise InputError("overlaps must be in [0, 1)")
         if not (self.agl_m > 0):
             raise InputError("coverage height above ground must be positive")
+        for k, allowed in self.CHOICES.items():
+            if (v := getattr(self, k)) not in allowed:
+                raise InputError(f"unknown coverage {k.replace('_', ' ')} {v!r}; choose {', '.join(allowed)}")
 
 
 @dataclass(frozen=True)
@@ -234,6 +254,21 @@ class EvaluationConfig(Config):
     """Evaluation grid (the ground truth), metres."""
     landmarks_per_cell: int = 2
     """Landmarks per evaluation cell of the fast evaluator."""
+    refine: tuple[float, ...] = ()
+    """Completeness levels (fractions) whose first image count is then found to one
+    image by bisection between the evaluated marks (surveys; the marks bracket it)."""
+
+    def to_dict(self) -> dict:   # ``refine`` only when set: older config.yaml files unchanged
+        d = super().to_dict()
+        if not d["refine"]:
+            del d["refine"]
+        return d
+
+    def validate(self):
+        if self.every < 1:
+            raise InputError("evaluate every N images: N must be at least 1")
+        if any(not (0 < x <= 1) for x in self.refine):
+            raise InputError("refined completeness levels must be fractions in (0, 1]")
 
 
 # ------------------------------------------------------------------ the stages
@@ -448,7 +483,7 @@ class ExperimentConfig(Config):
     """``fisherview experiment``: a sweep of independent run folders on Dask."""
 
     kind: str = "nbv"
-    """nbv | resolution | survey | timing."""
+    """nbv | resolution | survey | timing | survey-fair."""
     preset: str = "paper"
     """Named preset of ``data/presets.yaml``."""
     seeds: int | None = None

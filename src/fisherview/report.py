@@ -163,7 +163,8 @@ def build_report(root: Path) -> Path:
     for k, f in enumerate(figs):
         parts.append(f.to_html(full_html=False, include_plotlyjs=(k == 0), config={"displaylogo": False}))
     md = ""
-    for name in ("survey_summary.md", "nbv_summary.md", "resolution_summary.md", "timing_summary.md"):
+    for name in ("survey_fair_summary.md", "survey_summary.md", "nbv_summary.md", "resolution_summary.md",
+                 "timing_summary.md"):
         if (root / name).is_file():
             md += f"<h3>{name}</h3><pre>{html.escape((root / name).read_text())}</pre>"
     page = f"""<!DOCTYPE html>

@@ -100,9 +100,9 @@ def plot_nbv_progress(rows, path, title=""):
 
 def plot_survey_progress(rows, path, title=""):
     plt = _plt()
-    t = [r["time"] for r in rows]
+    mapped = [r for r in rows if r.get("uncertainty") not in (None, "")]   # refined rows: the judge only
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    axes[0].plot(t, [r["uncertainty"] for r in rows], "-o", ms=3)
+    axes[0].plot([r["time"] for r in mapped], [r["uncertainty"] for r in mapped], "-o", ms=3)
     axes[0].set_ylabel("map uncertainty (m)")
     ev = [(r["time"], r.get("precision"), r.get("completeness")) for r in rows if r.get("precision") not in (None, "")]
     if ev:
@@ -206,5 +206,45 @@ def plot_experiment_survey(curves, path):
                                 color="C0" if planner == "active" else "C1", alpha=0.6,
                                 label=planner if seed == 0 else None)
             _style_fraction_axis(ax, "flight time (s)", key, terrain, ti == 0 and ki == 0, 8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_fair_curves(curves, path):
+    """``experiment survey-fair``: completeness at the requirement over flight time, one
+    panel per terrain (rows) and requirement (columns); per planner the median over
+    seeds (line, each seed's curve held at its last value) and the range (band)."""
+    plt = _plt()
+    terrains = sorted({r["terrain"] for r in curves})
+    accs = sorted({float(r["accuracy_m"]) for r in curves})
+    fig, axes = plt.subplots(max(1, len(terrains)), max(1, len(accs)), figsize=(4.2 * max(1, len(accs)),
+                             3.2 * max(1, len(terrains))), squeeze=False)
+    colors = {"active": "C0", "tuned": "C1", "paper": "C2"}
+    for ti, terrain in enumerate(terrains):
+        for ai, acc in enumerate(accs):
+            ax = axes[ti, ai]
+            sel = [r for r in curves if r["terrain"] == terrain and float(r["accuracy_m"]) == acc]
+            t_end = max((float(r["time"]) for r in sel), default=1.0)
+            grid = np.linspace(0, t_end, 200)
+            for planner in ("active", "tuned", "paper"):
+                per_seed = []
+                for seed in sorted({r["seed"] for r in sel if r["planner"] == planner}):
+                    rs = sorted(((float(r["time"]), float(r["completeness"])) for r in sel
+                                 if r["planner"] == planner and r["seed"] == seed))
+                    if rs:
+                        t, c = np.array(rs).T
+                        per_seed.append(np.interp(grid, np.r_[0.0, t], np.r_[0.0, c]))
+                if per_seed:
+                    Y = np.array(per_seed)
+                    ax.plot(grid, np.median(Y, axis=0), color=colors[planner], label=planner)
+                    ax.fill_between(grid, Y.min(axis=0), Y.max(axis=0), color=colors[planner], alpha=0.2, lw=0)
+            ax.axhline(0.95, color="k", lw=0.6, ls=":")
+            ax.set_ylim(0, 1.02)
+            ax.set_xlabel("flight time (s)")
+            ax.set_ylabel(f"completeness (e_max {acc:g} m)")
+            ax.set_title(f"{terrain}, {acc:g} m")
+            ax.grid(alpha=0.3)
+            if ti == 0 and ai == 0:
+                ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)

@@ -27,6 +27,22 @@ paper:
   timing:
     resolutions: [5.0, 1.0]
     repeats: 5
+  survey-fair:
+    # experiment survey-fair (jobs/fair_job.py): active vs the tuned and the paper's lawnmower
+    terrains: [valley, slope, sertig, hinwil]
+    requirements: [0.25, 0.5, 1.0]
+    seeds: 5
+    tune_seed: 100
+    budget_factor: 1.5
+    max_budget_s: 2400
+    eval_every: 10
+    sweep:
+      height_factor: [0.75, 1.0, 1.25]
+      side_overlap: [0.6, 0.75]
+      lane_direction: [fastest, contour]
+      crosshatch: [false, true]
+      turn_images: [false, true]
+
 quick:
   nbv:
     terrains: [valley]
@@ -63,3 +79,22 @@ quick:
   timing:
     resolutions: [10.0]
     repeats: 3
+  survey-fair:
+    terrains: [valley]
+    requirements: [1.0]
+    seeds: 2
+    tune_seed: 100
+    budget_factor: 1.3
+    max_budget_s: 400
+    eval_every: 10
+    depth: 2
+    resolution: 10.0
+    eval_resolution: 4.0
+    width: 720
+    height: 540
+    sweep:
+      height_factor: [1.0, 1.25]
+      side_overlap: [0.75]
+      lane_direction: [fastest]
+      crosshatch: [false]
+      turn_images: [false, true]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from importlib import resources
 from pathlib import Path
 
@@ -23,8 +22,9 @@ import yaml
 from ..config import ExperimentConfig, NBVConfig, SurveyConfig, TimingConfig, default_of, merge
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
+from .sweep import _cfg_dict, run_task, run_tasks, task_done  # noqa: F401 (run_task, task_done: the API)
 
-KINDS = ("nbv", "resolution", "survey", "timing")
+KINDS = ("nbv", "resolution", "survey", "timing", "survey-fair")
 
 
 def presets() -> dict:
@@ -104,52 +104,12 @@ def _slug(terrain: str) -> str:
     return Path(terrain).stem if terrain.endswith((".tif", ".tiff")) else terrain
 
 
-def task_done(task) -> bool:
-    d = Path(task["dir"])
-    marker = {"nbv": "progress.csv", "survey": "summary.json", "timing": "timing.json"}[task["kind"]]
-    if not (d / marker).is_file() or not (d / "config.yaml").is_file():
-        return False
-    if task["kind"] == "timing":
-        return True
-    return yaml.safe_load((d / "config.yaml").read_text()) == _cfg_dict(task["cfg"])
-
-
-def _cfg_dict(cfg) -> dict:
-    return cfg.to_dict() if hasattr(cfg, "to_dict") else cfg
-
-
-def run_task(task) -> str:
-    """Run one task in this process (a Dask worker). Returns its folder."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    d = Path(task["dir"])
-    d.mkdir(parents=True, exist_ok=True)
-    if task_done(task):
-        return str(d)
-    if task["kind"] == "nbv":
-        from .nbv_job import run_nbv
-        run_nbv(task["cfg"], d, overwrite=True, show_progress=False)
-    elif task["kind"] == "survey":
-        from .survey_job import run_survey
-        run_survey(task["cfg"], d, overwrite=True, show_progress=False)
-    else:
-        _timing_task(task["cfg"], d)
-    return str(d)
-
-
-def _timing_task(cfg: TimingConfig, d: Path):
-    from ..planners.cycle import time_planning_cycle
-    res = time_planning_cycle(cfg.resolution, cfg.repeats)
-    write_config(d / "config.yaml", cfg.to_dict())
-    atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
-
-
 def run_experiment(cfg: ExperimentConfig, out: Path, show_progress=True) -> Path:
     """Run the sweep ``cfg.kind`` of preset ``cfg.preset`` into ``out`` (finished tasks are
     skipped) and aggregate it; returns ``out``, which holds ``<kind>.csv``,
     ``<kind>_summary.md`` (the table the command prints), pictures and
     ``experiment_<kind>.yaml`` (the preset values and the task folders)."""
     kind, preset_name, seeds, terrains = cfg.kind, cfg.preset, cfg.seeds, cfg.terrains
-    scheduler, workers = cfg.scheduler, cfg.workers
     terrains = list(terrains) if terrains else None
     allp = presets()
     if preset_name not in allp:
@@ -161,32 +121,13 @@ def run_experiment(cfg: ExperimentConfig, out: Path, show_progress=True) -> Path
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create {out}: {exc.strerror or exc}") from None
+    if kind == "survey-fair":
+        from .fair_job import run_fair
+        return run_fair(cfg, out, allp[preset_name][kind], show_progress)
     tasks = build_tasks(kind, allp[preset_name], out, seeds, terrains)
-    todo = [t for t in tasks if not task_done(t)]
     write_config(out / f"experiment_{kind}.yaml", {"kind": kind, "preset": preset_name, "preset_values":
                                                    allp[preset_name][kind], "tasks": [t["dir"] for t in tasks]})
-    from .common import progress
-    if todo:
-        from dask.distributed import Client, LocalCluster, as_completed
-        os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by local worker processes
-        if scheduler:
-            client = Client(scheduler)
-            cluster = None
-        else:
-            n = workers or max(1, os.cpu_count() or 1)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-            client = Client(cluster)
-        try:
-            futures = client.map(run_task, todo, pure=False)
-            with progress(f"experiment {kind}", len(tasks), show_progress) as adv:
-                adv(len(tasks) - len(todo))
-                for fut in as_completed(futures):
-                    fut.result()
-                    adv()
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+    run_tasks(tasks, cfg, f"experiment {kind}", show_progress)
     aggregate(kind, tasks, out)
     return out
 

@@ -86,6 +86,68 @@ def time_to(rows, key, level):
     return None, None
 
 
+def _distance(xyz) -> float:
+    """Length (metres) of the flown path (trajectory samples)."""
+    return float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))) if len(xyz) > 1 else 0.0
+
+
+def refine_first(rows, level, evaluate, key="completeness"):
+    """The first image count whose ``key`` reaches ``level``, found to one image by
+    bisection between the two evaluated marks that bracket it (``rows`` sorted by
+    ``n_images``; ``evaluate(n)`` returns the row of the first ``n`` images). Returns the
+    rows evaluated on the way; none when no mark reaches the level or the first does.
+    It assumes the curve does not dip below the level inside the bracket, which holds
+    for the judges' completeness up to their noise (one more image never removes a
+    landmark)."""
+    hi = next((k for k, r in enumerate(rows) if r.get(key) not in (None, "") and float(r[key]) >= level), None)
+    if hi is None or hi == 0:
+        return []
+    lo_n, hi_n = int(rows[hi - 1]["n_images"]), int(rows[hi]["n_images"])
+    new = []
+    while hi_n - lo_n > 1:
+        mid = (lo_n + hi_n) // 2
+        r = evaluate(mid)
+        new.append(r)
+        if float(r[key]) >= level:
+            hi_n = mid
+        else:
+            lo_n = mid
+    return new
+
+
+def _evaluate_progress(cfg, replay, evaluator, P, R, vt, e_max, show_progress):
+    """progress.csv's rows: the replayed map and the judge every ``evaluation.every``
+    images and at the last, then (with a judge) the first image count of each level of
+    ``evaluation.refine`` to one image (:func:`refine_first`; those rows carry only the
+    judge's columns). Returns (rows, the judge's error map of the last mark or None)."""
+    every = int(cfg.evaluation.every)
+    marks = list(range(every, len(P) + 1, every))
+    if not marks or marks[-1] != len(P):
+        marks.append(len(P))
+    rows, done, err = [], 0, None
+    with progress("evaluating", len(marks), show_progress and evaluator is not None) as advance:
+        for n in marks:
+            replay.add((P[done:n], R[done:n]))
+            done = n
+            row = {"time": float(vt[n - 1]), "n_images": n, "uncertainty": replay.uncertainty(),
+                   "observed": replay.fraction_observed(2),
+                   "complete_pred": replay.fraction_below(cfg.complete.bound_m)}
+            if evaluator is not None:
+                r2, err = metrics_row(evaluator, P, R, n, e_max)
+                row.update(r2)
+            rows.append(row)
+            advance()
+    if evaluator is not None and cfg.evaluation.refine:
+        def judge(n):
+            return {"time": float(vt[n - 1]), "n_images": n, **metrics_row(evaluator, P, R, n, e_max)[0]}
+        extra = []
+        for level in cfg.evaluation.refine:
+            extra += refine_first(rows, float(level), judge)
+        seen = {r["n_images"] for r in rows}
+        rows = sorted(rows + [r for r in extra if r["n_images"] not in seen], key=lambda r: r["n_images"])
+    return rows, err
+
+
 def check_survey(cfg: SurveyConfig, terrain, camera) -> None:
     """The plausibility checks that need the terrain (before any long work)."""
     agl = cfg.coverage.agl_m if cfg.planner == "coverage" else cfg.start.agl_m
@@ -167,25 +229,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     evaluator = make_fast_evaluator(d, camera) if ev_cfg.evaluator == "fast" else None
     e_max = tuple(ev_cfg.e_max)
     replay = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
-    rows = []
-    every = int(ev_cfg.every)
-    marks = list(range(every, len(P) + 1, every))
-    if not marks or marks[-1] != len(P):
-        marks.append(len(P))
-    done = 0
-    err = None
-    with progress("evaluating", len(marks), show_progress and evaluator is not None) as advance:
-        for n in marks:
-            replay.add((P[done:n], R[done:n]))
-            done = n
-            row = {"time": float(vt[n - 1]), "n_images": n, "uncertainty": replay.uncertainty(),
-                   "observed": replay.fraction_observed(2),
-                   "complete_pred": replay.fraction_below(cfg.complete.bound_m)}
-            if evaluator is not None:
-                r2, err = metrics_row(evaluator, P, R, n, e_max)
-                row.update(r2)
-            rows.append(row)
-            advance()
+    rows, err = _evaluate_progress(cfg, replay, evaluator, P, R, vt, e_max, show_progress)
     cols = ["time", "n_images", "uncertainty", "observed", "complete_pred", "precision", "completeness"]
     cols += evaluation_columns(e_max)
     write_csv(out / "progress.csv", cols, rows)
@@ -193,7 +237,8 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_csv(out / "trajectory.csv", TRAJ_COLUMNS, [[*r, a] for r, a in zip(traj, agl)])
     summary = {"planner": cfg.planner, "n_images": int(len(P)), "flight_time_s": float(T[-1, 0]),
                "min_clearance_m": float(clear.min()), "clearance_violations": violations,
-               "final_uncertainty_m": replay.uncertainty(), **extra, **estimate.to_dict()}
+               "final_uncertainty_m": replay.uncertainty(), "distance_m": _distance(T[:, 1:4]), **extra,
+               **estimate.to_dict()}
     for level in (0.9, 0.95):
         tt, prec = time_to(rows, "completeness", level)
         summary[f"time_to_{int(level * 100)}_s"] = tt

@@ -1,0 +1,341 @@
+"""``fisherview experiment survey-fair``: active against the strongest lawnmower, at the
+accuracy the user asks for.
+
+For every terrain (the built-in valley and slope, and the real Sertig and Hinwil DEMs
+with their bundled ROIs, when the DEM folder is there) and every requirement ``a``
+(metres of vertical error):
+
+1. **Budget.** Every planner gets the same flight time: ``budget_factor`` x the
+   estimated time of a lawnmower at the requirement's height
+   (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
+2. **Tuning** (calibration runs, kept apart from the results: their own folder and
+   seed ``tune_seed``, so their judge noise and landmarks are not the results'): a small
+   staged sweep of the lawnmower. Stage 1: height (factors of the requirement's height)
+   x side overlap, with the shortest lane order and the fastest lane direction. Stage 2,
+   at the best of stage 1: lane direction x cross-hatch x images in turns. The chosen
+   configuration is the one with the earliest time to 95 % completeness at ``a``
+   (ties: shorter flight) and is written to ``tuned.yaml``.
+3. **Results** (seeds 0..n-1; the seed picks the start corner of every planner and the
+   judge's noise): ``active`` (the Fisher planner, planning and judged for ``a``),
+   ``tuned`` (the chosen lawnmower) and ``paper`` (the paper's lawnmower: 100 m above
+   ground, boustrophedon along the long side). Every flight starts at the seed's corner
+   and flies its whole budget; the fast judge evaluates every ``eval_every`` images and
+   the first image count reaching 90 / 95 % is found to one image (bisection).
+
+The table gives per planner the mean time to 95 % completeness at ``a`` (runs that never
+reach it are counted at the budget and marked), the precision there, the flight distance
+and images to 95 %, and the ratio of mean times coverage / active with a bootstrap 95 %
+interval over seeds. COLMAP judging of one seed per cell is :mod:`fisherview.jobs.fair_colmap`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ExperimentConfig, SurveyConfig, merge
+from ..errors import InputError
+from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
+from ..stats import bootstrap_ratio, censored_mean, ratio_text
+
+__all__ = ["run_fair", "fair_terrains", "FAIR_PLANNERS", "fair_table", "aggregate_fair"]
+
+FAIR_PLANNERS = ("active", "tuned", "paper")
+#: the real DEMs of the protocol: file in the DEM folder, bundled ROI
+FAIR_DEMS = {"sertig": ("sertig.tif", "sertig.geojson"), "hinwil": ("hinwil.tif", "hinwil.geojson")}
+CORNERS = ("sw", "se", "ne", "nw")
+#: preset keys that set fields of every task
+_FIELDS = {"resolution": "scenario.resolution", "eval_resolution": "evaluation.resolution", "width": "camera.width",
+           "height": "camera.height", "depth": "active.depth", "wind": "wind", "eval_every": "evaluation.every"}
+#: the tuned lawnmower's fixed choices (the sweep varies the rest)
+_TUNED_BASE = {"coverage.lane_order": "shortest", "coverage.lane_direction": "fastest", "coverage.fly_from_start": True}
+
+
+def dem_dir() -> Path:
+    """The folder of the real DEMs: ``$FISHERVIEW_DEM_DIR`` or ``../shared/data/dem``."""
+    return Path(os.environ.get("FISHERVIEW_DEM_DIR", "../shared/data/dem"))
+
+
+def fair_terrains(names) -> tuple[list[tuple[str, str, str | None]], list[str]]:
+    """([(name, terrain spec, ROI path or None)], names skipped because their DEM is missing)."""
+    out, skipped = [], []
+    for n in names:
+        if n in FAIR_DEMS:
+            tif, roi = FAIR_DEMS[n]
+            p = dem_dir() / tif
+            if not p.is_file():
+                skipped.append(n)
+                continue
+            out.append((n, str(p.resolve()), str(resources.files("fisherview").joinpath("data/rois", roi))))
+        else:
+            out.append((n, n, None))
+    return out, skipped
+
+
+def _base_config(p: dict, spec: str, roi, seed: int, accuracy: float, duration: float) -> dict:
+    o = {v: p[k] for k, v in _FIELDS.items() if k in p}
+    o.update({"scenario.terrain": spec, "scenario.roi": roi, "scenario.seed": int(seed),
+              "start.corner": CORNERS[int(seed) % 4], "complete.fraction": 2.0, "duration_s": float(duration),
+              "accuracy_m": float(accuracy), "evaluation.refine": (0.9, 0.95)})
+    return o
+
+
+def task_config(p, spec, roi, seed, accuracy, duration, planner, coverage=None) -> SurveyConfig:
+    """One run: ``planner`` active | tuned | paper with the requirement applied
+    (:func:`~fisherview.requirement.resolve_requirement`; the lawnmowers' heights are
+    set explicitly: the paper's 100 m, the tuned one's from the sweep)."""
+    from ..requirement import resolve_requirement
+    o = _base_config(p, spec, roi, seed, accuracy, duration)
+    explicit = set()
+    if planner == "active":
+        o["planner"] = "active"
+    else:
+        o["planner"] = "coverage"
+        o["coverage.fly_from_start"] = True
+        if planner == "paper":
+            o["coverage.agl_m"] = 100.0
+        else:
+            o.update(_TUNED_BASE)
+            o.update(coverage or {})
+        explicit.add("coverage.agl_m")
+    return resolve_requirement(merge(SurveyConfig(), o), explicit)
+
+
+def requirement_height(p, spec, roi, accuracy) -> float:
+    from ..requirement import requirement_settings
+    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
+                                 "scenario.roi": roi})
+    h, _ = requirement_settings(cfg.camera.camera(), cfg.coverage.forward_overlap, cfg.safety.clearance_m,
+                                cfg.safety.max_agl_m, accuracy)
+    return h
+
+
+def budget_s(p, spec, roi, accuracy) -> float:
+    """The flight time every planner gets (module docstring, step 1), seconds."""
+    from ..plausibility import lawnmower_estimate
+    from ..scenario import terrain_from_spec
+    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
+                                 "scenario.roi": roi})
+    t = terrain_from_spec(spec, cfg.scenario.resolution, roi)
+    h = requirement_height(p, spec, roi, accuracy)
+    est = lawnmower_estimate(t, cfg.camera.camera(), cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, h, 0.75)
+    return float(min(p.get("max_budget_s", 3600), 10 * math.ceil(p.get("budget_factor", 1.5) *
+                                                                 est.flight_time_s / 10)))
+
+
+def _heights(p, h_req, clearance, max_agl):
+    return sorted({round(min(max(f * h_req, clearance + 5.0), max_agl), 1) for f in p["sweep"]["height_factor"]})
+
+
+def _variant_slug(cov: dict) -> str:
+    short = {"coverage.agl_m": "h", "coverage.side_overlap": "so", "coverage.lane_direction": "dir",
+             "coverage.crosshatch": "x", "coverage.turn_images": "ti"}
+    return "_".join(f"{short[k]}{v if not isinstance(v, bool) else int(v)}" for k, v in sorted(cov.items()))
+
+
+def _t95(d: Path):
+    s = json.loads((d / "summary.json").read_text())
+    return s.get("time_to_95_s"), s.get("distance_m", math.inf), s.get("final_completeness") or 0.0
+
+
+def _best(variants: list[tuple[dict, Path]]) -> tuple[dict, Path]:
+    """The earliest to 95 % (ties: shorter flight); when none reaches it, the most complete."""
+    scored = []
+    for cov, d in variants:
+        if not (d / "summary.json").is_file():
+            continue
+        t, dist, comp = _t95(d)
+        scored.append(((0, t, dist) if t is not None else (1, -comp, dist), cov, d))
+    if not scored:
+        raise RuntimeError("no tuning run finished")   # pragma: no cover - run_tasks raises first
+    scored.sort(key=lambda s: s[0])
+    return scored[0][1], scored[0][2]
+
+
+def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True) -> Path:
+    """The protocol of the module docstring into ``out/survey-fair``; returns ``out``."""
+    from .sweep import run_tasks
+    p = preset
+    names = list(cfg.terrains) if cfg.terrains else list(p["terrains"])
+    terrains, skipped = fair_terrains(names)
+    if skipped:
+        import sys
+        print(f"note: skipping {', '.join(skipped)}: no DEM in {dem_dir()} (set FISHERVIEW_DEM_DIR)", file=sys.stderr)
+    if not terrains:
+        raise InputError("survey-fair has no terrain to run (the DEMs are missing and no built-in was chosen)")
+    n_seeds = int(cfg.seeds or p.get("seeds", 5))
+    root = Path(out) / "survey-fair"
+    cells = []
+    for name, spec, roi in terrains:
+        for a in p["requirements"]:
+            cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a),
+                          "budget": budget_s(p, spec, roi, a), "dir": root / name / f"a{a:g}"})
+    tseed = int(p.get("tune_seed", 100))
+
+    def tune_task(c, cov, stage):
+        tc = task_config(p, c["spec"], c["roi"], tseed, c["accuracy"], c["budget"], "tuned", cov)
+        return {"kind": "survey", "cfg": tc, "dir": str(c["dir"] / "tuning" / stage / _variant_slug(cov))}
+
+    # stage 1: height x side overlap
+    stage1 = {}
+    for c in cells:
+        base = merge(SurveyConfig(), {"scenario.terrain": c["spec"], "scenario.roi": c["roi"]})
+        h_req = requirement_height(p, c["spec"], c["roi"], c["accuracy"])
+        c["h_req"] = h_req
+        stage1[id(c)] = [{"coverage.agl_m": h, "coverage.side_overlap": so}
+                         for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m)
+                         for so in p["sweep"]["side_overlap"]]
+    tasks1 = [tune_task(c, cov, "1") for c in cells for cov in stage1[id(c)]]
+    run_tasks(tasks1, cfg, "survey-fair tuning 1/2", show_progress)
+    stage2 = {}
+    for c in cells:
+        best1, _ = _best([(cov, c["dir"] / "tuning" / "1" / _variant_slug(cov)) for cov in stage1[id(c)]])
+        variants = []
+        for direction in p["sweep"]["lane_direction"]:
+            for x in p["sweep"]["crosshatch"]:
+                for ti in p["sweep"]["turn_images"]:
+                    v = {**best1, "coverage.lane_direction": direction, "coverage.crosshatch": bool(x),
+                         "coverage.turn_images": bool(ti)}
+                    variants.append(v)
+        stage2[id(c)] = (best1, variants)
+    tasks2 = [tune_task(c, cov, "2") for c in cells for cov in stage2[id(c)][1]]
+    run_tasks(tasks2, cfg, "survey-fair tuning 2/2", show_progress)
+    results = []
+    for c in cells:
+        best1, variants = stage2[id(c)]
+        pool = [(best1, c["dir"] / "tuning" / "1" / _variant_slug(best1))]
+        pool += [(cov, c["dir"] / "tuning" / "2" / _variant_slug(cov)) for cov in variants]
+        chosen, d = _best(pool)
+        c["tuned"] = chosen
+        write_config(c["dir"] / "tuned.yaml", {"chosen": chosen, "from": str(d), "requirement_height_m": c["h_req"],
+                                               "budget_s": c["budget"], "tune_seed": tseed})
+        for planner in FAIR_PLANNERS:
+            for s in range(n_seeds):
+                tc = task_config(p, c["spec"], c["roi"], s, c["accuracy"], c["budget"], planner,
+                                 chosen if planner == "tuned" else None)
+                results.append({"kind": "survey", "cfg": tc, "dir": str(c["dir"] / planner / f"s{s}"),
+                                "cell": (c["terrain"], c["accuracy"]), "planner": planner, "seed": s,
+                                "budget": c["budget"]})
+    run_tasks(results, cfg, "survey-fair results", show_progress)
+    write_config(Path(out) / "experiment_survey-fair.yaml",
+                 {"kind": "survey-fair", "preset": cfg.preset, "preset_values": p, "skipped": skipped,
+                  "tasks": [t["dir"] for t in results],
+                  "tuned": {f"{c['terrain']}/a{c['accuracy']:g}": c["tuned"] for c in cells}})
+    aggregate_fair(results, Path(out))
+    return Path(out)
+
+
+# ------------------------------------------------------------------------ aggregation
+def _first_reaching(rows, level=0.95):
+    for r in rows:
+        v = r.get("completeness")
+        if v not in (None, "") and float(v) >= level:
+            return r
+    return None
+
+
+def aggregate_fair(results, out: Path) -> str:
+    rows, curves = [], []
+    for t in results:
+        d = Path(t["dir"])
+        if not (d / "summary.json").is_file():
+            continue
+        s = json.loads((d / "summary.json").read_text())
+        prog = read_csv(d / "progress.csv")
+        first = _first_reaching(prog)
+        terrain, acc = t["cell"]
+        dist95 = None
+        if first is not None:   # distance flown to the first image at 95 %
+            tr = read_csv(d / "trajectory.csv")
+            xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in tr
+                            if float(r["t"]) <= float(first["time"]) + 1e-9])
+            dist95 = float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))) if len(xyz) > 1 else 0.0
+        rows.append({"terrain": terrain, "accuracy_m": acc, "planner": t["planner"], "seed": t["seed"],
+                     "budget_s": t["budget"], "time_to_95_s": s.get("time_to_95_s"),
+                     "precision_at_95": s.get("precision_at_95"), "images_to_95": first and int(first["n_images"]),
+                     "distance_to_95_m": dist95, "time_to_90_s": s.get("time_to_90_s"), "n_images": s["n_images"],
+                     "distance_m": s.get("distance_m"), "final_completeness": s.get("final_completeness"),
+                     "final_precision": s.get("final_precision"), "min_clearance_m": s["min_clearance_m"],
+                     "clearance_violations": s["clearance_violations"]})
+        for r in prog:
+            if r.get("completeness") not in (None, ""):
+                curves.append({"terrain": terrain, "accuracy_m": acc, "planner": t["planner"], "seed": t["seed"],
+                               "time": r["time"], "n_images": r["n_images"], "precision": r["precision"],
+                               "completeness": r["completeness"]})
+    cols = ["terrain", "accuracy_m", "planner", "seed", "budget_s", "time_to_95_s", "precision_at_95", "images_to_95",
+            "distance_to_95_m", "time_to_90_s", "n_images", "distance_m", "final_completeness", "final_precision",
+            "min_clearance_m", "clearance_violations"]
+    write_csv(out / "survey_fair.csv", cols, rows)
+    write_csv(out / "survey_fair_curves.csv", ["terrain", "accuracy_m", "planner", "seed", "time", "n_images",
+                                               "precision", "completeness"], curves)
+    table = fair_table(rows)
+    atomic_write_text(out / "survey_fair_summary.md", table)
+    from ..viz import plot_fair_curves
+    plot_fair_curves(curves, out / "survey_fair.png")
+    return table
+
+
+def _num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _mean_sd(v):
+    v = [x for x in map(_num, v) if not math.isnan(x)]
+    return "-" if not v else f"{np.mean(v):.0f} ({np.std(v):.0f})" if len(v) > 1 else f"{v[0]:.0f}"
+
+
+def fair_table(rows) -> str:
+    """The markdown table of the protocol (module docstring)."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["terrain"], float(r["accuracy_m"])), {}).setdefault(r["planner"], []).append(r)
+    lines = ["| terrain | accuracy (m) | planner | reached 95 % | t95 (s), mean (sd) | precision at 95 % | "
+             "distance to 95 % (m) | images to 95 % | coverage / active [95 % CI] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (terrain, acc), by in sorted(groups.items()):
+        act = by.get("active", [])
+        am, ac = censored_mean([r["time_to_95_s"] for r in act], [r["budget_s"] for r in act])
+        for planner in [p for p in FAIR_PLANNERS if p in by]:
+            rs = sorted(by[planner], key=lambda r: int(r["seed"]))
+            t = [r["time_to_95_s"] for r in rs]
+            reached = sum(1 for v in t if v not in (None, "") and not math.isnan(_num(v)))
+            mean, cens = censored_mean([None if v in (None, "") else _num(v) for v in t], [r["budget_s"] for r in rs])
+            tt = f"{'≥' if cens else ''}{mean:.0f}"
+            if reached > 1:
+                tt += f" ({np.nanstd([_num(v) for v in t if v not in (None, '')]):.0f})"
+            prec = [_num(r["precision_at_95"]) for r in rs if r["precision_at_95"] not in (None, "")]
+            ratio = ""
+            if planner != "active" and act:
+                num = [_num(v) if v not in (None, "") else float(r["budget_s"]) for v, r in zip(t, rs)]
+                den = [_num(r["time_to_95_s"]) if r["time_to_95_s"] not in (None, "") else float(r["budget_s"])
+                       for r in act]
+                ratio = ratio_text(*bootstrap_ratio(num, den), cens, ac)
+            lines.append(f"| {terrain} | {acc:g} | {planner} | {reached}/{len(rs)} | {tt} | "
+                         f"{'-' if not prec else f'{np.mean(prec):.3f}'} | "
+                         f"{_mean_sd([r['distance_to_95_m'] for r in rs])} | {_mean_sd([r['images_to_95'] for r in rs])}"
+                         f" | {ratio} |")
+    lines.append("\nRuns that never reach 95 % count at the budget (≥: the ratio is at least this; ≤: at most). "
+                 "Violations of the terrain clearance: "
+                 f"{sum(int(r['clearance_violations']) for r in rows)} in {len(rows)} runs.")
+    return "\n".join(lines) + "\n"
+
+
+def summarize_fair(root: Path) -> str:
+    """The table of the finished runs under ``root/survey-fair`` (each run's config and
+    the folder layout ``<terrain>/a<accuracy>/<planner>/s<seed>``)."""
+    import yaml
+    results = []
+    for m in sorted(Path(root, "survey-fair").glob("*/a*/*/s*/summary.json")):
+        d = m.parent
+        cfg = yaml.safe_load((d / "config.yaml").read_text())
+        results.append({"dir": str(d), "cell": (d.parents[2].name, float(d.parents[1].name[1:])),
+                        "planner": d.parent.name, "seed": int(cfg["seed"]), "budget": float(cfg["duration_s"])})
+    return aggregate_fair(results, Path(root))

@@ -1,0 +1,87 @@
+"""Running a sweep's tasks: one run folder each, on Dask, finished ones skipped.
+
+A task is ``{"kind": nbv | survey | timing, "cfg": a stage configuration, "dir": its
+folder}``; its finishing file (``progress.csv``, ``summary.json``, ``timing.json``) is
+written last and atomically, so a killed sweep started again neither loses nor
+duplicates results (:mod:`fisherview.jobs.experiment_job`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import yaml
+
+from ..config import ExperimentConfig, TimingConfig
+from ..io.runs import atomic_write_text, write_config
+
+__all__ = ["task_done", "run_task", "run_tasks"]
+
+
+def task_done(task) -> bool:
+    d = Path(task["dir"])
+    marker = {"nbv": "progress.csv", "survey": "summary.json", "timing": "timing.json"}[task["kind"]]
+    if not (d / marker).is_file() or not (d / "config.yaml").is_file():
+        return False
+    if task["kind"] == "timing":
+        return True
+    return yaml.safe_load((d / "config.yaml").read_text()) == _cfg_dict(task["cfg"])
+
+
+def _cfg_dict(cfg) -> dict:
+    return cfg.to_dict() if hasattr(cfg, "to_dict") else cfg
+
+
+def run_task(task) -> str:
+    """Run one task in this process (a Dask worker). Returns its folder."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    d = Path(task["dir"])
+    d.mkdir(parents=True, exist_ok=True)
+    if task_done(task):
+        return str(d)
+    if task["kind"] == "nbv":
+        from .nbv_job import run_nbv
+        run_nbv(task["cfg"], d, overwrite=True, show_progress=False)
+    elif task["kind"] == "survey":
+        from .survey_job import run_survey
+        run_survey(task["cfg"], d, overwrite=True, show_progress=False)
+    else:
+        _timing_task(task["cfg"], d)
+    return str(d)
+
+
+def _timing_task(cfg: TimingConfig, d: Path):
+    from ..planners.cycle import time_planning_cycle
+    res = time_planning_cycle(cfg.resolution, cfg.repeats)
+    write_config(d / "config.yaml", cfg.to_dict())
+    atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
+
+
+def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True) -> None:
+    """Run the unfinished ``tasks`` on Dask (``cfg.scheduler`` or a local cluster of
+    ``cfg.workers`` single-threaded processes); finished ones are skipped."""
+    todo = [t for t in tasks if not task_done(t)]
+    if not todo:
+        return
+    from dask.distributed import Client, LocalCluster, as_completed
+    from .common import progress
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by local worker processes
+    if cfg.scheduler:
+        client, cluster = Client(cfg.scheduler), None
+    else:
+        n = cfg.workers or max(1, os.cpu_count() or 1)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = client.map(run_task, [{k: t[k] for k in ("kind", "cfg", "dir")} for t in todo], pure=False)
+        with progress(label, len(tasks), show_progress) as adv:
+            adv(len(tasks) - len(todo))
+            for fut in as_completed(futures):
+                fut.result()
+                adv()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

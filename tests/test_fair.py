@@ -1,0 +1,87 @@
+"""The survey-fair protocol's pieces: one-image refinement of the time to a level, the
+censored means and bootstrap ratio of its table, and the table itself."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from fisherview.jobs.fair_job import fair_table, task_config
+from fisherview.jobs.survey_job import refine_first
+from fisherview.stats import bootstrap_ratio, censored_mean, ratio_text
+
+
+def _rows(curve, every):
+    return [{"n_images": n, "completeness": curve(n)} for n in range(every, 200 + 1, every)]
+
+
+@given(st.integers(2, 190), st.integers(2, 25))
+@settings(max_examples=60, deadline=None)
+def test_refine_first_finds_the_first_image_of_a_monotone_curve(first, every):
+    curve = lambda n: 0.95 if n >= first else 0.5 + 0.4 * n / 200   # noqa: E731
+    rows = _rows(curve, every)
+    calls = []
+
+    def evaluate(n):
+        calls.append(n)
+        return {"n_images": n, "completeness": curve(n)}
+    new = refine_first(rows, 0.95, evaluate)
+    found = sorted(rows + new, key=lambda r: r["n_images"])
+    hit = next(r["n_images"] for r in found if r["completeness"] >= 0.95)
+    if first <= every:   # the first mark already reaches it: nothing brackets it
+        assert new == [] and hit == every
+    else:
+        assert hit == first
+        assert len(calls) <= math.ceil(math.log2(every)) + 1
+
+
+def test_refine_first_without_a_reaching_mark_evaluates_nothing():
+    rows = _rows(lambda n: 0.5, 10)
+    assert refine_first(rows, 0.95, lambda n: pytest.fail("evaluated")) == []
+
+
+def test_censored_mean_counts_missing_runs_at_their_budget():
+    assert censored_mean([100.0, None], [400.0, 400.0]) == (250.0, True)
+    assert censored_mean([100.0, 300.0], [400.0, 400.0]) == (200.0, False)
+
+
+def test_bootstrap_ratio_interval_contains_the_ratio_and_narrows_with_agreement():
+    rng = np.random.default_rng(1)
+    a, b = 300 + rng.normal(0, 30, 8), 100 + rng.normal(0, 10, 8)
+    r, lo, hi = bootstrap_ratio(a, b)
+    assert lo < r < hi and abs(r - a.mean() / b.mean()) < 1e-12
+    r2, lo2, hi2 = bootstrap_ratio(300 + rng.normal(0, 3, 8), 100 + rng.normal(0, 1, 8))
+    assert hi2 - lo2 < (hi - lo) / 3
+    assert ratio_text(r, lo, hi, True, False).startswith("≥")
+    assert ratio_text(math.nan, 0, 0, False, False) == "-"
+
+
+def test_fair_table_ratio_and_never_reached():
+    rows = []
+    for s in range(3):
+        rows.append({"terrain": "valley", "accuracy_m": 0.5, "planner": "active", "seed": s, "budget_s": 600.0,
+                     "time_to_95_s": 100.0 + 10 * s, "precision_at_95": 0.9, "images_to_95": 50,
+                     "distance_to_95_m": 1500.0, "clearance_violations": 0})
+        rows.append({"terrain": "valley", "accuracy_m": 0.5, "planner": "tuned", "seed": s, "budget_s": 600.0,
+                     "time_to_95_s": 330.0, "precision_at_95": 0.95, "images_to_95": 200,
+                     "distance_to_95_m": 5000.0, "clearance_violations": 0})
+        rows.append({"terrain": "valley", "accuracy_m": 0.5, "planner": "paper", "seed": s, "budget_s": 600.0,
+                     "time_to_95_s": None if s else 500.0, "precision_at_95": None, "images_to_95": None,
+                     "distance_to_95_m": None, "clearance_violations": 0})
+    t = fair_table(rows)
+    tuned = next(line for line in t.splitlines() if "| tuned |" in line)
+    assert "3.00x" in tuned and "3/3" in tuned
+    paper = next(line for line in t.splitlines() if "| paper |" in line)
+    assert "1/3" in paper and "≥567" in paper and "≥5.15x" in paper   # (500 + 600 + 600) / 3 / 110
+
+
+def test_task_configs_follow_the_requirement():
+    a = task_config({}, "valley", None, 1, 0.5, 300.0, "active")
+    assert a.planner == "active" and a.complete.bound_m == 0.5 and a.information.sigma_max == 1.0
+    assert tuple(a.evaluation.e_max) == (0.5,) and a.start.corner == "se" and a.complete.fraction > 1
+    p = task_config({}, "valley", None, 2, 0.25, 300.0, "paper")
+    assert p.planner == "coverage" and p.coverage.agl_m == 100.0 and p.coverage.lane_order == "boustrophedon"
+    assert tuple(p.evaluation.e_max) == (0.25,) and p.start.corner == "ne"
+    t = task_config({}, "valley", None, 0, 0.5, 300.0, "tuned", {"coverage.agl_m": 81.0})
+    assert t.coverage.agl_m == 81.0 and t.coverage.lane_order == "shortest" and t.coverage.fly_from_start
