@@ -152,8 +152,19 @@ class ActiveConfig(Config):
     """Primitive set: ``9``, ``7`` (the paper's count) or ``5`` (see vehicle.maneuver_set)."""
     gimbal: bool = False
     """Keep the camera nadir (image top along the heading)."""
+    max_agl_m: float | None = None
+    """The planner's own ceiling above ground, metres (below the safety limit; a
+    requirement sets it, :mod:`fisherview.requirement`); None: the safety limit."""
+
+    def to_dict(self) -> dict:   # the ceiling only when set: older config.yaml files unchanged
+        d = super().to_dict()
+        if d["max_agl_m"] is None:
+            del d["max_agl_m"]
+        return d
 
     def validate(self):
+        if self.max_agl_m is not None and not (self.max_agl_m > 0):
+            raise InputError("the active planner's ceiling above ground must be positive")
         if not (self.segment_s > 0):
             raise InputError("segment duration must be positive")
         if not (1 <= self.depth <= 5):
@@ -490,15 +501,18 @@ class ExperimentConfig(Config):
     """Override the preset's number of seeds."""
     terrains: tuple[str, ...] | None = None
     """Override the preset's terrains."""
+    requirements: tuple[float, ...] | None = None
+    """survey-fair: override the preset's accuracy requirements, metres."""
     scheduler: str | None = None
     """Address of an existing Dask scheduler; None: a local cluster."""
     workers: int | None = None
     """Local worker processes; None: one per core."""
 
     def _coerce_fields(self):
-        t = self.terrains
+        t, r = self.terrains, self.requirements
         super()._coerce_fields()
         object.__setattr__(self, "terrains", None if not t else tuple(str(x) for x in t))
+        object.__setattr__(self, "requirements", None if not r else tuple(float(x) for x in r))
 
 
 _STAGES = {"survey": SurveyConfig, "nbv": NBVConfig}

@@ -31,13 +31,21 @@ import math
 
 from .errors import InputError
 
-__all__ = ["SIGMA_MAX_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
+__all__ = ["SIGMA_MAX_FACTOR", "ACTIVE_CEILING_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
            "requirement_settings", "resolve_requirement"]
 
 #: The active planner's clamp of the bound (``information.sigma_max``) is this multiple
 #: of the accuracy, its completion bound (``complete.bound_m``) the accuracy itself: the
 #: defaults' ratio (0.5 m bound, 1 m clamp), so ``--accuracy 0.5`` gives today's defaults.
 SIGMA_MAX_FACTOR = 2.0
+
+#: The active planner's own ceiling (``active.max_agl_m``) is this multiple of the
+#: requirement's height. Above it one image covers more ground but with a coarser pixel
+#: footprint: the judge detects fewer landmarks per cell and boulders between them are
+#: missed, which the per-cell bound does not see (on the calibration seed, valley at
+#: 0.5 m: no ceiling 232 s to 95 %, 1.5x 194 s, 1.25x 182 s; 1.5x keeps room for the
+#: loiter circles' terrain relief). The start height is at most the requirement's.
+ACTIVE_CEILING_FACTOR = 1.5
 
 
 def stereo_depth_error(agl_m: float, focal_px: float, height_px: float, sigma_px: float,
@@ -135,6 +143,8 @@ def resolve_requirement(cfg, explicit=frozenset()):
     * ``coverage.agl_m``: the height of :func:`requirement_settings`;
     * ``complete.bound_m``: the accuracy; ``information.sigma_max``:
       :data:`SIGMA_MAX_FACTOR` x the accuracy;
+    * ``active.max_agl_m``: :data:`ACTIVE_CEILING_FACTOR` x the height (at most the
+      safety limit); ``start.agl_m``: at most the height;
     * ``evaluation.e_max``: ``(accuracy,)``.
 
     Without a requirement ``cfg`` is returned as it is. An explicit ``coverage.agl_m``
@@ -151,7 +161,9 @@ def resolve_requirement(cfg, explicit=frozenset()):
         return cfg
     h, acc = requirement_settings(cfg.camera.camera(), cfg.coverage.forward_overlap, clearance, cfg.safety.max_agl_m,
                                   cfg.accuracy_m, cfg.gsd_cm)
+    ceiling = min(ACTIVE_CEILING_FACTOR * h, cfg.safety.max_agl_m)
     parts = {"coverage": {"agl_m": h}, "complete": {"bound_m": acc},
+             "active": {"max_agl_m": round(ceiling, 3)}, "start": {"agl_m": min(cfg.start.agl_m, h)},
              "information": {"sigma_max": SIGMA_MAX_FACTOR * acc}, "evaluation": {"e_max": (acc,)}}
     changes = {}
     for part, fields in parts.items():

@@ -172,7 +172,7 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
     root = Path(out) / "survey-fair"
     cells = []
     for name, spec, roi in terrains:
-        for a in p["requirements"]:
+        for a in (cfg.requirements or p["requirements"]):
             cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a),
                           "budget": budget_s(p, spec, roi, a), "dir": root / name / f"a{a:g}"})
     tseed = int(p.get("tune_seed", 100))

@@ -166,6 +166,10 @@ class ActivePlanner:
         n = int(round(self.config.segment_s / self.config.view_interval_s))
         self.view_times = self.config.view_interval_s * np.arange(1, n + 1)
         self.previous: list[Maneuver] = []
+        ceiling = self.config.max_agl_m
+        #: the height limit the tree and the loiter checks use: the safety limit or the
+        #: planner's own lower ceiling (ActiveConfig.max_agl_m)
+        self.max_agl_m = min(safety.limits.max_agl_m, ceiling if ceiling is not None else math.inf)
 
     def commit(self, P, R):
         """Add executed views, positions (n, 3) and rotations (n, 3, 3), to the utility
@@ -173,14 +177,17 @@ class ActivePlanner:
         self.utility.commit_views(P, R)
 
     # ----------------------------------------------------------------- planning
-    def tree(self, state):
+    def tree(self, state, max_agl_m: float | None = None):
+        """The planning tree from ``state`` (:func:`build_tree`) under the height limit
+        ``max_agl_m`` (default: :attr:`max_agl_m`)."""
         s = self.safety
         t = s.terrain
         lim = s.limits
         return build_tree(float(state[0]), float(state[1]), float(state[2]), float(state[3]), self._om, self._cl,
                           self.vehicle.airspeed_mps, self.wind[0], self.wind[1], self.config.depth,
                           self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence_check, t.x0, t.y0,
-                          t.resolution, lim.clearance_m, lim.max_agl_m, self.config.gimbal, BODY_FROM_CAMERA,
+                          t.resolution, lim.clearance_m, self.max_agl_m if max_agl_m is None else max_agl_m,
+                          self.config.gimbal, BODY_FROM_CAMERA,
                           self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps))
 
     def leaf_gains(self, SP, SR, feas):
@@ -197,12 +204,16 @@ class ActivePlanner:
         t = s.terrain
         return bool(loiter_ok(float(state[0]), float(state[1]), float(state[2]), float(state[3]),
                               self.vehicle.airspeed_mps, self.wind[0], self.wind[1], s.step_m, s.upper, s.elev,
-                              s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, s.limits.max_agl_m,
+                              s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, self.max_agl_m,
                               self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps)))
 
     def plan(self, state) -> PlanResult:
         M, D = len(self.maneuvers), self.config.depth
         SP, SR, feas, ends, worst, safe = self.tree(state)
+        if not safe.any() and self.max_agl_m < self.safety.limits.max_agl_m:
+            # nothing fits under the planner's own ceiling (it was pushed above it, e.g. by
+            # a climbing loiter): plan under the safety limit, which always applies
+            SP, SR, feas, ends, worst, safe = self.tree(state, self.safety.limits.max_agl_m)
         gains = self.leaf_gains(SP, SR, feas)
         gains = np.where(safe, gains, -np.inf)
         n_ok = int(np.isfinite(gains).sum())
