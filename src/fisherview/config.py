@@ -503,6 +503,9 @@ class ExperimentConfig(Config):
     """Override the preset's terrains."""
     requirements: tuple[float, ...] | None = None
     """survey-fair: override the preset's accuracy requirements, metres."""
+    colmap_seeds: int | None = None
+    """survey-fair: also judge this many seeds per terrain, requirement and planner with
+    COLMAP (default: the preset's ``colmap_seeds``)."""
     scheduler: str | None = None
     """Address of an existing Dask scheduler; None: a local cluster."""
     workers: int | None = None

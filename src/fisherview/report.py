@@ -163,6 +163,11 @@ def build_report(root: Path) -> Path:
     for k, f in enumerate(figs):
         parts.append(f.to_html(full_html=False, include_plotlyjs=(k == 0), config={"displaylogo": False}))
     md = ""
+    if (root / "survey_fair.png").is_file():   # experiment survey-fair: completeness over time per terrain
+        import base64
+        png = base64.b64encode((root / "survey_fair.png").read_bytes()).decode("ascii")
+        md += ('<h3>survey-fair: completeness at the requirement over flight time</h3>'
+               f'<img alt="survey-fair curves" style="max-width:100%" src="data:image/png;base64,{png}">')
     for name in ("survey_fair_summary.md", "survey_summary.md", "nbv_summary.md", "resolution_summary.md",
                  "timing_summary.md"):
         if (root / name).is_file():

@@ -36,6 +36,9 @@ paper:
     budget_factor: 1.5
     max_budget_s: 2400
     eval_every: 10
+    colmap_seeds: 1
+    colmap_every: 20
+    colmap_image_scale: 0.5
     sweep:
       height_factor: [0.75, 1.0, 1.25]
       side_overlap: [0.6, 0.75]
@@ -87,6 +90,7 @@ quick:
     budget_factor: 1.3
     max_budget_s: 400
     eval_every: 10
+    colmap_seeds: 0
     depth: 2
     resolution: 10.0
     eval_resolution: 4.0

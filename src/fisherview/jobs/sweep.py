@@ -1,7 +1,7 @@
 """Running a sweep's tasks: one run folder each, on Dask, finished ones skipped.
 
-A task is ``{"kind": nbv | survey | timing, "cfg": a stage configuration, "dir": its
-folder}``; its finishing file (``progress.csv``, ``summary.json``, ``timing.json``) is
+A task is ``{"kind": nbv | survey | timing | evaluate, "cfg": a stage configuration,
+"dir": its folder}`` (``evaluate``: judge the finished run in ``dir``); its finishing file (``progress.csv``, ``summary.json``, ``timing.json``) is
 written last and atomically, so a killed sweep started again neither loses nor
 duplicates results (:mod:`fisherview.jobs.experiment_job`).
 """
@@ -22,6 +22,8 @@ __all__ = ["task_done", "run_task", "run_tasks"]
 
 def task_done(task) -> bool:
     d = Path(task["dir"])
+    if task["kind"] == "evaluate":   # a judge of an existing run folder: its table is written last
+        return (d / f"eval_{task['cfg'].evaluator}.csv").is_file()
     marker = {"nbv": "progress.csv", "survey": "summary.json", "timing": "timing.json"}[task["kind"]]
     if not (d / marker).is_file() or not (d / "config.yaml").is_file():
         return False
@@ -47,6 +49,9 @@ def run_task(task) -> str:
     elif task["kind"] == "survey":
         from .survey_job import run_survey
         run_survey(task["cfg"], d, overwrite=True, show_progress=False)
+    elif task["kind"] == "evaluate":
+        from .evaluate_job import run_evaluate
+        run_evaluate(task["cfg"], d, show_progress=False)
     else:
         _timing_task(task["cfg"], d)
     return str(d)
