@@ -78,7 +78,7 @@ def test_fair_table_ratio_and_never_reached():
 
 def test_task_configs_follow_the_requirement():
     a = task_config({}, "valley", None, 1, 0.5, 300.0, "active")
-    assert a.planner == "active" and a.complete.bound_m == 0.5 and a.information.sigma_max == 1.0
+    assert a.planner == "active" and a.complete.bound_m == 0.125 and a.information.sigma_max == 1.0
     assert tuple(a.evaluation.e_max) == (0.5,) and a.start.corner == "se" and a.complete.fraction > 1
     p = task_config({}, "valley", None, 2, 0.25, 300.0, "paper")
     assert p.planner == "coverage" and p.coverage.agl_m == 100.0 and p.coverage.lane_order == "boustrophedon"

@@ -12,7 +12,7 @@ import yaml
 from fisherview import config as C
 from fisherview.camera import PAPER_CAMERA, Camera
 from fisherview.errors import InputError
-from fisherview.requirement import (SIGMA_MAX_FACTOR, height_for_accuracy, height_for_gsd, requirement_settings,
+from fisherview.requirement import (COMPLETE_FACTOR, SIGMA_MAX_FACTOR, height_for_accuracy, height_for_gsd, requirement_settings,
                                     resolve_requirement, stereo_depth_error)
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "fisherview"
@@ -82,16 +82,17 @@ def test_requirement_module_is_pure():
 def test_settings_follow_the_requirement():
     cfg = resolve_requirement(C.merge(C.SurveyConfig(), {"accuracy_m": 0.25}))
     assert cfg.coverage.agl_m == pytest.approx(54.0)
-    assert cfg.complete.bound_m == 0.25
+    assert cfg.complete.bound_m == pytest.approx(COMPLETE_FACTOR * 0.25)
     assert cfg.information.sigma_max == pytest.approx(SIGMA_MAX_FACTOR * 0.25)
+    assert cfg.active.max_agl_m == pytest.approx(1.5 * 54.0) and cfg.start.agl_m == pytest.approx(54.0)
     assert cfg.evaluation.e_max == (0.25,)
     # a GSD alone: its height, and the accuracy reached there
     g = resolve_requirement(C.merge(C.SurveyConfig(), {"gsd_cm": 10.0}))
     assert g.coverage.agl_m == pytest.approx(72.0)
-    assert g.complete.bound_m == pytest.approx(72.0 / 216.0, abs=1e-6)
+    assert g.complete.bound_m == pytest.approx(COMPLETE_FACTOR * 72.0 / 216.0, abs=1e-6)
     # both, consistent: the GSD's (lower) height, the asked accuracy
     b = resolve_requirement(C.merge(C.SurveyConfig(), {"gsd_cm": 10.0, "accuracy_m": 0.5}))
-    assert (b.coverage.agl_m, b.complete.bound_m) == (pytest.approx(72.0), 0.5)
+    assert (b.coverage.agl_m, b.complete.bound_m) == (pytest.approx(72.0), COMPLETE_FACTOR * 0.5)
     # never above the maximum height above ground
     hi = resolve_requirement(C.merge(C.SurveyConfig(), {"accuracy_m": 5.0}))
     assert hi.coverage.agl_m == hi.safety.max_agl_m == 400.0
@@ -127,14 +128,14 @@ def test_the_config_round_trips_with_a_requirement():
 
 def test_survey_cli_writes_the_derived_settings(tmp_path):
     # the tiny camera: 360 x 270 px, f = 180 px; forward overlap 0.6:
-    # h = 0.5 * (1 - 0.6) * 270 / 1 = 54 m; bound 0.5 m, clamp 1.0 m, e_max [0.5]
+    # h = 0.5 * (1 - 0.6) * 270 / 1 = 54 m; bound 0.125 m, clamp 1.0 m, e_max [0.5]
     p = run_cli("survey", *TINY, "--planner", "coverage", "--forward-overlap", "0.6", "--accuracy", "0.5",
                 "--quiet", "--out", tmp_path / "r")
     assert p.returncode == 0, p.stderr
     d = yaml.safe_load((tmp_path / "r" / "config.yaml").read_text())
     assert d["accuracy_m"] == 0.5 and "gsd_cm" not in d
     assert d["coverage"]["agl_m"] == pytest.approx(54.0)
-    assert d["complete"]["bound_m"] == 0.5
+    assert d["complete"]["bound_m"] == pytest.approx(COMPLETE_FACTOR * 0.5)
     assert d["information"]["sigma_max"] == pytest.approx(1.0)
     assert d["evaluation"]["e_max"] == [0.5]
     # the flight follows the height: the planned lawnmower is never below it

@@ -31,13 +31,22 @@ import math
 
 from .errors import InputError
 
-__all__ = ["SIGMA_MAX_FACTOR", "ACTIVE_CEILING_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
+__all__ = ["SIGMA_MAX_FACTOR", "COMPLETE_FACTOR", "ACTIVE_CEILING_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
            "requirement_settings", "resolve_requirement"]
 
 #: The active planner's clamp of the bound (``information.sigma_max``) is this multiple
-#: of the accuracy, its completion bound (``complete.bound_m``) the accuracy itself: the
-#: defaults' ratio (0.5 m bound, 1 m clamp), so ``--accuracy 0.5`` gives today's defaults.
+#: of the accuracy (the defaults' ratio: 1 m clamp for 0.5 m).
 SIGMA_MAX_FACTOR = 2.0
+
+#: The active planner's completion bound (``complete.bound_m``) is this multiple of the
+#: accuracy: it stops once ``complete.fraction`` of the ROI has a bound below it. The
+#: bound is one standard deviation of a landmark at the cell centre; the judges' error
+#: also holds the surface between sparse points, missed detections and failed matches,
+#: and the map's bound runs ahead of their completeness (on the calibration seed the
+#: bound calls the valley complete at 80 s, the judge reaches 95 % at 194 s). Measured
+#: on the calibration seed (valley, fast judge, fraction 0.98): 0.5 x the accuracy
+#: stops at 0.957 (0.5 m) but at 0.779 (1 m); 0.25 x stops at 0.979 and 0.985.
+COMPLETE_FACTOR = 0.25
 
 #: The active planner's own ceiling (``active.max_agl_m``) is this multiple of the
 #: requirement's height. Above it one image covers more ground but with a coarser pixel
@@ -141,7 +150,7 @@ def resolve_requirement(cfg, explicit=frozenset()):
     are in ``explicit`` (set by the user):
 
     * ``coverage.agl_m``: the height of :func:`requirement_settings`;
-    * ``complete.bound_m``: the accuracy; ``information.sigma_max``:
+    * ``complete.bound_m``: :data:`COMPLETE_FACTOR` x the accuracy; ``information.sigma_max``:
       :data:`SIGMA_MAX_FACTOR` x the accuracy;
     * ``active.max_agl_m``: :data:`ACTIVE_CEILING_FACTOR` x the height (at most the
       safety limit); ``start.agl_m``: at most the height;
@@ -162,7 +171,7 @@ def resolve_requirement(cfg, explicit=frozenset()):
     h, acc = requirement_settings(cfg.camera.camera(), cfg.coverage.forward_overlap, clearance, cfg.safety.max_agl_m,
                                   cfg.accuracy_m, cfg.gsd_cm)
     ceiling = min(ACTIVE_CEILING_FACTOR * h, cfg.safety.max_agl_m)
-    parts = {"coverage": {"agl_m": h}, "complete": {"bound_m": acc},
+    parts = {"coverage": {"agl_m": h}, "complete": {"bound_m": round(COMPLETE_FACTOR * acc, 6)},
              "active": {"max_agl_m": round(ceiling, 3)}, "start": {"agl_m": min(cfg.start.agl_m, h)},
              "information": {"sigma_max": SIGMA_MAX_FACTOR * acc}, "evaluation": {"e_max": (acc,)}}
     changes = {}

@@ -56,8 +56,10 @@ def _camera_R(roll, pitch, yaw, BC):
 
 @nb.njit(cache=True, parallel=True)
 def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, step_m, upper, elev, fence, x0, y0,
-               res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb):
-    """All segments of the tree: view poses, feasibility, end states; leaf terminal safety."""
+               res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb, loiter_max_agl):
+    """All segments of the tree: view poses, feasibility (under ``max_agl``, the planner's
+    ceiling), end states; leaf terminal safety (a loiter under ``loiter_max_agl``, the
+    safety limit)."""
     M = omegas.shape[0]
     n_seg = 0
     p = 1
@@ -126,7 +128,7 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
         sid = prev_off + q
         if feas[sid]:
             safe[q] = loiter_ok(ends[sid, 0], ends[sid, 1], ends[sid, 2], ends[sid, 3], v, wx, wy, step_m, upper, elev,
-                                fence, x0, y0, res, clearance, max_agl, loiter_omega, loiter_climb)
+                                fence, x0, y0, res, clearance, loiter_max_agl, loiter_omega, loiter_climb)
     return SP, SR, feas, ends, worst, safe
 
 
@@ -188,7 +190,7 @@ class ActivePlanner:
                           self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence_check, t.x0, t.y0,
                           t.resolution, lim.clearance_m, self.max_agl_m if max_agl_m is None else max_agl_m,
                           self.config.gimbal, BODY_FROM_CAMERA,
-                          self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps))
+                          self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps), lim.max_agl_m)
 
     def leaf_gains(self, SP, SR, feas):
         """Gains of every leaf sequence of the tree (-inf where infeasible)."""
@@ -199,12 +201,13 @@ class ActivePlanner:
         return tree_gains_by_sequences(self.utility, SP, SR, feas, len(self.maneuvers), self.config.depth)
 
     def loiter_is_safe(self, state) -> bool:
-        """Is a loiter circle (see :func:`loiter_ok`) safe from ``state``?"""
+        """Is a loiter circle (see :func:`loiter_ok`) safe from ``state``? (The safety
+        limits: the planner's ceiling only shapes the segments it plans.)"""
         s = self.safety
         t = s.terrain
         return bool(loiter_ok(float(state[0]), float(state[1]), float(state[2]), float(state[3]),
                               self.vehicle.airspeed_mps, self.wind[0], self.wind[1], s.step_m, s.upper, s.elev,
-                              s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, self.max_agl_m,
+                              s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, s.limits.max_agl_m,
                               self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps)))
 
     def plan(self, state) -> PlanResult:
