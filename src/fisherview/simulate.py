@@ -191,16 +191,18 @@ class ActiveFlight:
 
 
 def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) -> Flight:
-    """Fly a coverage plan with L1 guidance and altitude hold for at most ``duration_s``;
-    images are triggered every ``plan.trigger_spacing_m`` of ground track on the lanes
-    (each lane starts with one) and added to ``imap``. ``on_image(t, n_images)`` is
-    called after each image."""
+    """Fly a coverage plan with L1 guidance and altitude hold for at most ``duration_s``,
+    from its first sample (at ``plan.z0`` when set); images are triggered every
+    ``plan.trigger_spacing_m`` of ground track where ``plan.trigger`` (default: on the
+    lanes; each stretch starts with one) and added to ``imap``. ``on_image(t, n_images)``
+    is called after each image."""
     v = vehicle.airspeed_mps
     dt = GUIDANCE_STEP_S
     L1 = L1_DISTANCE_M
     x, y = plan.xy[0]
     psi = plan.heading[0]
-    z = plan.z[0]
+    z = plan.z[0] if plan.z0 is None else plan.z0
+    triggers = plan.on_lane if plan.trigger is None else plan.trigger
     idx = 0
     t = 0.0
     traj, views_P, views_R, views_t = [], [], [], []
@@ -213,6 +215,8 @@ def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) ->
     for step in range(steps):
         # closest path sample ahead of the current index (monotone progress)
         hi = min(n, idx + 200)
+        if idx < plan.loiter_end:   # on the start's climbing circles, which overlap: at most half a circle ahead
+            hi = min(hi, int(np.searchsorted(plan.s, plan.s[idx] + math.pi * vehicle.min_turn_radius_m)))
         d2 = (plan.xy[idx:hi, 0] - x) ** 2 + (plan.xy[idx:hi, 1] - y) ** 2
         idx = idx + int(np.argmin(d2))
         if idx >= n - 2:
@@ -230,7 +234,7 @@ def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) ->
         roll, pitch = vehicle.bank_rad(omega), math.asin(climb / v)
         if step % 5 == 0:
             traj.append((t, x, y, z, roll, pitch, psi))
-        if plan.on_lane[idx]:
+        if triggers[idx]:
             if last_trigger is None or dist - last_trigger >= plan.trigger_spacing_m:
                 last_trigger = dist
                 Rc = world_from_camera_from_attitude(roll, pitch, psi)
@@ -241,7 +245,7 @@ def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) ->
                 if on_image:
                     on_image(t, len(views_P))
         else:
-            last_trigger = None  # a new lane starts with an image
+            last_trigger = None  # a new lane (or stretch) starts with an image
         x += gx * dt
         y += gy * dt
         z += climb * dt

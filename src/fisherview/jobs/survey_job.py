@@ -65,8 +65,11 @@ def _fly_active(cfg: SurveyConfig, terrain, imap, vehicle, safety, wind, checkpo
 
 def _fly_coverage(cfg: SurveyConfig, terrain, camera, imap, vehicle, wind, show_progress: bool):
     from ..planners.coverage import CoverageConfig, plan_coverage
+    from ..simulate import start_state
+    start = start_state(terrain, cfg.start.corner, cfg.start.agl_m) if cfg.coverage.fly_from_start else None
     plan = plan_coverage(terrain, camera, vehicle, CoverageConfig(**cfg.coverage.to_dict()),
-                         wind_speed=math.hypot(*wind))
+                         wind_speed=math.hypot(*wind), start=None if start is None else start[[0, 1, 3]],
+                         start_z=None if start is None else float(start[2]))
     with progress("coverage survey", int(cfg.duration_s), show_progress) as advance:
         shown = {"t": 0}
 

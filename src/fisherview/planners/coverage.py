@@ -1,11 +1,26 @@
-"""The coverage baseline: a Boustrophedon lawnmower at constant height above ground.
+"""The coverage baseline: a lawnmower at constant height above ground.
 
-Lanes over the ROI polygon at ``grid_angle_deg`` (default: along the long side of the
-ROI's minimum rotated rectangle), spacing = footprint width x (1 - side overlap),
-images every footprint length x (1 - forward overlap), Dubins turns of the minimum
-radius between lanes, and an altitude profile that follows the terrain at ``agl_m``
-but never needs more than the vehicle's climb or descent gradient (it starts climbing
-early, so the planned height above ground is never below ``agl_m``).
+Lanes over the ROI polygon at ``grid_angle_deg`` (default: by ``lane_direction``, along
+the long side of the ROI's minimum rotated rectangle), spacing = footprint width x
+(1 - side overlap), images every footprint length x (1 - forward overlap), Dubins turns
+of the minimum radius between lanes, and an altitude profile that follows the terrain at
+``agl_m`` but never needs more than the vehicle's climb or descent gradient (it starts
+climbing early, so the planned height above ground is never below ``agl_m``).
+
+The options a survey pilot has in QGroundControl's survey and more
+(:class:`~fisherview.config.CoverageConfig`): the lane order (``boustrophedon``,
+``alternate``, ``shortest``: :mod:`.lanes`), the lane direction (``long-side``,
+``contour``, ``fastest``), images in the turns, a crosshatch grid, and the entry from
+the aircraft's position (``plan_coverage(..., start=...)``). The defaults give the plan
+of the earlier versions exactly.
+
+``fastest`` flies the direction, among 0, 10, ..., 170°, the long side and the contour
+direction, whose plan has the least flight time = path length / airspeed; the
+climb-limited terrain following shows in the height above ground instead (steep lanes
+make the plan fly higher), so among the directions within 1 % (:data:`FASTEST_TIE`) of
+the least time the one of least mean planned height above ground is flown. On a slope
+steeper than the climb gradient the fastest lanes may run up and down it, far above
+``agl_m`` (the built-in slope: median 232 m for 100 m); ``contour`` keeps the height.
 """
 
 from __future__ import annotations
@@ -15,16 +30,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely import affinity
-from shapely.geometry import LineString, box
 
 from .. import config
 from ..camera import Camera
-from ..errors import InputError
 from ..terrain import Terrain
 from ..vehicle import FixedWing
+from .lanes import contour_angle, dubins_length, lane_grid, long_side_angle, order_lanes
 
-__all__ = ["CoverageConfig", "CoveragePlan", "plan_coverage", "dubins_path", "roi_polygon"]
+__all__ = ["CoverageConfig", "CoveragePlan", "plan_coverage", "dubins_path", "dubins_length", "roi_polygon",
+           "FASTEST_TIE"]
+
+#: ``fastest``: directions whose flight time is within this fraction of the least count as tied
+FASTEST_TIE = 0.01
+#: at most this many climbing circles at a start below the plan
+MAX_LOITERS = 20
 
 
 @dataclass(frozen=True)
@@ -41,20 +60,24 @@ class CoveragePlan:
     xy: np.ndarray          # (n, 2) path samples, metres
     z: np.ndarray           # (n,) planned altitude (m)
     heading: np.ndarray     # (n,) path course (rad)
-    on_lane: np.ndarray     # (n,) bool: samples on a survey lane (camera triggers there)
+    on_lane: np.ndarray     # (n,) bool: samples on a survey lane
     s: np.ndarray           # (n,) arc length (m)
     lane_spacing_m: float
     trigger_spacing_m: float
-    grid_angle_deg: float
-    n_lanes: int
+    grid_angle_deg: float   # the (first) grid's lane direction, degrees from east
+    n_lanes: int            # lanes flown (both grids of a crosshatch)
+    trigger: np.ndarray | None = None   # (n,) bool: the camera triggers there (None: on_lane)
+    z0: float | None = None             # the aircraft's altitude at the start (m; None: z[0])
+    lanes: tuple = ()                   # the lanes in flown order: (grid, lane, reversed)
+    loiters: int = 0                    # climbing circles at the start before the transit
+    loiter_end: int = 0                 # the sample where they end
 
 
 def roi_polygon(terrain: Terrain):
     """The ROI cells as one (multi)polygon in world coordinates."""
     r = terrain.resolution
     jj, ii = np.nonzero(terrain.roi_mask)
-    boxes = [box(terrain.x0 + i * r, terrain.y0 + j * r, terrain.x0 + (i + 1) * r, terrain.y0 + (j + 1) * r)
-             for j, i in zip(jj, ii)]
+    boxes = shapely.box(terrain.x0 + ii * r, terrain.y0 + jj * r, terrain.x0 + (ii + 1) * r, terrain.y0 + (jj + 1) * r)
     return shapely.union_all(boxes).buffer(0)
 
 
@@ -141,67 +164,145 @@ def dubins_path(start, goal, radius: float, step: float = 2.5) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- the plan
-def plan_coverage(terrain: Terrain, camera: Camera, vehicle: FixedWing, config: CoverageConfig | None = None,
-                  wind_speed: float = 0.0) -> CoveragePlan:
-    cfg = config or CoverageConfig()
-    poly = roi_polygon(terrain)
-    across, along = camera.footprint_m(cfg.agl_m)
-    spacing = across * (1 - cfg.side_overlap)
-    trig = along * (1 - cfg.forward_overlap)
-    if cfg.grid_angle_deg is None:
-        rect = poly.minimum_rotated_rectangle
-        c = np.array(rect.exterior.coords)[:3]
-        e1, e2 = c[1] - c[0], c[2] - c[1]
-        long_edge = e1 if np.linalg.norm(e1) >= np.linalg.norm(e2) else e2
-        angle = math.degrees(math.atan2(long_edge[1], long_edge[0])) % 180.0
-    else:
-        angle = float(cfg.grid_angle_deg) % 180.0
-    cen = poly.centroid
-    rot = affinity.rotate(poly, -angle, origin=cen)
-    minx, miny, maxx, maxy = rot.bounds
-    lanes = []
-    y = miny + spacing / 2
-    while y < maxy:
-        inter = rot.intersection(LineString([(minx - 10, y), (maxx + 10, y)]))
-        if not inter.is_empty:
-            xs = np.array(inter.bounds)[[0, 2]]
-            lanes.append((xs[0] - cfg.lead_m, xs[1] + cfg.lead_m, y))
-        y += spacing
-    if not lanes:
-        raise InputError("the region of interest is too small for one coverage lane")
-    ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+@dataclass
+class _Route:
+    """Grids and the flown (grid, node) visits; ``length_m`` the path length they give."""
 
-    def to_world(x, y):
-        x, y = x - cen.x, y - cen.y
-        return cen.x + ca * x - sa * y, cen.y + sa * x + ca * y
+    grids: list
+    visits: list
+    length_m: float
 
-    step = 0.5 * terrain.resolution
-    R = vehicle.min_turn_radius_m
-    pts, flags = [], []
-    for k, (x0, x1, yl) in enumerate(lanes):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        head = math.radians(angle) + (0.0 if k % 2 == 0 else math.pi)
-        n = max(2, int(math.ceil(abs(b - a) / step)) + 1)
-        lane = [(*to_world(a + (b - a) * i / (n - 1), yl), head) for i in range(n)]
+
+def _route(poly, angle: float, spacing: float, cfg, radius: float, step: float, start) -> _Route:
+    """The lanes at ``angle`` (and the crosshatch at ``angle`` + 90°) in their flown order."""
+    grids = [lane_grid(poly, angle, spacing, cfg.lead_m)]
+    if cfg.crosshatch:
+        grids.append(lane_grid(poly, (angle + 90.0) % 180.0, spacing, cfg.lead_m))
+    visits, length, pose = [], 0.0, start
+    for g, grid in enumerate(grids):
+        entry, exit_ = grid.poses()
+        tour, cost = order_lanes(entry, exit_, cfg.lane_order, radius, step, pose)
+        visits += [(g, v) for v in tour]
+        length += cost + grid.lane_length_m()
+        pose = exit_[tour[-1]]               # the second grid is entered from the first's end
+    return _Route(grids, visits, length)
+
+
+def _path(route: _Route, radius: float, step: float, start, turn_images: bool, loiters: int = 0, side: str = "L"):
+    """Samples (n, 3) of poses, on-lane and trigger flags of a route (from ``start``
+    after ``loiters`` full circles turning to the ``side``, L or R), and the sample
+    where the circles end."""
+    pts, on_lane, trigger = [], [], []
+    flown = False                            # a lane flown: turns follow, not the transit from the start
+    if start is not None:
+        pts.append(tuple(float(v) for v in start[:3]))
+        if loiters:
+            pts.extend(map(tuple, _sample_word(pts[0], side * loiters, (2 * math.pi,) * loiters, radius, step)[1:]))
+        on_lane.extend([False] * len(pts))
+        trigger.extend([False] * len(pts))
+    loiter_end = len(pts) - 1 if loiters else 0
+    for g, node in route.visits:
+        lane = route.grids[g].lane_samples(node, step)
         if pts:
-            turn = dubins_path(pts[-1], lane[0], R, step)
+            turn = dubins_path(pts[-1], lane[0], radius, step)
             pts.extend(map(tuple, turn[1:-1]))
-            flags.extend([False] * (len(turn) - 2))
+            on_lane.extend([False] * (len(turn) - 2))
+            trigger.extend([turn_images and flown] * (len(turn) - 2))
         pts.extend(lane)
-        flags.extend([True] * len(lane))
-    P = np.array(pts)
-    xy = P[:, :2]
-    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+        on_lane.extend([True] * len(lane))
+        trigger.extend([True] * len(lane))
+        flown = True
+    return np.array(pts), np.array(on_lane), np.array(trigger), loiter_end
+
+
+def _altitude(terrain: Terrain, xy, s, agl_m: float, slope: float, start_z):
+    """Slope-limited terrain following: the lower cone envelope of terrain + agl (and, from
+    a start, of the start's altitude descending at ``slope``)."""
     ground = terrain.height_at(xy[:, 0], xy[:, 1])
     if not np.all(np.isfinite(ground)):
         ground = np.where(np.isfinite(ground), ground, np.nanmax(terrain.elevation))
-    # slope-limited terrain following: the lower cone envelope of terrain + agl
-    slope = min(vehicle.climb_rates_mps[-1], -min(vehicle.climb_rates_mps)) / (vehicle.airspeed_mps + wind_speed)
-    slope = max(slope, 1e-3) * 0.9
-    z = ground + cfg.agl_m
+    z = ground + agl_m
     ds = np.diff(s)
     for i in range(1, len(z)):
         z[i] = max(z[i], z[i - 1] - slope * ds[i - 1])
     for i in range(len(z) - 2, -1, -1):
         z[i] = max(z[i], z[i + 1] - slope * ds[i])
-    return CoveragePlan(xy, z, P[:, 2], np.array(flags), s, spacing, trig, angle, len(lanes))
+    if start_z is not None:
+        z = np.maximum(z, float(start_z) - slope * s)
+    return z, ground
+
+
+def _angles(cfg, poly, terrain: Terrain) -> list[float]:
+    """The lane direction(s) to consider, degrees in [0, 180)."""
+    if cfg.grid_angle_deg is not None:
+        return [float(cfg.grid_angle_deg) % 180.0]
+    long_side = long_side_angle(poly)
+    contour = contour_angle(terrain) if cfg.lane_direction != "long-side" else None
+    if cfg.lane_direction == "long-side" or (cfg.lane_direction == "contour" and contour is None):
+        return [long_side]
+    if cfg.lane_direction == "contour":
+        return [contour]
+    out = []
+    for a in [10.0 * k for k in range(18)] + [long_side] + ([contour] if contour is not None else []):
+        if all(abs(math.remainder(a - b, 180.0)) > 1e-9 for b in out):
+            out.append(a)
+    return out
+
+
+def plan_coverage(terrain: Terrain, camera: Camera, vehicle: FixedWing, config: CoverageConfig | None = None,
+                  wind_speed: float = 0.0, start=None, start_z: float | None = None) -> CoveragePlan:
+    """The lawnmower of ``config`` over the terrain's ROI.
+
+    ``start``: the aircraft's pose ``(x, y, heading_rad)`` (world metres) or None. With a
+    start, the lane order (any rule) is the cheapest from there and the plan begins with
+    the Dubins transit from the start to the first lane (no images); ``start_z`` is the
+    aircraft's altitude there (m, ``CoveragePlan.z0``): the plan descends from it no
+    faster than the vehicle can, never below the terrain-following envelope, and when the
+    envelope starts above it (lanes climbing a slope) the plan first climbs in full
+    circles of the minimum radius at the start (``CoveragePlan.loiters``, the side over
+    the lower terrain), as few as make the envelope reachable; a start below its own
+    coverage height cannot be helped so: the aircraft then climbs to the plan.
+    ``wind_speed`` (m/s) lowers the climb gradient the altitude profile may need.
+    """
+    cfg = config or CoverageConfig()
+    poly = roi_polygon(terrain)
+    across, along = camera.footprint_m(cfg.agl_m)
+    spacing = across * (1 - cfg.side_overlap)
+    trig = along * (1 - cfg.forward_overlap)
+    step = 0.5 * terrain.resolution
+    R = vehicle.min_turn_radius_m
+    slope = min(vehicle.climb_rates_mps[-1], -min(vehicle.climb_rates_mps)) / (vehicle.airspeed_mps + wind_speed)
+    slope = max(slope, 1e-3) * 0.9
+
+    z0 = float(start_z) if start is not None and start_z is not None else None
+
+    def make(route, loiters=0, side="L"):
+        P, on_lane, trigger, end = _path(route, R, step, start, cfg.turn_images, loiters, side)
+        xy = P[:, :2]
+        s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+        z, ground = _altitude(terrain, xy, s, cfg.agl_m, slope, z0)
+        lanes = tuple((g, v // 2, bool(v % 2)) for g, v in route.visits)
+        return CoveragePlan(xy, z, P[:, 2], on_lane, s, spacing, trig, route.grids[0].angle_deg, len(lanes),
+                            trigger, z0, lanes, loiters, end), float(np.mean(z - ground))
+
+    def build(route):
+        best = make(route)
+        if z0 is None or best[0].z[0] <= z0 + 1e-6:
+            return best
+        k = max(1, int(math.ceil((best[0].z[0] - z0) / (slope * 2 * math.pi * R))))
+        while k <= MAX_LOITERS:
+            cand = min((make(route, k, side) for side in "LR"), key=lambda pm: pm[0].z[0])
+            if cand[0].z[0] >= best[0].z[0] - 1e-6:
+                break                        # more circles do not help: the start is below its coverage height
+            best = cand
+            if cand[0].z[0] <= z0 + 1e-6:
+                break
+            k += 1
+        return best
+
+    routes = [_route(poly, a, spacing, cfg, R, step, start) for a in _angles(cfg, poly, terrain)]
+    if len(routes) == 1:
+        return build(routes[0])[0]
+    least = min(r.length_m for r in routes)
+    tied = [build(r) for r in routes if r.length_m <= least * (1 + FASTEST_TIE)]
+    return min(tied, key=lambda pa: (pa[1], pa[0].s[-1]))[0]
