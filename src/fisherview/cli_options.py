@@ -92,6 +92,14 @@ SURVEY = [
     Opt("--gsd", "gsd_cm", dict(type=float, help="ground sampling distance, cm per pixel (height = GSD x focal "
                                                  "length in px); with --accuracy it must not miss it")),
     Opt("--grid-angle", "coverage.grid_angle_deg", dict(type=float, help="coverage lane direction, degrees from east")),
+    Opt("--lane-order", "coverage.lane_order", dict(help="coverage lanes' order: boustrophedon | alternate (every "
+                                                         "other lane, then back) | shortest (least flight)")),
+    Opt("--lane-direction", "coverage.lane_direction", dict(help="coverage lanes without --grid-angle: long-side | "
+                                                                 "contour | fastest")),
+    Opt("--turn-images", "coverage.turn_images", _store_true("coverage: trigger images in the turns too")),
+    Opt("--crosshatch", "coverage.crosshatch", _store_true("coverage: fly a second grid at +90 degrees")),
+    Opt("--fly-from-start", "coverage.fly_from_start",
+        _store_true("coverage: fly from the --start-corner at --start-agl to the cheapest lane entry")),
     Opt("--start-agl", "start.agl_m", dict(type=float, help="start height above ground, m")),
     Opt("--start-corner", "start.corner", dict(choices=["sw", "se", "ne", "nw"], help="start corner of the ROI")),
     Opt("--complete-bound", "complete.bound_m", dict(type=float, help="stop when this bound (m) ..."),
