@@ -129,7 +129,11 @@ EXPERIMENT = [
     Opt("--preset", "preset", dict(help="paper | quick (data/presets.yaml)")),
     Opt("--terrain", "terrains", dict(nargs="+", help="override the preset's terrains"),
         from_cfg=lambda d: None if d is None else list(d)),
+    Opt("--requirements", "requirements", dict(nargs="+", type=float,
+                                               help="survey-fair: override the preset's accuracy requirements (m)"),
+        from_cfg=lambda d: None if d is None else list(d)),
     Opt("--seeds", "seeds", dict(type=int, help="override the number of seeds")),
+    Opt("--colmap-seeds", "colmap_seeds", dict(type=int, help="survey-fair: seeds per cell also judged by COLMAP")),
     Opt("--scheduler", "scheduler", dict(help="address of an existing Dask scheduler")),
     Opt("--workers", "workers", dict(type=int, help="local worker processes (default: cores)")),
 ]
