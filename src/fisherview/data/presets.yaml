@@ -99,6 +99,6 @@ quick:
     sweep:
       height_factor: [1.0, 1.25]
       side_overlap: [0.75]
-      lane_direction: [fastest]
+      lane_direction: [fastest, contour]
       crosshatch: [false]
       turn_images: [false, true]

@@ -10,9 +10,11 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
 2. **Tuning** (calibration runs, kept apart from the results: their own folder and
    seed ``tune_seed``, so their judge noise and landmarks are not the results'): a small
-   staged sweep of the lawnmower. Stage 1: height (factors of the requirement's height)
-   x side overlap, with the shortest lane order and the fastest lane direction. Stage 2,
-   at the best of stage 1: lane direction x cross-hatch x images in turns. The chosen
+   staged sweep of the lawnmower, all with the shortest lane order. Stage 1: height
+   (factors of the requirement's height) x side overlap x lane direction (fastest, or
+   along the contours, which on a slope keeps the height above ground that "fastest"
+   gives away to shorter up-and-down lanes). Stage 2, at the best of stage 1:
+   cross-hatch x images in turns. The chosen
    configuration is the one with the earliest time to 95 % completeness at ``a``
    (ties: shorter flight) and is written to ``tuned.yaml``.
 3. **Results** (seeds 0..n-1; the seed picks the start corner of every planner and the
@@ -187,21 +189,18 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
         base = merge(SurveyConfig(), {"scenario.terrain": c["spec"], "scenario.roi": c["roi"]})
         h_req = requirement_height(p, c["spec"], c["roi"], c["accuracy"])
         c["h_req"] = h_req
-        stage1[id(c)] = [{"coverage.agl_m": h, "coverage.side_overlap": so}
+        stage1[id(c)] = [{"coverage.agl_m": h, "coverage.side_overlap": so, "coverage.lane_direction": direction,
+                          "coverage.crosshatch": False, "coverage.turn_images": False}
                          for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m)
-                         for so in p["sweep"]["side_overlap"]]
+                         for so in p["sweep"]["side_overlap"] for direction in p["sweep"]["lane_direction"]]
     tasks1 = [tune_task(c, cov, "1") for c in cells for cov in stage1[id(c)]]
     run_tasks(tasks1, cfg, "survey-fair tuning 1/2", show_progress)
     stage2 = {}
     for c in cells:
         best1, _ = _best([(cov, c["dir"] / "tuning" / "1" / _variant_slug(cov)) for cov in stage1[id(c)]])
-        variants = []
-        for direction in p["sweep"]["lane_direction"]:
-            for x in p["sweep"]["crosshatch"]:
-                for ti in p["sweep"]["turn_images"]:
-                    v = {**best1, "coverage.lane_direction": direction, "coverage.crosshatch": bool(x),
-                         "coverage.turn_images": bool(ti)}
-                    variants.append(v)
+        variants = [{**best1, "coverage.crosshatch": bool(x), "coverage.turn_images": bool(ti)}
+                    for x in p["sweep"]["crosshatch"] for ti in p["sweep"]["turn_images"]]
+        variants = [v for v in variants if v != best1]
         stage2[id(c)] = (best1, variants)
     tasks2 = [tune_task(c, cov, "2") for c in cells for cov in stage2[id(c)][1]]
     run_tasks(tasks2, cfg, "survey-fair tuning 2/2", show_progress)
