@@ -12,8 +12,10 @@ from fisherview.jobs.survey_job import refine_first
 from fisherview.stats import bootstrap_ratio, censored_mean, ratio_text
 
 
-def _rows(curve, every):
-    return [{"n_images": n, "completeness": curve(n)} for n in range(every, 200 + 1, every)]
+def _rows(curve, every, n_views=200):
+    marks = list(range(every, n_views + 1, every))   # as the survey: every N images and the last
+    marks += [] if marks[-1] == n_views else [n_views]
+    return [{"n_images": n, "completeness": curve(n)} for n in marks]
 
 
 @given(st.integers(2, 190), st.integers(2, 25))

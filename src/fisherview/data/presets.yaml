@@ -37,7 +37,7 @@ paper:
     max_budget_s: 2400
     eval_every: 10
     colmap_seeds: 1
-    colmap_every: 20
+    colmap_marks: 2
     colmap_image_scale: 0.5
     sweep:
       height_factor: [0.75, 1.0, 1.25]

@@ -238,34 +238,32 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
 
 
 def colmap_task(p, t) -> dict:
-    """COLMAP judging of the result run ``t`` (estimated poses, GNSS priors), every
-    ``colmap_every`` images up to 1.5x the images the fast judge needed for 95 % (all of
-    them when it never got there): the mapping of each prefix is the cost, and the
-    table needs the curve only around 95 %."""
+    """COLMAP judging of the result run ``t`` (estimated poses, GNSS priors) at
+    ``colmap_marks`` equally spaced image counts ending with the whole flight, so every
+    planner is judged at the same flight times (half and all of the budget by default).
+    COLMAP's sparse completeness stays well below 95 % for every planner (README), so a
+    time to 95 % would be "never" for all; the mapping of each prefix is the cost."""
     from ..config import EvaluateConfig
     s = json.loads((Path(t["dir"]) / "summary.json").read_text())
-    n95 = _first_reaching(read_csv(Path(t["dir"]) / "progress.csv"))
-    n_max = s["n_images"] if n95 is None else min(s["n_images"], int(math.ceil(1.5 * int(n95["n_images"]))))
-    acc = t["cell"][1]
-    ec = EvaluateConfig(evaluator="colmap", every=int(p.get("colmap_every", 20)), max_images=n_max,
-                        image_scale=float(p.get("colmap_image_scale", 0.5)), e_max=(acc,))
+    n = int(s["n_images"])
+    every = max(1, int(math.ceil(n / int(p.get("colmap_marks", 2)))))
+    ec = EvaluateConfig(evaluator="colmap", every=every, image_scale=float(p.get("colmap_image_scale", 0.5)),
+                        e_max=(t["cell"][1],))
     return {"kind": "evaluate", "cfg": ec, "dir": t["dir"]}
 
 
 def _colmap_row(d: Path):
-    """(time to 95 %, precision there, images, registered fraction at the last prefix) of
-    a run judged by COLMAP, or None when it was not."""
+    """COLMAP's completeness and precision at its judged image counts (flight times) of
+    a run, or None when it was not judged."""
     if not (d / "eval_colmap.csv").is_file():
         return None
     ev = read_csv(d / "eval_colmap.csv")
     times = [float(r["t"]) for r in read_csv(d / "views.csv")]
-    first = _first_reaching(ev)
-    last = ev[-1]
-    return {"colmap_time_to_95_s": None if first is None else times[int(first["n_images"]) - 1],
-            "colmap_precision_at_95": None if first is None else float(first["precision"]),
-            "colmap_images_evaluated": int(last["n_images"]),
-            "colmap_final_completeness": float(last["completeness"]),
-            "colmap_registered_fraction": float(last.get("registered_fraction") or "nan")}
+    return {"colmap": "; ".join(f"{times[int(r['n_images']) - 1]:.0f} s: C {float(r['completeness']):.3f} "
+                                f"P {float(r['precision']):.3f}" for r in ev),
+            "colmap_final_completeness": float(ev[-1]["completeness"]),
+            "colmap_final_precision": float(ev[-1]["precision"]),
+            "colmap_registered_fraction": float(ev[-1].get("registered_fraction") or "nan")}
 
 
 # ------------------------------------------------------------------------ aggregation
@@ -307,8 +305,8 @@ def aggregate_fair(results, out: Path) -> str:
                                "completeness": r["completeness"]})
     cols = ["terrain", "accuracy_m", "planner", "seed", "budget_s", "time_to_95_s", "precision_at_95", "images_to_95",
             "distance_to_95_m", "time_to_90_s", "n_images", "distance_m", "final_completeness", "final_precision",
-            "min_clearance_m", "clearance_violations", "colmap_time_to_95_s", "colmap_precision_at_95",
-            "colmap_images_evaluated", "colmap_final_completeness", "colmap_registered_fraction"]
+            "min_clearance_m", "clearance_violations", "colmap", "colmap_final_completeness", "colmap_final_precision",
+            "colmap_registered_fraction"]
     write_csv(out / "survey_fair.csv", cols, rows)
     write_csv(out / "survey_fair_curves.csv", ["terrain", "accuracy_m", "planner", "seed", "time", "n_images",
                                                "precision", "completeness"], curves)
@@ -361,21 +359,17 @@ def fair_table(rows) -> str:
                          f"{'-' if not prec else f'{np.mean(prec):.3f}'} | "
                          f"{_mean_sd([r['distance_to_95_m'] for r in rs])} | {_mean_sd([r['images_to_95'] for r in rs])}"
                          f" | {ratio} |")
-    judged = [r for r in rows if r.get("colmap_images_evaluated") not in (None, "")]
+    judged = [r for r in rows if r.get("colmap") not in (None, "")]
     if judged:
-        lines += ["", "COLMAP (estimated poses, GNSS priors; every `colmap_every` images up to 1.5x the fast judge's "
-                  "images to 95 %):", "",
-                  "| terrain | accuracy (m) | planner | seed | t95 (s) COLMAP | fast | precision at 95 % | "
-                  "images judged | completeness there | registered |", "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "COLMAP (estimated poses, GNSS priors), the same flights at the same flight times "
+                  "(completeness C and precision P at the requirement):", "",
+                  "| terrain | accuracy (m) | planner | seed | COLMAP at flight time | fast judge, end | registered |",
+                  "|---|---|---|---|---|---|---|"]
         for r in sorted(judged, key=lambda r: (r["terrain"], float(r["accuracy_m"]),
                                                FAIR_PLANNERS.index(r["planner"]), int(r["seed"]))):
-            ct, ft = r.get("colmap_time_to_95_s"), r.get("time_to_95_s")
-            cp = r.get("colmap_precision_at_95")
             lines.append(f"| {r['terrain']} | {float(r['accuracy_m']):g} | {r['planner']} | {r['seed']} | "
-                         f"{'never' if ct in (None, '') else f'{_num(ct):.0f}'} | "
-                         f"{'never' if ft in (None, '') else f'{_num(ft):.0f}'} | "
-                         f"{'-' if cp in (None, '') else f'{_num(cp):.3f}'} | {r['colmap_images_evaluated']} | "
-                         f"{_num(r['colmap_final_completeness']):.3f} | {_num(r['colmap_registered_fraction']):.2f} |")
+                         f"{r['colmap']} | C {_num(r['final_completeness']):.3f} | "
+                         f"{_num(r['colmap_registered_fraction']):.2f} |")
     lines.append("\nRuns that never reach 95 % count at the budget (≥: the ratio is at least this; ≤: at most). "
                  "Violations of the terrain clearance: "
                  f"{sum(int(r['clearance_violations']) for r in rows)} in {len(rows)} runs.")
