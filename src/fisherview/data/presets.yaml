@@ -35,7 +35,8 @@ paper:
     tune_seed: 100
     budget_factor: 1.5
     max_budget_s: 2400
-    eval_every: 10
+    eval_every: 20
+    tune_eval_resolution: 2.0
     colmap_seeds: 1
     colmap_marks: 2
     colmap_image_scale: 0.5

@@ -9,7 +9,8 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    estimated time of a lawnmower at the requirement's height
    (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
 2. **Tuning** (calibration runs, kept apart from the results: their own folder and
-   seed ``tune_seed``, so their judge noise and landmarks are not the results'): a small
+   seed ``tune_seed``, so their judge noise and landmarks are not the results', and the
+   judge's grid ``tune_eval_resolution`` when set, to save time): a small
    staged sweep of the lawnmower, all with the shortest lane order. Stage 1: height
    (factors of the requirement's height) x side overlap x lane direction (fastest, or
    along the contours, which on a slope keeps the height above ground that "fastest"
@@ -181,6 +182,8 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
 
     def tune_task(c, cov, stage):
         tc = task_config(p, c["spec"], c["roi"], tseed, c["accuracy"], c["budget"], "tuned", cov)
+        if p.get("tune_eval_resolution"):   # a coarser judge grid for the sweep's choice (cost)
+            tc = merge(tc, {"evaluation.resolution": float(p["tune_eval_resolution"])})
         return {"kind": "survey", "cfg": tc, "dir": str(c["dir"] / "tuning" / stage / _variant_slug(cov))}
 
     # stage 1: height x side overlap
