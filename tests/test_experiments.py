@@ -57,3 +57,30 @@ def test_experiment_bad_input(tmp_path):
     assert p.returncode == 2 and p.stderr.startswith("error:") and "preset" in p.stderr
     p = run_cli("experiment", "dance", "--out", tmp_path / "x")
     assert p.returncode == 2 and "unknown experiment" in p.stderr
+
+
+def test_survey_fair_quick_protocol_end_to_end(tmp_path):
+    """The quick survey-fair preset (valley, 1 m, 1 seed): tuning runs apart from the
+    results, the chosen lawnmower recorded, one table row per planner, the curves, and a
+    rerun that runs nothing again."""
+    import yaml
+    out = tmp_path / "fair"
+    p = run_cli("experiment", "survey-fair", "--preset", "quick", "--seeds", "1", "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    root = out / "survey-fair" / "valley" / "a1"
+    tuned = yaml.safe_load((root / "tuned.yaml").read_text())
+    assert "/tuning/" in tuned["from"] and tuned["tune_seed"] == 100
+    assert tuned["chosen"]["coverage.agl_m"] in (108.0, 135.0)   # 1.0 / 1.25 x the height for 1 m at 540 px
+    for planner in ("active", "tuned", "paper"):
+        cfg = yaml.safe_load((root / planner / "s0" / "config.yaml").read_text())
+        assert cfg["seed"] == 0 and cfg["evaluation"]["e_max"] == [1.0] and cfg["duration_s"] == tuned["budget_s"]
+    table = (out / "survey_fair_summary.md").read_text()
+    assert all(f"| valley | 1 | {pl} | " in table for pl in ("active", "tuned", "paper")), table
+    assert table in p.stdout
+    rows = list(csv.DictReader(open(out / "survey_fair.csv")))
+    assert sorted(r["planner"] for r in rows) == ["active", "paper", "tuned"]
+    assert (out / "survey_fair.png").stat().st_size > 1000
+    stamp = {d: (d / "summary.json").stat().st_mtime_ns for d in root.glob("*/s0")}
+    again = run_cli("experiment", "survey-fair", "--preset", "quick", "--seeds", "1", "--out", out, "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert {d: (d / "summary.json").stat().st_mtime_ns for d in root.glob("*/s0")} == stamp
