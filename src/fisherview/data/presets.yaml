@@ -41,8 +41,8 @@ paper:
     colmap_marks: 2
     colmap_image_scale: 0.5
     sweep:
-      height_factor: [0.75, 1.0, 1.25]
-      side_overlap: [0.6, 0.75]
+      height_factor: [0.6, 0.75, 1.0, 1.25]
+      side_overlap: [0.5, 0.6, 0.75]
       lane_direction: [fastest, contour]
       crosshatch: [false, true]
       turn_images: [false, true]
