@@ -71,6 +71,35 @@ def test_gains_single_and_sets_match_reference(small_camera):
     assert np.allclose(single, [imap.gain(c) for c in cands], rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("acc", [1.5, 4.0])   # the small camera's bounds on these hills: 1-5 m
+def test_completeness_objective_gains_match_reference(small_camera, acc):
+    """With ``completeness_m`` the gains are decreases of the expected area fraction whose
+    error exceeds the accuracy (erfc of a / (sqrt 2 bound)), from the reference bounds."""
+    from scipy.special import erfc
+    terrain = hills_terrain(5)
+    base = random_views(terrain, 4, seed=50)
+    cands = random_views(terrain, 6, seed=51)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10 * acc, completeness_m=acc)
+    imap.add(base)
+    a = np.where(terrain.roi_mask, terrain.area, 0.0)
+
+    def objective(views):
+        F, _ = ref.information(terrain, small_camera, views)
+        b = ref.bounds(terrain, F, sigma_max=10 * acc)
+        return float(np.nansum(np.where(terrain.roi_mask, erfc(acc / (math.sqrt(2) * b)), 0.0) * a) / a.sum())
+    u0 = objective(base)
+    assert imap.objective() == pytest.approx(u0, rel=1e-9)
+    sets = [[cands[0]], [cands[1], cands[2]], cands[3:6]]
+    got = imap.gains(sets)
+    for s, g in zip(sets, got):
+        assert g == pytest.approx(u0 - objective(base + list(s)), rel=1e-9, abs=1e-13)
+    assert max(got) > 0
+    # not the same ranking machinery by accident: the bound objective gives other numbers
+    plain = fv.InformationMap(terrain, small_camera, sigma_max=10 * acc)
+    plain.add(base)
+    assert not np.allclose(plain.gains(sets), got)
+
+
 # ---------------------------------------------------------------- properties
 @FAST
 @given(seed=st.integers(0, 10_000))

@@ -127,10 +127,11 @@ def test_safety_checker_is_conservative():
             assert c.min() >= 30.0
 
 
-def test_tree_gains_equal_naive_per_sequence_scoring():
+@pytest.mark.parametrize("completeness_m", [None, 0.5])
+def test_tree_gains_equal_naive_per_sequence_scoring(completeness_m):
     t = fv.Terrain.synthetic("valley", resolution=10.0)
     cam = fv.Camera(360, 270, 90.0)
-    imap = fv.InformationMap(t, cam)
+    imap = fv.InformationMap(t, cam, completeness_m=completeness_m)
     pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
                        ActivePlannerConfig(depth=3, maneuvers="5"))
     x0, y0, x1, y1 = t.roi_bounds

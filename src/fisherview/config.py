@@ -157,7 +157,7 @@ class ActiveConfig(Config):
     """The planner's own ceiling above ground, metres (below the safety limit; a
     requirement sets it, :mod:`fisherview.requirement`); None: the safety limit."""
 
-    def to_dict(self) -> dict:   # the ceiling only when set: older config.yaml files unchanged
+    def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
         if d["max_agl_m"] is None:
             del d["max_agl_m"]
@@ -250,6 +250,16 @@ class InformationConfig(Config):
     """Incidence weight width, degrees."""
     occlusion: bool = True
     """Terrain occlusion of the line of sight (the paper ignores it)."""
+    completeness_m: float | None = None
+    """None: gains are decreases of the mean bound (eq. 15). Metres: decreases of the
+    expected area fraction whose error exceeds this (a Gaussian error with the bound as
+    its standard deviation), which stops paying for cells already well inside it."""
+
+    def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
+        d = super().to_dict()
+        if d["completeness_m"] is None:
+            del d["completeness_m"]
+        return d
 
 
 @dataclass(frozen=True)

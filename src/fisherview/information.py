@@ -90,7 +90,8 @@ class InformationMap:
     """
 
     def __init__(self, terrain: Terrain, camera: Camera, criterion: str = "E", sigma_max: float = 1.0,
-                 sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None):
+                 sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None,
+                 completeness_m: float | None = None):
         if not isinstance(terrain, Terrain):
             raise InputError("terrain must be a fisherview.Terrain")
         if not isinstance(camera, Camera):
@@ -103,6 +104,9 @@ class InformationMap:
             raise InputError(f"sigma_k_deg must be positive, got {sigma_k_deg}")
         if max_range is not None and not (max_range > 0):
             raise InputError(f"max_range must be positive or None, got {max_range}")
+        if completeness_m is not None and not (completeness_m > 0 and math.isfinite(completeness_m)):
+            raise InputError(f"the completeness objective's accuracy must be positive metres, got {completeness_m}")
+        self.completeness_m = None if completeness_m is None else float(completeness_m)
         self.terrain = terrain
         self.camera = camera
         self.criterion = criterion
@@ -117,7 +121,8 @@ class InformationMap:
         self._params = K.make_params(terrain.x0, terrain.y0, terrain.resolution, float(roi_z.min()),
                                      float(roi_z.max()), camera.tan_half_h, camera.tan_half_v,
                                      camera.sigma_bearing_rad, math.radians(sigma_k_deg), occlusion, max_range,
-                                     self.sigma_max, criterion, K.weight_series(math.radians(sigma_k_deg)))
+                                     self.sigma_max, criterion, K.weight_series(math.radians(sigma_k_deg)),
+                                     self.completeness_m)
         self.reset()
 
     # ------------------------------------------------- read-only views for planners
@@ -293,6 +298,19 @@ class InformationMap:
     def uncertainty(self) -> float:
         """Eq. 19: surface-area weighted mean of the clamped bound over the ROI, metres."""
         return float(np.nansum(self._state.bcache * self._scene.area_w) / self._scene.total_area)
+
+    def objective(self) -> float:
+        """What the gains are decreases of: :meth:`uncertainty` (eq. 19), or with
+        ``completeness_m`` = a the expected area fraction of the ROI whose error exceeds
+        a, a Gaussian error with the bound as its standard deviation: mean of
+        erfc(a / (sqrt(2) bound)) (:func:`fisherview.kernels._walk.bound_decrease`)."""
+        if self.completeness_m is None:
+            return self.uncertainty()
+        from scipy.special import erfc
+        b = self._state.bcache
+        phi = np.where(self._scene.roi_w, erfc(self.completeness_m / (math.sqrt(2.0) * np.where(
+            self._scene.roi_w, b, 1.0))), 0.0)
+        return float(np.sum(phi * self._scene.area_w) / self._scene.total_area)
 
     def fraction_below(self, threshold: float) -> float:
         """Area fraction of the ROI whose bound is below ``threshold`` metres."""

@@ -62,7 +62,8 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
         return out
     nbv_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    mk = lambda: InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+    mk = lambda: InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
+                          completeness_m=info.completeness_m)
     imap = mk()
     utility = make_utility(cfg.metric, imap, sc.seed)
     report = imap if cfg.metric in ("fisher", "random") else mk()

@@ -214,7 +214,8 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_config(out / "config.yaml", d)
     estimate = survey_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
+                          completeness_m=info.completeness_m)
     safety = SafetyChecker(terrain, limits)
     if cfg.planner == "active":
         flight, extra = _fly_active(cfg, terrain, imap, vehicle, safety, wind, out / "checkpoint.npz", show_progress)
@@ -231,7 +232,8 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     ev_cfg = cfg.evaluation
     evaluator = make_fast_evaluator(d, camera) if ev_cfg.evaluator == "fast" else None
     e_max = tuple(ev_cfg.e_max)
-    replay = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+    replay = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
+                          completeness_m=info.completeness_m)
     rows, err = _evaluate_progress(cfg, replay, evaluator, P, R, vt, e_max, show_progress)
     cols = ["time", "n_images", "uncertainty", "observed", "complete_pred", "precision", "completeness"]
     cols += evaluation_columns(e_max)

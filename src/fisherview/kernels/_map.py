@@ -36,7 +36,7 @@ def gains_single(sc, prm, st, P, R):
                 F = st.info[jj, ii]
                 b_new = bound_from_info(F[0] + f0, F[1] + f1, F[2] + f2, F[3] + f3, F[4] + f4, F[5] + f5,
                                         prm.crit, prm.smax)
-                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
+                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
         out[k] = g / sc.total_area
     return out
 
@@ -77,7 +77,7 @@ def gains_sets(sc, prm, st, P, R, offsets, n_chunks):
                 ii = touched[e] % wnx
                 S = scratch[jj, ii]
                 b_new = bound_from_info(S[0], S[1], S[2], S[3], S[4], S[5], prm.crit, prm.smax)
-                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
+                g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
             out[s] = g / sc.total_area
     return out
 
@@ -195,7 +195,7 @@ def gains_from_observations(sc, prm, st, offsets, cells, info6):
             F = st.info[jj, ii]
             b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
                                     F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-            g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii])
+            g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
         out[k] = g / sc.total_area
     return out
 

@@ -65,7 +65,7 @@ def _tree_apply(sc, prm, SP, SR, sid, bc, F, stamp, stamp_id, log_cell, log_F, l
         ii = c - jj * wnx
         Fc = F[jj, ii]
         b_new = bound_from_info(Fc[0], Fc[1], Fc[2], Fc[3], Fc[4], Fc[5], prm.crit, prm.smax)
-        g += bound_decrease(b_new, log_b[lev, e], sc.area_w[jj, ii])
+        g += bound_decrease(b_new, log_b[lev, e], sc.area_w[jj, ii], prm.phi_a)
         bc[jj, ii] = b_new
     return g, n
 

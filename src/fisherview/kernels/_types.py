@@ -17,6 +17,7 @@ Index spaces (see DESIGN.md, "Glossary"):
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -87,6 +88,7 @@ class Params(NamedTuple):
     crit: int               #: bound criterion code (CRITERIA)
     wpoly: bool             #: evaluate the incidence weight by the polynomial ``wc`` (else acos/exp)
     wc: np.ndarray          #: (W_DEG + 1,) power-basis coefficients in cos α of the weight
+    phi_a: float            #: 0: gains are decreases of the bound (eq. 15); > 0: of erfc(phi_a / bound)
 
 
 class MapState(NamedTuple):
@@ -98,12 +100,14 @@ class MapState(NamedTuple):
 
 
 def make_params(x0, y0, res, zlo, zhi, tan_half_h, tan_half_v, sigma_bearing_rad, sigma_k_rad, occlusion,
-                max_range, sigma_max, criterion, weight_coef=None) -> Params:
-    """A :class:`Params` with the right types (Numba compiles once per field types)."""
+                max_range, sigma_max, criterion, weight_coef=None, completeness_m=None) -> Params:
+    """A :class:`Params` with the right types (Numba compiles once per field types).
+    ``completeness_m``: see :func:`fisherview.kernels._walk.bound_decrease` (None: eq. 15)."""
     wc = np.zeros(W_DEG + 1)
     if weight_coef is not None:
         wc[:len(weight_coef)] = weight_coef
     return Params(float(x0), float(y0), float(res), float(zlo), float(zhi), float(tan_half_h), float(tan_half_v),
                   1.0 / float(sigma_bearing_rad) ** 2, 2.0 * float(sigma_k_rad) ** 2, bool(occlusion),
                   float(np.inf if max_range is None else max_range), float(sigma_max), int(CRITERIA[criterion]
-                  if isinstance(criterion, str) else criterion), weight_coef is not None, wc)
+                  if isinstance(criterion, str) else criterion), weight_coef is not None, wc,
+                  0.0 if completeness_m is None else float(completeness_m) / math.sqrt(2.0))

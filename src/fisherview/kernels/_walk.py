@@ -137,9 +137,18 @@ def accumulate(F, f0, f1, f2, f3, f4, f5):
 
 
 @nb.njit(inline="always", **_JIT)
-def bound_decrease(b_new, b_old, area):
-    """Area-weighted decrease of a cell's bound (eq. 15's summand), 0 if it does not drop."""
-    return (b_old - b_new) * area if b_new < b_old else 0.0
+def bound_decrease(b_new, b_old, area, phi_a):
+    """Area-weighted decrease of a cell's bound (eq. 15's summand), 0 if it does not drop.
+
+    With ``phi_a = a / sqrt(2) > 0`` (the completeness objective, accuracy ``a``), the
+    decrease of ``erfc(phi_a / b)`` instead: the probability that a Gaussian error with
+    the bound as its standard deviation exceeds ``a``, so the gain is the increase of the
+    expected area within the accuracy (it saturates once a cell is well below ``a``)."""
+    if not (b_new < b_old):
+        return 0.0
+    if phi_a > 0.0:
+        return (math.erfc(phi_a / b_old) - math.erfc(phi_a / b_new)) * area
+    return (b_old - b_new) * area
 
 
 @nb.njit(inline="always", **_JIT)
