@@ -69,7 +69,7 @@ def test_survey_fair_quick_protocol_end_to_end(tmp_path):
     assert p.returncode == 0, p.stderr
     root = out / "survey-fair" / "valley" / "a1"
     tuned = yaml.safe_load((root / "tuned.yaml").read_text())
-    assert "/tuning/" in tuned["from"] and tuned["tune_seed"] == 100
+    assert "/tuning/" in tuned["from"] and tuned["tune_seeds"] == [100]
     assert tuned["chosen"]["coverage.agl_m"] in (108.0, 135.0)   # 1.0 / 1.25 x the height for 1 m at 540 px
     for planner in ("active", "tuned", "paper"):
         cfg = yaml.safe_load((root / planner / "s0" / "config.yaml").read_text())

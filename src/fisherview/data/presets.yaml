@@ -32,7 +32,7 @@ paper:
     terrains: [valley, slope, sertig, hinwil]
     requirements: [0.25, 0.5, 1.0]
     seeds: 5
-    tune_seed: 100
+    tune_seeds: [100, 101]
     budget_factor: 1.5
     max_budget_s: 2400
     eval_every: 20

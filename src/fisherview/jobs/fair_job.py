@@ -9,8 +9,9 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    estimated time of a lawnmower at the requirement's height
    (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
 2. **Tuning** (calibration runs, kept apart from the results: their own folder and
-   seed ``tune_seed``, so their judge noise and landmarks are not the results', and the
-   judge's grid ``tune_eval_resolution`` when set, to save time): a small
+   seeds ``tune_seeds``, the choice being the best mean over them, so their start
+   corners, judge noise and landmarks are not one result seed's; the judge's grid
+   ``tune_eval_resolution`` when set, to save time): a small
    staged sweep of the lawnmower, all with the shortest lane order. Stage 1: height
    (factors of the requirement's height) x side overlap x lane direction (fastest, or
    along the contours, which on a slope keeps the height above ground that "fastest"
@@ -141,19 +142,32 @@ def _variant_slug(cov: dict) -> str:
     return "_".join(f"{short[k]}{v if not isinstance(v, bool) else int(v)}" for k, v in sorted(cov.items()))
 
 
-def _t95(d: Path):
-    s = json.loads((d / "summary.json").read_text())
-    return s.get("time_to_95_s"), s.get("distance_m", math.inf), s.get("final_completeness") or 0.0
+def _score(d: Path, budget: float):
+    """(mean time to 95 % over the tuning seeds' runs in ``d``, each run that never got
+    there counted at the budget; mean flight distance; mean final completeness)."""
+    ts, dist, comp = [], [], []
+    for m in sorted(d.glob("s*/summary.json")):
+        s = json.loads(m.read_text())
+        ts.append(s.get("time_to_95_s"))
+        dist.append(s.get("distance_m", math.inf))
+        comp.append(s.get("final_completeness") or 0.0)
+    if not ts:
+        return None
+    mean, _ = censored_mean(ts, [budget] * len(ts))
+    return mean, float(np.mean(dist)), float(np.mean(comp)), all(t is not None for t in ts)
 
 
-def _best(variants: list[tuple[dict, Path]]) -> tuple[dict, Path]:
-    """The earliest to 95 % (ties: shorter flight); when none reaches it, the most complete."""
+def _best(variants: list[tuple[dict, Path]], budget: float) -> tuple[dict, Path]:
+    """The earliest to 95 % on average over the tuning seeds (runs that never get there at
+    the budget; ties: shorter flight); when none reaches it on any seed, the most complete."""
     scored = []
     for cov, d in variants:
-        if not (d / "summary.json").is_file():
+        sc = _score(d, budget)
+        if sc is None:
             continue
-        t, dist, comp = _t95(d)
-        scored.append(((0, t, dist) if t is not None else (1, -comp, dist), cov, d))
+        mean, dist, comp, _ = sc
+        reached = mean < budget
+        scored.append(((0, mean, dist) if reached else (1, -comp, dist), cov, d))
     if not scored:
         raise RuntimeError("no tuning run finished")   # pragma: no cover - run_tasks raises first
     scored.sort(key=lambda s: s[0])
@@ -178,13 +192,17 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
         for a in (cfg.requirements or p["requirements"]):
             cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a),
                           "budget": budget_s(p, spec, roi, a), "dir": root / name / f"a{a:g}"})
-    tseed = int(p.get("tune_seed", 100))
+    tseeds = [int(x) for x in p.get("tune_seeds", [p.get("tune_seed", 100)])]
 
-    def tune_task(c, cov, stage):
-        tc = task_config(p, c["spec"], c["roi"], tseed, c["accuracy"], c["budget"], "tuned", cov)
-        if p.get("tune_eval_resolution"):   # a coarser judge grid for the sweep's choice (cost)
-            tc = merge(tc, {"evaluation.resolution": float(p["tune_eval_resolution"])})
-        return {"kind": "survey", "cfg": tc, "dir": str(c["dir"] / "tuning" / stage / _variant_slug(cov))}
+    def tune_tasks(c, cov, stage):
+        out = []
+        for ts in tseeds:
+            tc = task_config(p, c["spec"], c["roi"], ts, c["accuracy"], c["budget"], "tuned", cov)
+            if p.get("tune_eval_resolution"):   # a coarser judge grid for the sweep's choice (cost)
+                tc = merge(tc, {"evaluation.resolution": float(p["tune_eval_resolution"])})
+            out.append({"kind": "survey", "cfg": tc, "dir": str(c["dir"] / "tuning" / stage / _variant_slug(cov) /
+                                                             f"s{ts}")})
+        return out
 
     # stage 1: height x side overlap
     stage1 = {}
@@ -196,26 +214,26 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
                           "coverage.crosshatch": False, "coverage.turn_images": False}
                          for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m)
                          for so in p["sweep"]["side_overlap"] for direction in p["sweep"]["lane_direction"]]
-    tasks1 = [tune_task(c, cov, "1") for c in cells for cov in stage1[id(c)]]
+    tasks1 = [t for c in cells for cov in stage1[id(c)] for t in tune_tasks(c, cov, "1")]
     run_tasks(tasks1, cfg, "survey-fair tuning 1/2", show_progress)
     stage2 = {}
     for c in cells:
-        best1, _ = _best([(cov, c["dir"] / "tuning" / "1" / _variant_slug(cov)) for cov in stage1[id(c)]])
+        best1, _ = _best([(cov, c["dir"] / "tuning" / "1" / _variant_slug(cov)) for cov in stage1[id(c)]], c["budget"])
         variants = [{**best1, "coverage.crosshatch": bool(x), "coverage.turn_images": bool(ti)}
                     for x in p["sweep"]["crosshatch"] for ti in p["sweep"]["turn_images"]]
         variants = [v for v in variants if v != best1]
         stage2[id(c)] = (best1, variants)
-    tasks2 = [tune_task(c, cov, "2") for c in cells for cov in stage2[id(c)][1]]
+    tasks2 = [t for c in cells for cov in stage2[id(c)][1] for t in tune_tasks(c, cov, "2")]
     run_tasks(tasks2, cfg, "survey-fair tuning 2/2", show_progress)
     results = []
     for c in cells:
         best1, variants = stage2[id(c)]
         pool = [(best1, c["dir"] / "tuning" / "1" / _variant_slug(best1))]
         pool += [(cov, c["dir"] / "tuning" / "2" / _variant_slug(cov)) for cov in variants]
-        chosen, d = _best(pool)
+        chosen, d = _best(pool, c["budget"])
         c["tuned"] = chosen
         write_config(c["dir"] / "tuned.yaml", {"chosen": chosen, "from": str(d), "requirement_height_m": c["h_req"],
-                                               "budget_s": c["budget"], "tune_seed": tseed})
+                                               "budget_s": c["budget"], "tune_seeds": tseeds})
         for planner in FAIR_PLANNERS:
             for s in range(n_seeds):
                 tc = task_config(p, c["spec"], c["roi"], s, c["accuracy"], c["budget"], planner,
