@@ -356,8 +356,9 @@ def fair_table(rows) -> str:
     for r in rows:
         groups.setdefault((r["terrain"], float(r["accuracy_m"])), {}).setdefault(r["planner"], []).append(r)
     lines = ["| terrain | accuracy (m) | planner | reached 95 % | t95 (s), mean (sd) | precision at 95 % | "
-             "distance to 95 % (m) | images to 95 % | coverage / active [95 % CI] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "distance to 95 % (m) | images to 95 % | coverage / active [95 % CI] | t90 (s) | "
+             "t90 coverage / active |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (terrain, acc), by in sorted(groups.items()):
         act = by.get("active", [])
         am, ac = censored_mean([r["time_to_95_s"] for r in act], [r["budget_s"] for r in act])
@@ -370,16 +371,26 @@ def fair_table(rows) -> str:
             if reached > 1:
                 tt += f" ({np.nanstd([_num(v) for v in t if v not in (None, '')]):.0f})"
             prec = [_num(r["precision_at_95"]) for r in rs if r["precision_at_95"] not in (None, "")]
-            ratio = ""
+            ratio = ratio90 = ""
             if planner != "active" and act:
                 num = [_num(v) if v not in (None, "") else float(r["budget_s"]) for v, r in zip(t, rs)]
                 den = [_num(r["time_to_95_s"]) if r["time_to_95_s"] not in (None, "") else float(r["budget_s"])
                        for r in act]
                 ratio = ratio_text(*bootstrap_ratio(num, den), cens, ac)
+            t90, c90 = censored_mean([None if r.get("time_to_90_s") in (None, "") else _num(r["time_to_90_s"])
+                                      for r in rs], [r["budget_s"] for r in rs])
+            if planner != "active" and act:
+                a90, ac90 = censored_mean([None if r.get("time_to_90_s") in (None, "") else _num(r["time_to_90_s"])
+                                           for r in act], [r["budget_s"] for r in act])
+                n90 = [_num(r["time_to_90_s"]) if r.get("time_to_90_s") not in (None, "") else float(r["budget_s"])
+                       for r in rs]
+                d90 = [_num(r["time_to_90_s"]) if r.get("time_to_90_s") not in (None, "") else float(r["budget_s"])
+                       for r in act]
+                ratio90 = ratio_text(*bootstrap_ratio(n90, d90), c90, ac90)
             lines.append(f"| {terrain} | {acc:g} | {planner} | {reached}/{len(rs)} | {tt} | "
                          f"{'-' if not prec else f'{np.mean(prec):.3f}'} | "
                          f"{_mean_sd([r['distance_to_95_m'] for r in rs])} | {_mean_sd([r['images_to_95'] for r in rs])}"
-                         f" | {ratio} |")
+                         f" | {ratio} | {'≥' if c90 else ''}{t90:.0f} | {ratio90} |")
     judged = [r for r in rows if r.get("colmap") not in (None, "")]
     if judged:
         lines += ["", "COLMAP (estimated poses, GNSS priors), the same flights at the same flight times "
