@@ -132,8 +132,23 @@ def budget_s(p, spec, roi, accuracy) -> float:
                                                                  est.flight_time_s / 10)))
 
 
-def _heights(p, h_req, clearance, max_agl):
-    return sorted({round(min(max(f * h_req, clearance + 5.0), max_agl), 1) for f in p["sweep"]["height_factor"]})
+def _heights(p, h_req, clearance, max_agl, spec, roi):
+    """The sweep's heights (factors of the requirement's height, within the clearance and
+    the height limit), without those from which one image covers the whole ROI (no
+    survey to fly: the survey refuses them)."""
+    from ..plausibility import check_roi_larger_than_footprint
+    from ..scenario import terrain_from_spec
+    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
+                                 "scenario.roi": roi})
+    t = terrain_from_spec(spec, cfg.scenario.resolution, roi)
+    out = []
+    for h in sorted({round(min(max(f * h_req, clearance + 5.0), max_agl), 1) for f in p["sweep"]["height_factor"]}):
+        try:
+            check_roi_larger_than_footprint(t, cfg.camera.camera(), h)
+        except InputError:
+            continue
+        out.append(h)
+    return out
 
 
 def _variant_slug(cov: dict) -> str:
@@ -212,7 +227,7 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
         c["h_req"] = h_req
         stage1[id(c)] = [{"coverage.agl_m": h, "coverage.side_overlap": so, "coverage.lane_direction": direction,
                           "coverage.crosshatch": False, "coverage.turn_images": False}
-                         for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m)
+                         for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m, c["spec"], c["roi"])
                          for so in p["sweep"]["side_overlap"] for direction in p["sweep"]["lane_direction"]]
     tasks1 = [t for c in cells for cov in stage1[id(c)] for t in tune_tasks(c, cov, "1")]
     run_tasks(tasks1, cfg, "survey-fair tuning 1/2", show_progress)
