@@ -34,6 +34,7 @@ paper:
     seeds: 5
     tune_seeds: [100, 101]
     budget_factor: 1.5
+    min_budget_s: 360
     max_budget_s: 2400
     eval_every: 20
     tune_eval_resolution: 2.0

@@ -6,7 +6,9 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
 (metres of vertical error):
 
 1. **Budget.** Every planner gets the same flight time: ``budget_factor`` x the
-   estimated time of a lawnmower at the requirement's height
+   estimated time of a lawnmower at the requirement's height, at least ``min_budget_s``
+   (a high requirement height leaves few lanes, and 1.5x of a short plan is too short
+   to measure a time to 95 %)
    (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
 2. **Tuning** (calibration runs, kept apart from the results: their own folder and
    seeds ``tune_seeds``, the choice being the best mean over them, so their start
@@ -128,8 +130,8 @@ def budget_s(p, spec, roi, accuracy) -> float:
     t = terrain_from_spec(spec, cfg.scenario.resolution, roi)
     h = requirement_height(p, spec, roi, accuracy)
     est = lawnmower_estimate(t, cfg.camera.camera(), cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, h, 0.75)
-    return float(min(p.get("max_budget_s", 3600), 10 * math.ceil(p.get("budget_factor", 1.5) *
-                                                                 est.flight_time_s / 10)))
+    budget = 10 * math.ceil(p.get("budget_factor", 1.5) * est.flight_time_s / 10)
+    return float(min(p.get("max_budget_s", 3600), max(p.get("min_budget_s", 0), budget)))
 
 
 def _heights(p, h_req, clearance, max_agl, spec, roi):
