@@ -48,6 +48,7 @@ from ..config import ExperimentConfig, SurveyConfig, merge
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
 from ..stats import bootstrap_ratio, censored_mean, ratio_text
+from .survey_job import first_reaching, path_length
 
 __all__ = ["run_fair", "fair_terrains", "FAIR_PLANNERS", "fair_table", "aggregate_fair"]
 
@@ -84,7 +85,7 @@ def fair_terrains(names) -> tuple[list[tuple[str, str, str | None]], list[str]]:
 
 
 def _base_config(p: dict, spec: str, roi, seed: int, accuracy: float, duration: float) -> dict:
-    o = {v: p[k] for k, v in _FIELDS.items() if k in p}
+    o = _preset_fields(p)
     o.update({"scenario.terrain": spec, "scenario.roi": roi, "scenario.seed": int(seed),
               "start.corner": CORNERS[int(seed) % 4], "complete.fraction": 2.0, "duration_s": float(duration),
               "accuracy_m": float(accuracy), "evaluation.refine": (0.9, 0.95)})
@@ -112,41 +113,45 @@ def task_config(p, spec, roi, seed, accuracy, duration, planner, coverage=None) 
     return resolve_requirement(merge(SurveyConfig(), o), explicit)
 
 
-def requirement_height(p, spec, roi, accuracy) -> float:
+def _preset_fields(p: dict) -> dict:
+    """The dotted task fields the preset sets (resolution, camera, judge, ...)."""
+    return {v: p[k] for k, v in _FIELDS.items() if k in p}
+
+
+def cell_scenario(p, spec, roi):
+    """(the configuration a cell's tasks start from, its planning terrain)."""
+    from ..scenario import terrain_from_spec
+    cfg = merge(SurveyConfig(), {**_preset_fields(p), "scenario.terrain": spec, "scenario.roi": roi})
+    return cfg, terrain_from_spec(spec, cfg.scenario.resolution, roi)
+
+
+def requirement_height(cfg: SurveyConfig, accuracy) -> float:
+    """The lawnmower's height above ground for ``accuracy`` (:mod:`fisherview.requirement`), metres."""
     from ..requirement import requirement_settings
-    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
-                                 "scenario.roi": roi})
     h, _ = requirement_settings(cfg.camera.camera(), cfg.coverage.forward_overlap, cfg.safety.clearance_m,
                                 cfg.safety.max_agl_m, accuracy)
     return h
 
 
-def budget_s(p, spec, roi, accuracy) -> float:
+def budget_s(p, cfg: SurveyConfig, terrain, h_req: float) -> float:
     """The flight time every planner gets (module docstring, step 1), seconds."""
     from ..plausibility import lawnmower_estimate
-    from ..scenario import terrain_from_spec
-    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
-                                 "scenario.roi": roi})
-    t = terrain_from_spec(spec, cfg.scenario.resolution, roi)
-    h = requirement_height(p, spec, roi, accuracy)
-    est = lawnmower_estimate(t, cfg.camera.camera(), cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, h, 0.75)
+    est = lawnmower_estimate(terrain, cfg.camera.camera(), cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m,
+                             h_req, 0.75)
     budget = 10 * math.ceil(p.get("budget_factor", 1.5) * est.flight_time_s / 10)
     return float(min(p.get("max_budget_s", 3600), max(p.get("min_budget_s", 0), budget)))
 
 
-def _heights(p, h_req, clearance, max_agl, spec, roi):
+def _heights(p, cfg: SurveyConfig, terrain, h_req: float):
     """The sweep's heights (factors of the requirement's height, within the clearance and
     the height limit), without those from which one image covers the whole ROI (no
     survey to fly: the survey refuses them)."""
     from ..plausibility import check_roi_larger_than_footprint
-    from ..scenario import terrain_from_spec
-    cfg = merge(SurveyConfig(), {**{v: p[k] for k, v in _FIELDS.items() if k in p}, "scenario.terrain": spec,
-                                 "scenario.roi": roi})
-    t = terrain_from_spec(spec, cfg.scenario.resolution, roi)
+    lo, hi = cfg.safety.clearance_m + 5.0, cfg.safety.max_agl_m
     out = []
-    for h in sorted({round(min(max(f * h_req, clearance + 5.0), max_agl), 1) for f in p["sweep"]["height_factor"]}):
+    for h in sorted({round(min(max(f * h_req, lo), hi), 1) for f in p["sweep"]["height_factor"]}):
         try:
-            check_roi_larger_than_footprint(t, cfg.camera.camera(), h)
+            check_roi_larger_than_footprint(terrain, cfg.camera.camera(), h)
         except InputError:
             continue
         out.append(h)
@@ -206,9 +211,12 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
     root = Path(out) / "survey-fair"
     cells = []
     for name, spec, roi in terrains:
+        base, terrain = cell_scenario(p, spec, roi)
         for a in (cfg.requirements or p["requirements"]):
-            cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a),
-                          "budget": budget_s(p, spec, roi, a), "dir": root / name / f"a{a:g}"})
+            h_req = requirement_height(base, a)
+            cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a), "h_req": h_req,
+                          "budget": budget_s(p, base, terrain, h_req), "heights": _heights(p, base, terrain, h_req),
+                          "dir": root / name / f"a{a:g}"})
     tseeds = [int(x) for x in p.get("tune_seeds", [p.get("tune_seed", 100)])]
 
     def tune_tasks(c, cov, stage):
@@ -224,12 +232,9 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
     # stage 1: height x side overlap
     stage1 = {}
     for c in cells:
-        base = merge(SurveyConfig(), {"scenario.terrain": c["spec"], "scenario.roi": c["roi"]})
-        h_req = requirement_height(p, c["spec"], c["roi"], c["accuracy"])
-        c["h_req"] = h_req
         stage1[id(c)] = [{"coverage.agl_m": h, "coverage.side_overlap": so, "coverage.lane_direction": direction,
                           "coverage.crosshatch": False, "coverage.turn_images": False}
-                         for h in _heights(p, h_req, base.safety.clearance_m, base.safety.max_agl_m, c["spec"], c["roi"])
+                         for h in c["heights"]
                          for so in p["sweep"]["side_overlap"] for direction in p["sweep"]["lane_direction"]]
     tasks1 = [t for c in cells for cov in stage1[id(c)] for t in tune_tasks(c, cov, "1")]
     run_tasks(tasks1, cfg, "survey-fair tuning 1/2", show_progress)
@@ -306,11 +311,9 @@ def _colmap_row(d: Path):
 
 # ------------------------------------------------------------------------ aggregation
 def _first_reaching(rows, level=0.95):
-    for r in rows:
-        v = r.get("completeness")
-        if v not in (None, "") and float(v) >= level:
-            return r
-    return None
+    """The first row whose completeness reaches ``level`` (None: none does)."""
+    k = first_reaching(rows, level)
+    return None if k is None else rows[k]
 
 
 def aggregate_fair(results, out: Path) -> str:
@@ -326,9 +329,8 @@ def aggregate_fair(results, out: Path) -> str:
         dist95 = None
         if first is not None:   # distance flown to the first image at 95 %
             tr = read_csv(d / "trajectory.csv")
-            xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in tr
-                            if float(r["t"]) <= float(first["time"]) + 1e-9])
-            dist95 = float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))) if len(xyz) > 1 else 0.0
+            dist95 = path_length(np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in tr
+                                           if float(r["t"]) <= float(first["time"]) + 1e-9]))
         rows.append({"terrain": terrain, "accuracy_m": acc, "planner": t["planner"], "seed": t["seed"],
                      "budget_s": t["budget"], "time_to_95_s": s.get("time_to_95_s"),
                      "precision_at_95": s.get("precision_at_95"), "images_to_95": first and int(first["n_images"]),
@@ -367,6 +369,12 @@ def _mean_sd(v):
     return "-" if not v else f"{np.mean(v):.0f} ({np.std(v):.0f})" if len(v) > 1 else f"{v[0]:.0f}"
 
 
+def _censored(rs, key):
+    """(the runs' times ``key``, those that never got there at their budget; whether any did not)."""
+    t = [_num(r.get(key)) if r.get(key) not in (None, "") else float(r["budget_s"]) for r in rs]
+    return t, any(r.get(key) in (None, "") for r in rs)
+
+
 def fair_table(rows) -> str:
     """The markdown table of the protocol (module docstring)."""
     groups = {}
@@ -378,36 +386,22 @@ def fair_table(rows) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (terrain, acc), by in sorted(groups.items()):
         act = by.get("active", [])
-        am, ac = censored_mean([r["time_to_95_s"] for r in act], [r["budget_s"] for r in act])
         for planner in [p for p in FAIR_PLANNERS if p in by]:
             rs = sorted(by[planner], key=lambda r: int(r["seed"]))
-            t = [r["time_to_95_s"] for r in rs]
-            reached = sum(1 for v in t if v not in (None, "") and not math.isnan(_num(v)))
-            mean, cens = censored_mean([None if v in (None, "") else _num(v) for v in t], [r["budget_s"] for r in rs])
-            tt = f"{'≥' if cens else ''}{mean:.0f}"
-            if reached > 1:
-                tt += f" ({np.nanstd([_num(v) for v in t if v not in (None, '')]):.0f})"
+            t = [_num(r["time_to_95_s"]) for r in rs if r["time_to_95_s"] not in (None, "")]
+            t95, c95 = _censored(rs, "time_to_95_s")
+            t90, c90 = _censored(rs, "time_to_90_s")
+            tt = f"{'≥' if c95 else ''}{np.mean(t95):.0f}" + (f" ({np.std(t):.0f})" if len(t) > 1 else "")
             prec = [_num(r["precision_at_95"]) for r in rs if r["precision_at_95"] not in (None, "")]
             ratio = ratio90 = ""
             if planner != "active" and act:
-                num = [_num(v) if v not in (None, "") else float(r["budget_s"]) for v, r in zip(t, rs)]
-                den = [_num(r["time_to_95_s"]) if r["time_to_95_s"] not in (None, "") else float(r["budget_s"])
-                       for r in act]
-                ratio = ratio_text(*bootstrap_ratio(num, den), cens, ac)
-            t90, c90 = censored_mean([None if r.get("time_to_90_s") in (None, "") else _num(r["time_to_90_s"])
-                                      for r in rs], [r["budget_s"] for r in rs])
-            if planner != "active" and act:
-                a90, ac90 = censored_mean([None if r.get("time_to_90_s") in (None, "") else _num(r["time_to_90_s"])
-                                           for r in act], [r["budget_s"] for r in act])
-                n90 = [_num(r["time_to_90_s"]) if r.get("time_to_90_s") not in (None, "") else float(r["budget_s"])
-                       for r in rs]
-                d90 = [_num(r["time_to_90_s"]) if r.get("time_to_90_s") not in (None, "") else float(r["budget_s"])
-                       for r in act]
-                ratio90 = ratio_text(*bootstrap_ratio(n90, d90), c90, ac90)
-            lines.append(f"| {terrain} | {acc:g} | {planner} | {reached}/{len(rs)} | {tt} | "
+                (a95, ac95), (a90, ac90) = _censored(act, "time_to_95_s"), _censored(act, "time_to_90_s")
+                ratio = ratio_text(*bootstrap_ratio(t95, a95), c95, ac95)
+                ratio90 = ratio_text(*bootstrap_ratio(t90, a90), c90, ac90)
+            lines.append(f"| {terrain} | {acc:g} | {planner} | {len(t)}/{len(rs)} | {tt} | "
                          f"{'-' if not prec else f'{np.mean(prec):.3f}'} | "
                          f"{_mean_sd([r['distance_to_95_m'] for r in rs])} | {_mean_sd([r['images_to_95'] for r in rs])}"
-                         f" | {ratio} | {'≥' if c90 else ''}{t90:.0f} | {ratio90} |")
+                         f" | {ratio} | {'≥' if c90 else ''}{np.mean(t90):.0f} | {ratio90} |")
     judged = [r for r in rows if r.get("colmap") not in (None, "")]
     if judged:
         lines += ["", "COLMAP (estimated poses, GNSS priors), the same flights at the same flight times "

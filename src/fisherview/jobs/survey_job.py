@@ -81,15 +81,17 @@ def _fly_coverage(cfg: SurveyConfig, terrain, camera, imap, vehicle, wind, show_
                     "trigger_spacing_m": plan.trigger_spacing_m, "grid_angle_deg": plan.grid_angle_deg}
 
 
+def first_reaching(rows, level, key="completeness"):
+    """Index of the first row whose ``key`` reaches ``level`` (None: none does)."""
+    return next((k for k, r in enumerate(rows) if r.get(key) not in (None, "") and float(r[key]) >= level), None)
+
+
 def time_to(rows, key, level):
-    for r in rows:
-        v = r.get(key)
-        if v not in (None, "") and float(v) >= level:
-            return float(r["time"]), float(r["precision"])
-    return None, None
+    k = first_reaching(rows, level, key)
+    return (None, None) if k is None else (float(rows[k]["time"]), float(rows[k]["precision"]))
 
 
-def _distance(xyz) -> float:
+def path_length(xyz) -> float:
     """Length (metres) of the flown path (trajectory samples)."""
     return float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))) if len(xyz) > 1 else 0.0
 
@@ -102,7 +104,7 @@ def refine_first(rows, level, evaluate, key="completeness"):
     It assumes the curve does not dip below the level inside the bracket, which holds
     for the judges' completeness up to their noise (one more image never removes a
     landmark)."""
-    hi = next((k for k, r in enumerate(rows) if r.get(key) not in (None, "") and float(r[key]) >= level), None)
+    hi = first_reaching(rows, level, key)
     if hi is None or hi == 0:
         return []
     lo_n, hi_n = int(rows[hi - 1]["n_images"]), int(rows[hi]["n_images"])
@@ -242,7 +244,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_csv(out / "trajectory.csv", TRAJ_COLUMNS, [[*r, a] for r, a in zip(traj, agl)])
     summary = {"planner": cfg.planner, "n_images": int(len(P)), "flight_time_s": float(T[-1, 0]),
                "min_clearance_m": float(clear.min()), "clearance_violations": violations,
-               "final_uncertainty_m": replay.uncertainty(), "distance_m": _distance(T[:, 1:4]), **extra,
+               "final_uncertainty_m": replay.uncertainty(), "distance_m": path_length(T[:, 1:4]), **extra,
                **estimate.to_dict()}
     for level in (0.9, 0.95):
         tt, prec = time_to(rows, "completeness", level)
