@@ -1,0 +1,206 @@
+"""Multirotor missions out (io/missions.py), read back by small independent parsers:
+zipfile + ElementTree for DJI WPML, csv for Litchi, json for the QGroundControl plan."""
+
+import csv
+import json
+import zipfile
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from pyproj import Transformer
+
+from fisherview.errors import InputError
+from fisherview.io.missions import Mission, write_mission
+
+CRS = "EPSG:32632"
+KML = "{http://www.opengis.net/kml/2.2}"
+WPML = "{http://www.dji.com/wpmz/1.0.2}"
+X0, Y0 = 562400.0, 5183300.0
+
+
+def mission(**kw):
+    rng = np.random.default_rng(3)
+    n = 7
+    P = np.column_stack([X0 + rng.uniform(0, 300, n), Y0 + rng.uniform(0, 300, n), 1650 + rng.uniform(60, 120, n)])
+    capture = np.array([False, True, True, False, True, True, True])
+    args = dict(crs=CRS, takeoff_xyz=(X0 - 20, Y0 - 30, 1600.0), positions=P,
+                heading_deg=[0, 45, 190, 359.5, 270, 90, 135], gimbal_pitch_deg=[-90, -90, -60, -45, -30, -90, -75],
+                capture=capture, speed_mps=7.5, geofence_xy=[(X0 - 100, Y0 - 100), (X0 + 400, Y0 - 100),
+                                                            (X0 + 400, Y0 + 400), (X0 - 100, Y0 + 400)],
+                vertical_datum="AMSL")
+    args.update(kw)
+    return Mission(**args)
+
+
+def latlon(x, y):
+    lat, lon = Transformer.from_crs(CRS, "EPSG:4326").transform(x, y)   # authority order: lat, lon
+    return np.asarray(lat), np.asarray(lon)
+
+
+def read_kmz(path):
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        assert {"wpmz/template.kml", "wpmz/waylines.wpml"} <= names
+        return ET.fromstring(z.read("wpmz/template.kml")), ET.fromstring(z.read("wpmz/waylines.wpml"))
+
+
+def wp(el, tag):
+    return el.find(f"{WPML}{tag}")
+
+
+def test_dji_wpml_round_trip(tmp_path):
+    m = mission()
+    ref = write_mission(tmp_path / "m.kmz", m, "dji-wpml")
+    assert "relativeToStartPoint" in ref
+    template, waylines = read_kmz(tmp_path / "m.kmz")
+    for root in (template, waylines):
+        mc = root.find(f"{KML}Document/{WPML}missionConfig")
+        for key in ("flyToWaylineMode", "finishAction", "exitOnRCLost", "takeOffSecurityHeight",
+                    "globalTransitionalSpeed", "droneInfo", "payloadInfo"):
+            assert wp(mc, key) is not None, key
+        assert wp(wp(mc, "droneInfo"), "droneEnumValue").text == "77"       # Mavic 3 Enterprise
+    folder = waylines.find(f"{KML}Document/{KML}Folder")
+    assert wp(folder, "executeHeightMode").text == "relativeToStartPoint"
+    assert wp(template.find(f"{KML}Document/{KML}Folder/{WPML}waylineCoordinateSysParam"), "heightMode").text \
+        == "relativeToStartPoint"
+    marks = folder.findall(f"{KML}Placemark")
+    assert [int(wp(p, "index").text) for p in marks] == list(range(len(m.positions)))
+    lon, lat = np.array([[float(v) for v in p.find(f"{KML}Point/{KML}coordinates").text.split(",")] for p in marks]).T
+    elat, elon = latlon(m.positions[:, 0], m.positions[:, 1])
+    np.testing.assert_allclose(lat, elat, atol=1e-7)
+    np.testing.assert_allclose(lon, elon, atol=1e-7)
+    heights = [float(wp(p, "executeHeight").text) for p in marks]
+    np.testing.assert_allclose(heights, m.positions[:, 2] - 1600.0, atol=1e-5)
+    headings = [float(wp(wp(p, "waypointHeadingParam"), "waypointHeadingAngle").text) for p in marks]
+    np.testing.assert_allclose(headings, [0, 45, -170, -0.5, -90, 90, 135], atol=1e-6)   # DJI: [-180, 180]
+    photos, pitches = 0, []
+    for p in marks:
+        for a in p.iter(f"{WPML}action"):
+            func = wp(a, "actionActuatorFunc").text
+            if func == "takePhoto":
+                photos += 1
+            elif func == "gimbalRotate":
+                pitches.append(float(wp(wp(a, "actionActuatorFuncParam"), "gimbalPitchRotateAngle").text))
+    assert photos == m.capture.sum() == 5
+    np.testing.assert_allclose(pitches, m.gimbal_pitch_deg[m.capture], atol=1e-6)
+    tmarks = template.findall(f"{KML}Document/{KML}Folder/{KML}Placemark")
+    np.testing.assert_allclose([float(wp(p, "gimbalPitchAngle").text) for p in tmarks], m.gimbal_pitch_deg)
+    np.testing.assert_allclose([float(wp(p, "height").text) for p in tmarks], m.positions[:, 2] - 1600.0, atol=1e-5)
+
+
+def test_dji_wgs84_heights_need_and_use_the_geoid_undulation(tmp_path):
+    with pytest.raises(InputError, match="geoid undulation"):
+        write_mission(tmp_path / "a.kmz", mission(), "dji-wpml", dji_height_mode="WGS84")
+    assert not list(tmp_path.iterdir())                       # nothing written
+    m = mission(geoid_undulation_m=48.5)
+    write_mission(tmp_path / "b.kmz", m, "dji-wpml", dji_height_mode="WGS84")
+    template, waylines = read_kmz(tmp_path / "b.kmz")
+    folder = waylines.find(f"{KML}Document/{KML}Folder")
+    assert wp(folder, "executeHeightMode").text == "WGS84"
+    np.testing.assert_allclose([float(wp(p, "executeHeight").text) for p in folder.findall(f"{KML}Placemark")],
+                               m.positions[:, 2] + 48.5, atol=1e-5)
+    ref = wp(template.find(f"{KML}Document/{WPML}missionConfig"), "takeOffRefPoint").text.split(",")
+    assert float(ref[2]) == pytest.approx(1600.0 + 48.5)
+
+
+def test_litchi_round_trip_and_hover_actions(tmp_path):
+    m = mission(hover_s=1.5)
+    write_mission(tmp_path / "m.csv", m, "litchi")
+    with open(tmp_path / "m.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(m.positions)
+    for key in ("latitude", "longitude", "altitude(m)", "heading(deg)", "gimbalmode", "gimbalpitchangle",
+                "actiontype1", "actionparam1", "actiontype15", "altitudemode", "speed(m/s)", "photo_distinterval"):
+        assert key in rows[0], key
+    elat, elon = latlon(m.positions[:, 0], m.positions[:, 1])
+    np.testing.assert_allclose([float(r["latitude"]) for r in rows], elat, atol=1e-7)
+    np.testing.assert_allclose([float(r["longitude"]) for r in rows], elon, atol=1e-7)
+    np.testing.assert_allclose([float(r["altitude(m)"]) for r in rows], m.positions[:, 2] - 1600.0, atol=1e-3)
+    np.testing.assert_allclose([float(r["heading(deg)"]) for r in rows], m.heading_deg, atol=1e-3)
+    np.testing.assert_allclose([float(r["gimbalpitchangle"]) for r in rows], m.gimbal_pitch_deg, atol=1e-3)
+    assert all(r["altitudemode"] == "0" and r["gimbalmode"] == "2" for r in rows)
+    photos = sum(int(r[f"actiontype{i}"]) == 1 for r in rows for i in range(1, 16))
+    assert photos == m.capture.sum()
+    stays = [int(r["actionparam1"]) for r in rows if r["actiontype1"] == "0"]
+    assert stays == [1500] * int(m.capture.sum())
+
+
+def test_litchi_refuses_altitudes_out_of_its_range(tmp_path):
+    m = mission(takeoff_xyz=(X0, Y0, 1000.0))               # waypoints ~700 m above the take-off
+    with pytest.raises(InputError, match="-200..500"):
+        write_mission(tmp_path / "m.csv", m, "litchi")
+    assert not list(tmp_path.iterdir())
+
+
+def test_qgc_plan_round_trip(tmp_path):
+    m = mission(hover_s=2.0)
+    write_mission(tmp_path / "m.plan", m, "qgc-plan", autopilot="ardupilot")
+    plan = json.loads((tmp_path / "m.plan").read_text())
+    assert plan["fileType"] == "Plan" and plan["version"] == 1 and "groundStation" in plan
+    assert plan["geoFence"]["version"] == 2 and plan["rallyPoints"]["version"] == 2
+    assert "AMSL" in plan["fisherview"]["verticalReference"]
+    mis = plan["mission"]
+    assert mis["version"] == 2 and mis["firmwareType"] == 3 and mis["vehicleType"] == 2
+    for key in ("cruiseSpeed", "hoverSpeed", "plannedHomePosition", "items", "globalPlanAltitudeMode"):
+        assert key in mis
+    items = mis["items"]
+    for it in items:
+        assert {"autoContinue", "command", "doJumpId", "frame", "params", "type"} <= set(it)
+        assert it["type"] == "SimpleItem" and len(it["params"]) == 7
+    assert [it["doJumpId"] for it in items] == list(range(1, len(items) + 1))
+    cmds = [it["command"] for it in items]
+    assert cmds[0] == 22 and cmds[-1] == 21
+    wps = [it for it in items if it["command"] == 16]
+    assert len(wps) == len(m.positions)
+    elat, elon = latlon(m.positions[:, 0], m.positions[:, 1])
+    np.testing.assert_allclose([it["params"][4] for it in wps], elat, atol=1e-7)
+    np.testing.assert_allclose([it["params"][5] for it in wps], elon, atol=1e-7)
+    np.testing.assert_allclose([it["params"][6] for it in wps], m.positions[:, 2], atol=1e-6)   # AMSL
+    assert all(it["frame"] == 0 and it["AltitudeMode"] == 2 for it in wps)
+    np.testing.assert_allclose([it["params"][3] for it in wps], m.heading_deg)
+    np.testing.assert_allclose([it["params"][0] for it in wps], np.where(m.capture, 2.0, 0.0))
+    gimbal = [it for it in items if it["command"] == 1000]
+    np.testing.assert_allclose([it["params"][0] for it in gimbal], m.gimbal_pitch_deg)
+    shots = [it for it in items if it["command"] == 2000]
+    assert len(shots) == m.capture.sum() and [it["params"][3] for it in shots] == list(range(1, len(shots) + 1))
+    # MAVSDK's importer scales params 5/6 by 1e7 unless the frame is MAV_FRAME_MISSION
+    assert all(it["frame"] == 2 for it in gimbal + shots)
+    # each capture follows its waypoint directly
+    for k, c in enumerate(cmds):
+        if c == 2000:
+            assert cmds[k - 1] == 16
+    fence = plan["geoFence"]["polygons"]
+    assert len(fence) == 1 and fence[0]["inclusion"] is True
+    flat, flon = latlon(m.geofence_xy[:, 0], m.geofence_xy[:, 1])
+    np.testing.assert_allclose(np.array(fence[0]["polygon"]), np.column_stack([flat, flon]), atol=1e-7)
+    home = mis["plannedHomePosition"]
+    hlat, hlon = latlon(X0 - 20, Y0 - 30)
+    assert home[0] == pytest.approx(float(hlat), abs=1e-7) and home[2] == 1600.0
+
+
+def test_ellipsoidal_dem_needs_the_undulation_for_mavlink(tmp_path):
+    with pytest.raises(InputError, match="ellipsoidal"):
+        write_mission(tmp_path / "m.plan", mission(vertical_datum="ellipsoidal"), "qgc-plan")
+    m = mission(vertical_datum="ellipsoidal", geoid_undulation_m=47.0)
+    write_mission(tmp_path / "m.plan", m, "qgc-plan")
+    items = json.loads((tmp_path / "m.plan").read_text())["mission"]["items"]
+    np.testing.assert_allclose([it["params"][6] for it in items if it["command"] == 16], m.positions[:, 2] - 47.0)
+
+
+def test_undeclared_datum_is_assumed_amsl_with_a_note(tmp_path, capsys):
+    ref = write_mission(tmp_path / "m.plan", mission(vertical_datum=None), "qgc-plan")
+    err = capsys.readouterr().err
+    assert err.startswith("note:") and "AMSL" in err and "--vertical-datum" in err
+    assert "assumed" in ref
+    write_mission(tmp_path / "n.plan", mission(), "qgc-plan")
+    assert capsys.readouterr().err == ""
+
+
+def test_bad_missions_are_refused():
+    with pytest.raises(InputError, match="vertical datum"):
+        mission(vertical_datum="geoid")
+    with pytest.raises(InputError, match="waypoints"):
+        mission(heading_deg=[0.0])
+    with pytest.raises(InputError, match="speed"):
+        mission(speed_mps=0)
