@@ -1,5 +1,7 @@
 # Camera presets: image size (px), sensor width (mm) and focal length (mm) give the
 # horizontal field of view 2 atan(sensor_width / (2 focal)). "paper" is given by its FOV.
+# Cameras on a gimbal give its pitch range (degrees, -90 nadir, 0 horizon); the others are
+# body-fixed (nadir only).
 paper:
   description: "Lim et al. 2023 simulation camera: 1440 x 1080 px, 90 deg horizontal FOV"
   width: 1440
@@ -35,3 +37,25 @@ dji-mavic3e:
   height: 3956
   sensor_width_mm: 17.3
   focal_mm: 12.3
+  # gimbal pitch range of the aircraft (DJI WPML common elements: M3E [-90, 35]);
+  # dji_wpml: the WPML drone / payload enums to write (io/missions.py DJI_DRONES)
+  gimbal_pitch_min_deg: -90.0
+  gimbal_pitch_max_deg: 35.0
+  dji_wpml: m3e
+dji-phantom4-rtk:
+  description: "DJI Phantom 4 RTK, 1-inch 20 MP, 8.8 mm lens (gimbal -90..+30 deg; no WPML: fly it with Litchi or GS RTK)"
+  width: 5472
+  height: 3648
+  sensor_width_mm: 13.2
+  focal_mm: 8.8
+  gimbal_pitch_min_deg: -90.0
+  gimbal_pitch_max_deg: 30.0
+dji-m30-wide:
+  description: "DJI Matrice 30 wide camera, 1/2-inch 12 MP, 4.5 mm lens (gimbal -120..+45 deg)"
+  width: 4000
+  height: 3000
+  sensor_width_mm: 6.4
+  focal_mm: 4.5
+  gimbal_pitch_min_deg: -120.0
+  gimbal_pitch_max_deg: 45.0
+  dji_wpml: m30
