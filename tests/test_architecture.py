@@ -14,7 +14,7 @@ CORE = {"terrain", "camera", "information", "utilities", "nbv", "vehicle", "safe
         "_config_base", "_config_jobs", "_config_tour", "multirotor", "plausibility", "requirement",
         "stats"}
 #: what only the command line and the jobs may import
-TOP = {"cli", "jobs", "demo", "report"}
+TOP = {"cli", "cli_tour", "jobs", "demo", "report"}
 
 
 def _modules():

@@ -4,13 +4,13 @@ the one configuration tree (:mod:`fisherview.config` holds the fixed-wing parts)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from ._config_base import Config
 from .errors import InputError
 
-__all__ = ["MultirotorConfig"]
+__all__ = ["MultirotorConfig", "TourConfig", "parse_latlon", "parse_takeoff"]
 
 
 def _positive(name: str, v: float, unit: str):
@@ -49,7 +49,8 @@ class MultirotorConfig(Config):
     battery_s: float = 1500.0
     """Usable flight time per battery (the reserve already taken off), seconds."""
     takeoff: str | None = None
-    """Take-off point ``LAT,LON`` (WGS84 degrees); None: the ROI's south-west corner."""
+    """Take-off point ``LAT,LON[,ALT]`` (WGS84 degrees; ALT metres in the DEM's datum, default the ground);
+    None: the ROI's south-west corner cell."""
     CHOICES: ClassVar[dict] = {"capture": ("hover", "fly-through")}
 
     def to_dict(self) -> dict:
@@ -76,12 +77,29 @@ class MultirotorConfig(Config):
             if not (v >= 0) or not math.isfinite(v):
                 raise InputError(f"multirotor {name} must be >= 0 seconds, got {v}")
         if self.takeoff is not None:
-            parse_latlon(self.takeoff, "take-off point")
+            parse_takeoff(self.takeoff)
 
     @property
     def capture_s(self) -> float:
         """Time each view adds at its position, seconds."""
         return self.hover_s if self.capture == "hover" else self.photo_s
+
+
+def parse_takeoff(text: str) -> tuple[float, float, float | None]:
+    """``LAT,LON[,ALT]`` (degrees; ALT metres in the DEM's datum, None when not given)."""
+    parts = str(text).split(",")
+    if len(parts) not in (2, 3):
+        raise InputError(f"the take-off point takes LAT,LON[,ALT], got {text!r}")
+    lat, lon = parse_latlon(",".join(parts[:2]), "take-off point")
+    if len(parts) == 2:
+        return lat, lon, None
+    try:
+        alt = float(parts[2])
+    except ValueError:
+        raise InputError(f"the take-off altitude must be metres, got {parts[2]!r}") from None
+    if not math.isfinite(alt):
+        raise InputError(f"the take-off altitude must be finite, got {parts[2]!r}")
+    return lat, lon, alt
 
 
 def parse_latlon(text: str, what: str) -> tuple[float, float]:
@@ -93,3 +111,80 @@ def parse_latlon(text: str, what: str) -> tuple[float, float]:
     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
         raise InputError(f"the {what} {text} is not a latitude,longitude")
     return lat, lon
+
+
+def _default_safety():
+    from .config import SafetyConfig
+    return SafetyConfig(clearance_m=30.0, max_agl_m=120.0, geofence_margin_m=100.0)
+
+
+def _scenario():
+    from .config import ScenarioConfig
+    return ScenarioConfig()
+
+
+def _camera():
+    from .config import CameraConfig
+    return CameraConfig()
+
+
+@dataclass(frozen=True)
+class TourConfig(Config):
+    """``fisherview tour``: a multirotor's views and their tour over batteries
+    (:mod:`fisherview.planners.tour`). ``config.yaml`` is :meth:`to_dict` plus
+    ``command: tour``."""
+
+    scenario: "ScenarioConfig" = field(default_factory=_scenario)
+    """Terrain, ROI, resolution, seed."""
+    camera: "CameraConfig" = field(default_factory=_camera)
+    """The pinhole camera (set from ``camera_preset``)."""
+    camera_preset: str | None = "dji-mavic3e"
+    """Bundled camera preset: its gimbal range (a preset without one is body-fixed)."""
+    vehicle: MultirotorConfig = field(default_factory=MultirotorConfig)
+    """The multirotor (its gimbal range is replaced by the preset's)."""
+    safety: "SafetyConfig" = field(default_factory=_default_safety)
+    """Terrain clearance, height ceiling (120 m: the usual legal limit) and geofence margin."""
+    accuracy_m: float = 0.1
+    """Vertical accuracy required, metres: the views' height range and the completion bound."""
+    batteries: int = 1
+    """Batteries (flights) available."""
+    candidates: int = 500
+    """Candidate views drawn."""
+    max_views: int | None = None
+    """At most this many views; None: until complete or out of batteries."""
+    max_tilt_deg: float = 30.0
+    """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
+    complete_fraction: float = 0.95
+    """Stop when this ROI fraction has a bound below the accuracy."""
+    solver: str = "auto"
+    """Ordering: ``auto`` (OR-Tools when installed, else 2-opt), ``ortools``, ``2-opt``."""
+    vertical_datum: str | None = None
+    """The DEM's vertical datum, ``AMSL`` or ``ellipsoidal``; None: assumed AMSL (a note says so)."""
+    geoid_undulation_m: float | None = None
+    """N at the site, ellipsoidal minus AMSL height, metres (to convert between them)."""
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        d["command"] = "tour"
+        for k in ("max_views", "vertical_datum", "geoid_undulation_m"):
+            if d[k] is None:
+                del d[k]
+        return d
+
+    def validate(self):
+        if not (self.accuracy_m > 0) or not math.isfinite(self.accuracy_m):
+            raise InputError(f"the accuracy must be a positive number of metres, got {self.accuracy_m}")
+        if self.batteries < 1:
+            raise InputError(f"a tour needs at least one battery, got {self.batteries}")
+        if self.candidates < 1:
+            raise InputError(f"a tour needs at least one candidate view, got {self.candidates}")
+        if self.max_views is not None and self.max_views < 1:
+            raise InputError(f"--max-views must be at least 1, got {self.max_views}")
+        if not (0 <= self.max_tilt_deg <= 90):
+            raise InputError(f"the oblique tilt must be within 0..90 degrees from nadir, got {self.max_tilt_deg}")
+        if not (0 < self.complete_fraction <= 1):
+            raise InputError(f"the completion fraction must be in (0, 1], got {self.complete_fraction}")
+        if self.solver not in ("auto", "ortools", "2-opt"):
+            raise InputError(f"unknown solver {self.solver!r}; choose auto, ortools or 2-opt")
+        if self.vertical_datum is not None and self.vertical_datum not in ("AMSL", "ellipsoidal"):
+            raise InputError(f"unknown vertical datum {self.vertical_datum!r}; choose AMSL or ellipsoidal")

@@ -147,6 +147,10 @@ def cmd_validate(args):
 
 
 def cmd_export(args):
+    from .io.tour_export import is_tour_run
+    if is_tour_run(args.run_dir):      # multirotor tours: dji-wpml | litchi | qgc-plan, one file per battery
+        from .cli_tour import export_tour_run
+        return export_tour_run(args)
     from .io.exports import export_run
     home = None
     if args.home:
@@ -230,12 +234,18 @@ def build_parser():
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_validate)
 
-    s = sub.add_parser("export", help="mission / model / map exports: qgc-plan wpl kml geojson csv colmap geotiff")
+    s = sub.add_parser("export", help="mission / model / map exports: qgc-plan wpl kml geojson csv colmap geotiff; "
+                                      "tours: dji-wpml litchi qgc-plan (a folder, one file per battery)")
     s.add_argument("run_dir")
-    s.add_argument("--format", required=True, help="qgc-plan | wpl | kml | geojson | csv | colmap | geotiff")
+    s.add_argument("--format", required=True, help="qgc-plan | wpl | kml | geojson | csv | colmap | geotiff; "
+                                                  "a tour: dji-wpml | litchi | qgc-plan")
     s.add_argument("--out", required=True, help="file (folder for colmap and geotiff)")
     s.add_argument("--home", default=None, help="launch point LAT,LON (default: under the start of the path)")
+    from .cli_tour import add_tour_export_options, add_tour_parser
+    add_tour_export_options(s)
     s.set_defaults(func=cmd_export)
+
+    add_tour_parser(sub)
 
     s = sub.add_parser("cameras", help="list the bundled camera presets with their ground sampling distance")
     s.add_argument("--agl", type=float, default=100.0, help="height above ground for the GSD, m (default 100)")

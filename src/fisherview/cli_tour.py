@@ -1,0 +1,106 @@
+"""``fisherview tour`` and the mission formats of ``fisherview export`` for tour runs:
+options mapped onto :class:`~fisherview._config_tour.TourConfig` (defaults from the
+dataclasses), calls into the job and the exporter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._config_tour import TourConfig
+from .cli_options import Opt, add_options, config_from_args
+
+__all__ = ["TOUR", "add_tour_parser", "add_tour_export_options", "cmd_tour", "export_tour_run"]
+
+TOUR = [
+    Opt("--terrain", "scenario.terrain", dict(help="valley | slope | flat | path to a DEM GeoTIFF")),
+    Opt("--roi", "scenario.roi", dict(help="GeoJSON (WGS84) or KML polygon of the region of interest")),
+    Opt("--resolution", "scenario.resolution", dict(type=float, help="planning cell size, metres")),
+    Opt("--terrain-seed", "scenario.terrain_seed", dict(type=int, help="relief of the built-in terrains")),
+    Opt("--origin", "scenario.origin", dict(help="georeference of a built-in terrain: CRS,X,Y of its south-west "
+                                                 "corner")),
+    Opt("--seed", "scenario.seed", dict(type=int, help="random seed (candidates)")),
+    Opt("--camera", "camera_preset", dict(help="camera preset with a gimbal (see 'fisherview cameras'): "
+                                               "dji-mavic3e, dji-phantom4-rtk, dji-m30-wide")),
+    Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
+    Opt("--accuracy", "accuracy_m", dict(type=float, help="vertical accuracy required, m")),
+    Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
+    Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
+    Opt("--max-views", "max_views", dict(type=int, help="at most this many views")),
+    Opt("--max-tilt", "max_tilt_deg", dict(type=float, help="obliques: gimbal pitch up to -90 + this, degrees "
+                                                            "(0: nadir only)")),
+    Opt("--complete-fraction", "complete_fraction", dict(type=float, help="stop when this ROI fraction has a bound "
+                                                                          "below the accuracy")),
+    Opt("--solver", "solver", dict(choices=["auto", "ortools", "2-opt"], help="tour ordering")),
+    Opt("--takeoff", "vehicle.takeoff", dict(help="take-off point LAT,LON[,ALT] (default: the ROI's south-west "
+                                                  "corner, on the ground)")),
+    Opt("--speed", "vehicle.cruise_speed_mps", dict(type=float, help="cruise speed, m/s")),
+    Opt("--max-speed", "vehicle.max_speed_mps", dict(type=float, help="maximum speed, m/s")),
+    Opt("--acceleration", "vehicle.acceleration_mps2", dict(type=float, help="m/s²")),
+    Opt("--yaw-rate", "vehicle.yaw_rate_deg_s", dict(type=float, help="degrees per second")),
+    Opt("--climb-rate", "vehicle.climb_rate_mps", dict(type=float, help="m/s")),
+    Opt("--descent-rate", "vehicle.descent_rate_mps", dict(type=float, help="m/s")),
+    Opt("--capture", "vehicle.capture", dict(choices=["hover", "fly-through"], help="photo while hovering or "
+                                                                                   "flying through")),
+    Opt("--hover-time", "vehicle.hover_s", dict(type=float, help="hover capture: seconds per view")),
+    Opt("--battery-time", "vehicle.battery_s", dict(type=float, help="usable flight time per battery, s")),
+    Opt("--clearance", "safety.clearance_m", dict(type=float, help="minimum terrain clearance, m")),
+    Opt("--max-agl", "safety.max_agl_m", dict(type=float, help="maximum height above ground, m")),
+    Opt("--geofence-margin", "safety.geofence_margin_m", dict(type=float, help="geofence = ROI + margin, m")),
+    Opt("--vertical-datum", "vertical_datum", dict(choices=["AMSL", "ellipsoidal"],
+                                                   help="the DEM's vertical datum (default: assumed AMSL, with a note)")),
+    Opt("--geoid-undulation", "geoid_undulation_m", dict(type=float, help="geoid undulation N at the site, m "
+                                                                          "(ellipsoidal minus AMSL)")),
+]
+
+
+def add_tour_parser(sub):
+    s = sub.add_parser("tour", help="multirotor with a gimbal: Fisher-planned views and their tour over batteries")
+    s.add_argument("--vehicle", default="multirotor", choices=["multirotor"], help="vehicle (default %(default)s)")
+    add_options(s, TourConfig, TOUR)
+    s.add_argument("--out", required=True, help="run folder")
+    s.add_argument("--overwrite", action="store_true", help="replace another run in --out")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_tour)
+    return s
+
+
+def add_tour_export_options(s):
+    """The export options that only the tour's mission formats read."""
+    s.add_argument("--vertical-datum", default=None, choices=["AMSL", "ellipsoidal"],
+                   help="tour missions: the DEM's vertical datum (default: the tour's, else assumed AMSL)")
+    s.add_argument("--geoid-undulation", type=float, default=None,
+                   help="tour missions: geoid undulation N at the site, m (ellipsoidal minus AMSL)")
+    s.add_argument("--dji-height-mode", default="relativeToStartPoint", choices=["relativeToStartPoint", "WGS84"],
+                   help="dji-wpml: heights relative to take-off (default) or WGS84 ellipsoidal (needs N)")
+    s.add_argument("--autopilot", default="px4", choices=["px4", "ardupilot"], help="qgc-plan: firmware type")
+    s.add_argument("--drone", default=None, choices=["m3e", "m30"], help="dji-wpml: the aircraft (default: the "
+                                                                         "camera preset's)")
+
+
+def cmd_tour(args):
+    import sys
+
+    from .jobs.tour_job import run_tour
+    cfg = config_from_args(TourConfig, args, TOUR)
+
+    def step(row):
+        if not args.quiet and row["n_views"] % 10 == 0:
+            print(f"  {row['n_views']} views, battery {row['battery']}, complete {row['complete']:.1%}",
+                  file=sys.stderr)
+    out = run_tour(cfg, Path(args.out), args.overwrite, on_step=step)
+    import json
+    s = json.loads((out / "summary.json").read_text())
+    flights = ", ".join(f"{t:.0f} s" for t in s["flight_s"])
+    print(f"done: {s['views']} views on {s['batteries_used']} of {s['batteries']} batteries ({flights}; "
+          f"ordered by {s['solver']}) -> {args.out}")
+    print(f"area with a bound below {s['accuracy_m']:g} m: {s['complete_at_accuracy']:.1%}; mean bound "
+          f"{s['uncertainty_m']:.3f} m; min clearance {s['min_clearance_m']:.1f} m")
+    return 0
+
+
+def export_tour_run(args) -> int:
+    from .io.tour_export import export_tour
+    out = export_tour(Path(args.run_dir), args.format, Path(args.out), args.vertical_datum, args.geoid_undulation,
+                      args.dji_height_mode, args.autopilot, args.drone)
+    print(f"wrote {out}")
+    return 0

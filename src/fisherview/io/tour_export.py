@@ -1,0 +1,101 @@
+"""Export a ``fisherview tour`` run folder as missions, one file per battery.
+
+``export_tour(run_dir, fmt, out)`` fills the folder ``out`` (atomically: a temporary
+folder renamed when complete) with ``flight01.kmz`` (``.csv``, ``.plan``), ... in flight
+order and ``missions.json``: per file its battery, views, flight time and vertical
+reference, the take-off point, the DEM's vertical datum (and whether it was declared) and
+the geofence polygon (WGS84), which DJI WPML and Litchi CSV have no element for.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .missions import MISSION_FORMATS, Mission, assumed_datum_note, write_mission
+from .runs import atomic_dir, read_config, read_csv
+
+__all__ = ["is_tour_run", "export_tour", "tour_missions"]
+
+
+def is_tour_run(run_dir) -> bool:
+    p = Path(run_dir) / "config.yaml"
+    if not p.is_file():
+        return False
+    return read_config(run_dir).get("command") == "tour"
+
+
+def tour_missions(run_dir, vertical_datum=None, geoid_undulation_m=None) -> list[Mission]:
+    """The run's batteries as :class:`~fisherview.io.missions.Mission` s; the datum and
+    undulation given here override the run's."""
+    run_dir = Path(run_dir)
+    summary_p = run_dir / "summary.json"
+    if not summary_p.is_file():
+        raise InputError(f"{run_dir} holds no finished tour (no summary.json)")
+    s = json.loads(summary_p.read_text(encoding="utf-8"))
+    rows = read_csv(run_dir / "views.csv")
+    if not rows:
+        raise InputError(f"{run_dir} has no views to export")
+    fence = np.array([[float(r["x"]), float(r["y"])] for r in read_csv(run_dir / "geofence.csv")])
+    datum = vertical_datum or s.get("vertical_datum")
+    N = s.get("geoid_undulation_m") if geoid_undulation_m is None else geoid_undulation_m
+    out = []
+    for b in sorted({int(r["battery"]) for r in rows}):
+        rs = sorted((r for r in rows if int(r["battery"]) == b), key=lambda r: int(r["order"]))
+        out.append(Mission(crs=s["crs"], takeoff_xyz=s["takeoff_xyz"],
+                           positions=[[float(r[k]) for k in ("x", "y", "z")] for r in rs],
+                           heading_deg=[float(r["heading_deg"]) for r in rs],
+                           gimbal_pitch_deg=[float(r["gimbal_pitch_deg"]) for r in rs],
+                           capture=np.ones(len(rs), bool), speed_mps=float(s["speed_mps"]),
+                           hover_s=float(s.get("hover_s", 0.0)), geofence_xy=fence if len(fence) >= 3 else None,
+                           vertical_datum=datum, geoid_undulation_m=N, name=f"fisherview battery {b}"))
+    return out
+
+
+def export_tour(run_dir, fmt: str, out, vertical_datum=None, geoid_undulation_m=None,
+                dji_height_mode: str = "relativeToStartPoint", autopilot: str = "px4", drone: str | None = None) -> Path:
+    """Write the tour's missions in ``fmt`` (dji-wpml | litchi | qgc-plan) into the folder ``out``."""
+    run_dir, out = Path(run_dir), Path(out)
+    if fmt not in MISSION_FORMATS:
+        raise InputError(f"a tour exports as {', '.join(MISSION_FORMATS)}, not {fmt!r}")
+    if not out.parent.exists():
+        raise InputError(f"the folder of {out} does not exist")
+    s = json.loads((run_dir / "summary.json").read_text(encoding="utf-8")) if (run_dir / "summary.json").is_file() \
+        else {}
+    missions = tour_missions(run_dir, vertical_datum, geoid_undulation_m)
+    if fmt == "dji-wpml":
+        drone = drone or s.get("dji_wpml")
+        if drone is None:
+            raise InputError("the tour's camera is not on a DJI WPML aircraft (WPML covers the M300/M350, M30 and "
+                             "Mavic 3 Enterprise series); export it as litchi or qgc-plan, or name one with --drone")
+    from .missions import vertical_reference
+    m0 = missions[0]
+    fence = None
+    if m0.geofence_xy is not None:
+        from pyproj import Transformer
+        lon, lat = Transformer.from_crs(m0.crs, "EPSG:4326", always_xy=True).transform(m0.geofence_xy[:, 0],
+                                                                                        m0.geofence_xy[:, 1])
+        fence = [[float(a), float(b)] for a, b in zip(lat, lon)]
+    manifest = {"format": fmt, "run": str(run_dir), "vertical_reference": vertical_reference(m0, fmt, dji_height_mode),
+                "dem_vertical_datum": m0.datum, "vertical_datum_declared": m0.vertical_datum is not None,
+                "geoid_undulation_m": m0.geoid_undulation_m, "takeoff_latlon": s.get("takeoff_latlon"),
+                "takeoff_height_m": float(m0.takeoff_xyz[2]), "geofence_latlon": fence,
+                "geofence_in_file": fmt == "qgc-plan", "files": []}
+    times = s.get("flight_s", [])
+    with atomic_dir(out) as tmp:
+        for k, m in enumerate(missions):
+            name = f"flight{k + 1:02d}{MISSION_FORMATS[fmt]}"
+            write_mission(tmp / name, m, fmt, drone=drone or "m3e", dji_height_mode=dji_height_mode,
+                          autopilot=autopilot, note=False)
+            manifest["files"].append({"file": name, "battery": k + 1, "views": int(m.capture.sum()),
+                                      "flight_s": times[k] if k < len(times) else None})
+        if fmt == "litchi":
+            manifest["litchi_global_settings"] = "set Heading Mode to Custom and Gimbal Pitch to Interpolate"
+        (tmp / "missions.json").write_text(json.dumps(manifest, indent=2), encoding="utf-8")
+    if m0.vertical_datum is None:
+        print(assumed_datum_note(), file=sys.stderr)
+    return out

@@ -1,0 +1,192 @@
+"""``fisherview tour``: a multirotor's Fisher-planned views and their tour over batteries.
+
+Everything is planned and checked before the output folder is touched, so bad input
+(a take-off point outside the DEM, in the terrain or outside the geofence, a battery
+too short for one view and back, obliques asked of a camera without a gimbal) leaves
+nothing behind. The run folder then holds ``config.yaml``, ``views.csv`` (flight order,
+battery, pose, compass heading and gimbal pitch, arrival time), ``batteries.csv``,
+``progress.csv`` (the selection), ``geofence.csv`` (the fence polygon, world frame) and
+``summary.json`` (take-off point, vertical datum, times, completeness); each file is
+written atomically (:mod:`fisherview.io.runs`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .._config_tour import TourConfig, parse_takeoff
+from ..camera import quaternion_from_matrix
+from ..errors import InputError
+from ..information import InformationMap
+from ..io.missions import assumed_datum_note
+from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv
+from ..multirotor import Multirotor
+from ..planners.tour import TourLegs, gimbal_candidates, order_batteries, select_views
+from ..requirement import height_for_accuracy
+from ..safety import SafetyChecker, SafetyLimits
+from ..scenario import terrain_from_spec
+from ..utilities import make_utility
+
+VIEW_COLUMNS = ["order", "battery", "x", "y", "z", "qw", "qx", "qy", "qz", "heading_deg", "gimbal_pitch_deg", "agl",
+                "t", "candidate"]
+PROGRESS_COLUMNS = ["n_views", "battery", "candidate", "gain", "cost_s", "gain_per_s", "battery_s", "uncertainty",
+                    "complete"]
+MARKERS = ["views.csv", "batteries.csv", "summary.json"]
+
+
+def tour_is_complete(cfg: TourConfig, out) -> bool:
+    return run_is_complete(out, cfg.to_dict(), MARKERS)
+
+
+def _camera(cfg: TourConfig):
+    from ..presets import camera_from_preset, camera_gimbal
+    if cfg.camera_preset:
+        return camera_from_preset(cfg.camera_preset, cfg.camera.sigma_px), camera_gimbal(cfg.camera_preset)
+    return cfg.camera.camera(), {"pitch_min_deg": cfg.vehicle.gimbal_pitch_min_deg,
+                                 "pitch_max_deg": cfg.vehicle.gimbal_pitch_max_deg, "dji_wpml": None}
+
+
+def _vehicle(cfg: TourConfig, gimbal) -> Multirotor:
+    d = cfg.vehicle.to_dict()
+    lo, hi = (-90.0, -90.0) if gimbal is None else (gimbal["pitch_min_deg"], gimbal["pitch_max_deg"])
+    d.update(gimbal_pitch_min_deg=lo, gimbal_pitch_max_deg=hi)
+    return Multirotor.from_dict(d)
+
+
+def takeoff_point(terrain, vehicle: Multirotor, checker: SafetyChecker) -> np.ndarray:
+    """The take-off point (3,) in the world frame: ``vehicle.takeoff`` (LAT,LON[,ALT AMSL
+    of the DEM datum]) or the ROI's south-west corner cell, on the ground."""
+    if vehicle.takeoff is None:
+        jj, ii = np.nonzero(terrain.roi_mask)
+        k = int(np.argmin(jj + ii))
+        x, y = terrain.x0 + (ii[k] + 0.5) * terrain.resolution, terrain.y0 + (jj[k] + 0.5) * terrain.resolution
+        alt = None
+    else:
+        lat, lon, alt = parse_takeoff(vehicle.takeoff)
+        from pyproj import Transformer
+        x, y = Transformer.from_crs("EPSG:4326", terrain.crs, always_xy=True).transform(lon, lat)
+    j, i = terrain.cell_index(x, y)
+    ground = float(terrain.height_at(x, y))
+    if j < 0 or not math.isfinite(ground):
+        raise InputError(f"the take-off point {vehicle.takeoff or ''} lies outside the DEM (or on its no-data cells)")
+    if alt is not None and alt < ground - 0.5:
+        raise InputError(f"the take-off point lies in the terrain: {alt:g} m is {ground - alt:.1f} m below the "
+                         f"ground there ({ground:.1f} m)")
+    if not checker.fence[int(j), int(i)]:
+        raise InputError("the take-off point lies outside the geofence (the ROI plus --geofence-margin)")
+    return np.array([x, y, ground if alt is None else max(alt, ground)])
+
+
+def fence_polygon(terrain, checker: SafetyChecker) -> np.ndarray:
+    """The geofence as one polygon (m, 2) in the world frame: the largest region of the
+    fence mask's cells, shrunk by one cell and simplified within half a cell."""
+    from rasterio.features import shapes
+    from rasterio.transform import Affine
+    from shapely.geometry import shape
+    res = terrain.resolution
+    tf = Affine(res, 0.0, terrain.x0, 0.0, res, terrain.y0)       # row j grows northwards
+    polys = [shape(g) for g, v in shapes(checker.fence.astype(np.uint8), mask=checker.fence, transform=tf) if v]
+    poly = max(polys, key=lambda p: p.area).buffer(-res).simplify(0.5 * res)
+    if poly.geom_type != "Polygon":
+        poly = max(poly.geoms, key=lambda p: p.area)
+    return np.asarray(poly.exterior.coords)[:-1]
+
+
+def plan_tour(cfg: TourConfig, on_step=None) -> dict:
+    """Plan without writing: the terrain, the views per battery and their numbers."""
+    sc = cfg.scenario
+    camera, gimbal = _camera(cfg)
+    vehicle = _vehicle(cfg, gimbal)
+    if gimbal is None and cfg.max_tilt_deg > 0:
+        raise InputError(f"the camera {cfg.camera_preset} has no gimbal, so it cannot take oblique views; use a camera "
+                         "with a gimbal or --max-tilt 0 for nadir views")
+    terrain = terrain_from_spec(sc.terrain, sc.resolution, sc.roi, sc.terrain_seed, sc.origin,
+                                geofence_margin_m=cfg.safety.geofence_margin_m)
+    if terrain.crs is None:
+        raise InputError("the terrain has no CRS, so a mission cannot be georeferenced")
+    limits = SafetyLimits(**cfg.safety.to_dict())
+    checker = SafetyChecker(terrain, limits)
+    home = takeoff_point(terrain, vehicle, checker)
+    h = height_for_accuracy(cfg.accuracy_m, camera.height, camera.sigma_px, 0.8)
+    lo = limits.clearance_m + 5.0
+    hi = min(limits.max_agl_m - 1.0, h)
+    if hi < lo:
+        raise InputError(f"an accuracy of {cfg.accuracy_m:g} m needs views at most {h:.0f} m above ground, below the "
+                         f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
+    agl = (max(lo, 0.6 * hi), hi)
+    P, R, heading, pitch, agl_c = gimbal_candidates(terrain, vehicle, cfg.candidates, sc.seed, agl, cfg.max_tilt_deg)
+    imap = InformationMap(terrain, camera, "E", 2.0 * cfg.accuracy_m, 30.0, True)
+    utility = make_utility("fisher", imap, sc.seed)
+    obs = imap.observations((P, R))
+    legs = TourLegs(vehicle, checker, home, P, heading)
+    sel = select_views(utility, obs, legs, cfg.batteries, cfg.accuracy_m, cfg.complete_fraction, cfg.max_views,
+                       on_step)
+    routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
+    return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
+                heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
+                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker))
+
+
+def _arrivals(legs: TourLegs, route, cap) -> list[float]:
+    t, out = float(legs.out_s[route[0]]), []
+    for k, c in enumerate(route):
+        if k:
+            t += float(legs.from_view(route[k - 1])[c])
+        out.append(t)
+        t += cap
+    return out
+
+
+def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Path:
+    """Plan the tour of ``cfg`` and write its run folder ``out`` (module docstring)."""
+    out = Path(out)
+    if tour_is_complete(cfg, out):
+        return out
+    if out.is_dir() and any(out.iterdir()) and not overwrite and not (out / "config.yaml").is_file():
+        raise InputError(f"output folder {out} already holds other files; use --overwrite or another --out")
+    plan = plan_tour(cfg, on_step)
+    d = cfg.to_dict()
+    prepare_run_dir(out, d, overwrite)
+    legs, vehicle, terrain = plan["legs"], plan["vehicle"], plan["terrain"]
+    rows, order = [], 0
+    for b, route in enumerate(plan["routes"], start=1):
+        for c, t in zip(route, _arrivals(legs, route, vehicle.capture_s)):
+            q = quaternion_from_matrix(plan["R"][c])
+            rows.append({"order": order, "battery": b, "x": plan["P"][c, 0], "y": plan["P"][c, 1],
+                         "z": plan["P"][c, 2], "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
+                         "heading_deg": plan["heading"][c], "gimbal_pitch_deg": plan["pitch"][c],
+                         "agl": plan["agl"][c], "t": t, "candidate": c})
+            order += 1
+    write_csv(out / "progress.csv", PROGRESS_COLUMNS, plan["selection"].rows)
+    write_csv(out / "views.csv", VIEW_COLUMNS, rows)
+    write_csv(out / "geofence.csv", ["x", "y"], [list(p) for p in plan["fence"]])
+    write_csv(out / "batteries.csv", ["battery", "views", "flight_s", "battery_s"],
+              [[b, len(r), t, vehicle.battery_s] for b, (r, t) in enumerate(zip(plan["routes"], plan["times"]), 1)])
+    from pyproj import Transformer
+    home = plan["home"]
+    lon, lat = Transformer.from_crs(terrain.crs, "EPSG:4326", always_xy=True).transform(home[0], home[1])
+    imap = plan["imap"]
+    used = [c for r in plan["routes"] for c in r]
+    safe = [plan["legs"].safe(legs.P[a][None], legs.P[b][None])[1][0] for r in plan["routes"]
+            for a, b in zip(r[:-1], r[1:])]
+    summary = {"views": len(used), "batteries_used": len(plan["routes"]), "batteries": cfg.batteries,
+               "flight_s": [float(t) for t in plan["times"]], "total_flight_s": float(sum(plan["times"])),
+               "solver": plan["solver"], "stop": plan["selection"].stop, "crs": terrain.crs,
+               "takeoff_xyz": [float(v) for v in home], "takeoff_latlon": [float(lat), float(lon)],
+               "vertical_datum": cfg.vertical_datum, "vertical_datum_declared": cfg.vertical_datum is not None,
+               "geoid_undulation_m": cfg.geoid_undulation_m, "speed_mps": vehicle.cruise_speed_mps,
+               "capture": vehicle.capture, "hover_s": vehicle.hover_s if vehicle.capture == "hover" else 0.0,
+               "dji_wpml": (_camera(cfg)[1] or {}).get("dji_wpml"), "uncertainty_m": imap.uncertainty(),
+               "complete_at_accuracy": imap.fraction_below(cfg.accuracy_m), "accuracy_m": cfg.accuracy_m,
+               "agl_range_m": list(plan["agl_range"]),
+               "min_clearance_m": float(min([*safe, float(np.min(plan["legs"].home_clearance[used]))]))}
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    write_config(out / "config.yaml", d)
+    if cfg.vertical_datum is None:
+        print(assumed_datum_note(), file=sys.stderr)
+    return out

@@ -1,0 +1,318 @@
+"""View tours for a multirotor with a gimbal: which views, in which order, on which battery.
+
+World frame (working projected CRS, metres, z up); headings are compass degrees
+(clockwise from north), gimbal pitch degrees (-90 nadir). No I/O.
+
+1. **Candidates** (:func:`gimbal_candidates`): the NBV module's positions (xy uniform over
+   the ROI, z = ground + U(agl range)), each with a uniform heading and a gimbal pitch
+   -90 + U(0, max tilt), clipped to the gimbal's range.
+2. **Reach** (:class:`TourLegs`): a battery's flight climbs vertically above the take-off
+   point to the first view's height, flies level to it, flies straight view to view, and
+   back level above the take-off point at the last view's height, then descends. Every
+   straight leg is checked with the safety module's path test (terrain clearance over
+   the local terrain maximum, the height ceiling and the geofence, samples half a cell
+   apart); the vertical climb and descent above the take-off point are not (they are the
+   take-off and the landing). Views whose leg from or to the take-off point is unsafe are
+   dropped; unsafe legs between views are never flown.
+3. **Selection** (:func:`select_views`): greedy by the Fisher utility *per second*: a
+   candidate's gain divided by the travel time from the current position plus its
+   capture time, among the candidates that still leave time to fly home within the
+   battery; when none fits, the next battery starts at the take-off point. It stops when
+   the batteries are used, no candidate gains, or the ROI fraction whose bound is below
+   the accuracy reaches the target. The first step, where no single view lowers any
+   Fisher bound (a cell needs two), ranks by ROI cells observed per second instead, as the
+   NBV greedy breaks that tie.
+4. **Ordering** (:func:`order_batteries`): the selected views are routed again as a
+   vehicle-routing problem (one vehicle per battery, a time dimension whose capacity is
+   the battery's flight time, the take-off point as depot, unsafe legs forbidden) with
+   Google OR-Tools' routing solver (deterministic: cheapest-arc start, greedy-descent
+   local search, no time limit). Without OR-Tools each battery's greedy order is improved
+   by an asymmetric 2-opt over the travel-time matrix instead. The result replaces the
+   greedy batteries only when it visits every view and is not longer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+from ..errors import InputError
+from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_camera_gimbal
+from ..nbv import nbv_candidates
+from ..safety import SafetyChecker, _path_ok
+
+__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection"]
+
+
+def gimbal_candidates(terrain, vehicle: Multirotor, n: int, seed: int, agl_m, max_tilt_deg: float):
+    """Candidate views of a gimbal camera: positions (n, 3), rotations (n, 3, 3), compass
+    headings (n,), gimbal pitches (n,) and heights above ground (n,)."""
+    if max_tilt_deg > 0 and vehicle.gimbal_pitch_max_deg <= -90.0:
+        raise InputError("the camera has no gimbal, so it cannot take oblique views; use a camera with a gimbal or "
+                         "--max-tilt 0 for nadir views")
+    if not (0 <= max_tilt_deg <= 90):
+        raise InputError(f"the oblique tilt must be within 0..90 degrees from nadir, got {max_tilt_deg}")
+    P, _, agl = nbv_candidates(terrain, n, seed, tuple(agl_m), 0.0)
+    rng = np.random.default_rng([int(seed), 0x7A11])
+    heading = rng.uniform(0.0, 360.0, n)
+    pitch = np.clip(-90.0 + rng.uniform(0.0, max_tilt_deg, n), max(vehicle.gimbal_pitch_min_deg, -90.0),
+                    vehicle.gimbal_pitch_max_deg)
+    R = np.stack([world_from_camera_gimbal(h, p) for h, p in zip(heading, pitch)])
+    return P, R, heading, pitch, agl
+
+
+@nb.njit(cache=True)
+def _legs_ok(A, B, upper, elev, fence, x0, y0, res, step, clearance, max_agl):
+    """Straight legs A[k] -> B[k] sampled at most ``step`` apart horizontally: (ok, worst clearance)."""
+    k = A.shape[0]
+    ok = np.zeros(k, np.bool_)
+    worst = np.empty(k)
+    for m in range(k):
+        dx, dy, dz = B[m, 0] - A[m, 0], B[m, 1] - A[m, 1], B[m, 2] - A[m, 2]
+        n = max(2, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)) + 1)
+        xs, ys, zs = np.empty(n), np.empty(n), np.empty(n)
+        for s in range(n):
+            t = s / (n - 1)
+            xs[s], ys[s], zs[s] = A[m, 0] + t * dx, A[m, 1] + t * dy, A[m, 2] + t * dz
+        ok[m], worst[m] = _path_ok(xs, ys, zs, upper, elev, fence, x0, y0, res, clearance, max_agl)
+    return ok, worst
+
+
+class TourLegs:
+    """Leg times and safety of a candidate set for one take-off point.
+
+    ``out_s[i]`` / ``back_s[i]``: from the take-off point to view i (vertical climb, then
+    level) and back (level, then descent), seconds; ``reachable[i]``: both legs safe.
+    :meth:`between` gives view-to-view times (inf where unsafe)."""
+
+    def __init__(self, vehicle: Multirotor, checker: SafetyChecker, home_xyz, P, heading):
+        self.vehicle, self.checker = vehicle, checker
+        self.home = np.asarray(home_xyz, dtype=np.float64)
+        self.P = np.asarray(P, dtype=np.float64)
+        self.heading = np.asarray(heading, dtype=np.float64)
+        above = np.column_stack([np.full(len(self.P), self.home[0]), np.full(len(self.P), self.home[1]),
+                                 self.P[:, 2]])
+        self.above_home = above
+        climb = vehicle.vertical_time_s(self.P[:, 2] - self.home[2])
+        descend = vehicle.vertical_time_s(self.home[2] - self.P[:, 2])
+        self.out_s = climb + leg_time_s(vehicle, above, self.P, self.heading, self.heading, stop=True)
+        self.back_s = leg_time_s(vehicle, self.P, above, self.heading, self.heading, stop=True) + descend
+        ok_out, w_out = self.safe(above, self.P)
+        ok_back, w_back = self.safe(self.P, above)
+        self.reachable = ok_out & ok_back & (self.P[:, 2] > self.home[2])
+        self.home_clearance = np.minimum(w_out, w_back)
+
+    def safe(self, A, B):
+        """(ok, worst clearance) of straight legs A[k] -> B[k] (arrays (k, 3))."""
+        c, t, lim = self.checker, self.checker.terrain, self.checker.limits
+        A = np.ascontiguousarray(np.asarray(A, dtype=np.float64).reshape(-1, 3))
+        B = np.ascontiguousarray(np.asarray(B, dtype=np.float64).reshape(-1, 3))
+        return _legs_ok(A, B, c.upper, c.elev, c.fence_check, t.x0, t.y0, t.resolution, c.step_m,
+                        lim.clearance_m, lim.max_agl_m)
+
+    def from_view(self, i: int) -> np.ndarray:
+        """Times (n,) from view i to every view (not safety-checked: selection uses them
+        as estimates; the ordering forbids unsafe legs)."""
+        return leg_time_s(self.vehicle, self.P[i], self.P, self.heading[i], self.heading)
+
+    def between(self, idx) -> np.ndarray:
+        """Times (m, m) between the views ``idx``; inf on unsafe legs and the diagonal."""
+        idx = np.asarray(idx, dtype=np.int64)
+        T = travel_time_matrix(self.vehicle, self.P[idx], self.heading[idx])
+        m = len(idx)
+        a, b = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+        off = a != b
+        ok, _ = self.safe(self.P[idx][a[off]], self.P[idx][b[off]])
+        T[a[off][~ok], b[off][~ok]] = np.inf
+        np.fill_diagonal(T, np.inf)
+        return T
+
+
+@dataclass
+class TourSelection:
+    batteries: list = field(default_factory=list)     # candidate indices per battery, in flight order
+    rows: list = field(default_factory=list)          # one progress row per selected view
+    stop: str = ""                                    # why the selection stopped
+
+
+def _flight_s(legs: TourLegs, route, capture_s, T=None, pos=None) -> float:
+    """Flight time of one battery visiting candidates ``route`` in order."""
+    if not len(route):
+        return 0.0
+    t = legs.out_s[route[0]] + legs.back_s[route[-1]] + capture_s * len(route)
+    for a, b in zip(route[:-1], route[1:]):
+        t += T[pos[a], pos[b]] if T is not None else float(legs.from_view(a)[b])
+    return float(t)
+
+
+def _first_safe(legs: TourLegs, cur, rate, chunk: int = 16) -> int:
+    """The best-rated candidate whose leg from ``cur`` is safe (-1: none)."""
+    order = np.argsort(-rate, kind="stable")
+    order = order[np.isfinite(rate[order])]
+    if cur is None:         # legs from the take-off point were checked up front
+        return int(order[0]) if len(order) else -1
+    for k in range(0, len(order), chunk):
+        c = order[k:k + chunk]
+        ok, _ = legs.safe(np.repeat(legs.P[cur][None], len(c), axis=0), legs.P[c])
+        if ok.any():
+            return int(c[np.argmax(ok)])
+    return -1
+
+
+def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float, complete_fraction: float,
+                 max_views: int | None = None, on_step=None) -> TourSelection:
+    """Greedy selection by gain per second of flight (module docstring, step 3)."""
+    v = legs.vehicle
+    cap, budget = v.capture_s, v.battery_s
+    n = len(legs.P)
+    avail = legs.reachable & (obs.n_cells() > 0)
+    single = legs.out_s + cap + legs.back_s
+    if not np.any(avail & (single <= budget)):
+        cand = np.flatnonzero(avail)
+        if not len(cand):
+            raise InputError("no candidate view is reachable from the take-off point within the clearance, the "
+                             "height limit and the geofence")
+        raise InputError(f"a battery of {budget:.0f} s is too short for one view and back: the nearest view needs "
+                         f"{single[cand].min():.0f} s (take-off, flight, capture, return, landing)")
+    sel = TourSelection(batteries=[[]])
+    coverage = obs.n_cells().astype(np.float64)
+    imap = utility.imap
+    t, cur = 0.0, None
+    while True:
+        if max_views is not None and sum(map(len, sel.batteries)) >= max_views:
+            sel.stop = "views"
+            break
+        g = np.asarray(utility.gains(obs), dtype=np.float64)
+        if not sel.rows and not (g[avail] > 0).any():
+            g = coverage          # the first Fisher step: no single view lowers a bound (see docstring)
+        cost = (legs.out_s if cur is None else legs.from_view(cur)) + cap
+        fits = avail & (t + cost + legs.back_s <= budget) & (g > 0)
+        if not fits.any():
+            if not sel.batteries[-1] or len(sel.batteries) >= batteries or not (avail & (g > 0)).any():
+                sel.stop = "batteries" if (avail & (g > 0)).any() else "no gain"
+                break
+            sel.batteries.append([])
+            t, cur = 0.0, None
+            continue
+        rate = np.where(fits, g / cost, -np.inf)
+        best = _first_safe(legs, cur, rate)
+        if best < 0:          # every fitting view is behind terrain from here: next battery
+            if len(sel.batteries) >= batteries:
+                sel.stop = "batteries"
+                break
+            sel.batteries.append([])
+            t, cur = 0.0, None
+            continue
+        t += float(cost[best])
+        cur = best
+        avail[best] = False
+        sel.batteries[-1].append(best)
+        utility.commit(obs, [best])
+        row = {"n_views": sum(map(len, sel.batteries)), "battery": len(sel.batteries), "candidate": best,
+               "gain": float(g[best]), "cost_s": float(cost[best]), "gain_per_s": float(rate[best]),
+               "battery_s": t + float(legs.back_s[best]), "uncertainty": imap.uncertainty(),
+               "complete": imap.fraction_below(accuracy_m)}
+        sel.rows.append(row)
+        if on_step is not None:
+            on_step(row)
+        if row["complete"] >= complete_fraction:
+            sel.stop = "complete"
+            break
+    if not sel.batteries[-1]:
+        sel.batteries.pop()
+    return sel
+
+
+def two_opt(route, T, out_s, back_s, pos) -> list:
+    """Asymmetric 2-opt of one battery's route (candidate indices): reverse segments while
+    the flight time (take-off leg, legs ``T[pos[a], pos[b]]``, return leg) decreases."""
+    route = list(route)
+
+    def cost(r):
+        if any(not np.isfinite(T[pos[a], pos[b]]) for a, b in zip(r[:-1], r[1:])):
+            return np.inf
+        return out_s[r[0]] + back_s[r[-1]] + sum(T[pos[a], pos[b]] for a, b in zip(r[:-1], r[1:]))
+    best = cost(route)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(len(route) - 1):
+            for j in range(i + 1, len(route)):
+                r = route[:i] + route[i:j + 1][::-1] + route[j + 1:]
+                c = cost(r)
+                if c < best - 1e-9:
+                    route, best, improved = r, c, True
+    return route
+
+
+def _ortools_routes(idx, T, out_s, back_s, cap, budget, vehicles):
+    """OR-Tools VRP over views ``idx`` (or None when OR-Tools is missing or finds nothing)."""
+    try:
+        from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    except ImportError:
+        return None
+    m = len(idx)
+    scale = 100.0                                    # centiseconds: integer arc costs
+    big = int(budget * scale) * 10 + 1
+    node_t = np.zeros((m + 1, m + 1))
+    node_t[0, 1:] = out_s[idx] + cap
+    node_t[1:, 0] = back_s[idx]
+    node_t[1:, 1:] = T + cap
+    cost = np.where(np.isfinite(node_t), np.round(node_t * scale), big).astype(np.int64)
+    np.fill_diagonal(cost, 0)
+    manager = pywrapcp.RoutingIndexManager(m + 1, vehicles, 0)
+    routing = pywrapcp.RoutingModel(manager)
+    cost_list = cost.tolist()
+    cb = routing.RegisterTransitCallback(lambda a, b: cost_list[manager.IndexToNode(a)][manager.IndexToNode(b)])
+    routing.SetArcCostEvaluatorOfAllVehicles(cb)
+    routing.AddDimension(cb, 0, int(math.floor(budget * scale)), True, "time")
+    for k in range(1, m + 1):      # a view may be dropped, at a price no route saving beats
+        routing.AddDisjunction([manager.NodeToIndex(k)], big * (m + 1))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
+    sol = routing.SolveWithParameters(params)
+    if sol is None:
+        return None
+    routes = []
+    for v in range(vehicles):
+        i, r = routing.Start(v), []
+        while not routing.IsEnd(i):
+            node = manager.IndexToNode(i)
+            if node:
+                r.append(int(idx[node - 1]))
+            i = sol.Value(routing.NextVar(i))
+        if r:
+            routes.append(r)
+    return routes
+
+
+def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "auto"):
+    """Reorder (and re-split) the selected views (module docstring, step 4). Returns
+    (routes, flight times (s), solver used: ``ortools`` | ``2-opt`` | ``greedy``)."""
+    v = legs.vehicle
+    cap, budget = v.capture_s, v.battery_s
+    idx = np.array([i for b in batteries for i in b], dtype=np.int64)
+    pos = {int(c): k for k, c in enumerate(idx)}
+    T = legs.between(idx)
+    times = lambda rs: [_flight_s(legs, r, cap, T, pos) for r in rs]
+    greedy = [list(b) for b in batteries]
+    best, best_t, used = greedy, times(greedy), "greedy"
+    if solver in ("auto", "ortools"):
+        routes = _ortools_routes(idx, T, legs.out_s, legs.back_s, cap, budget, n_batteries)
+        if routes and sum(map(len, routes)) == len(idx):
+            rt = times(routes)
+            if max(rt) <= budget + 1e-6 and sum(rt) <= sum(best_t) + 1e-6:
+                best, best_t, used = routes, rt, "ortools"
+        elif solver == "ortools" and routes is None:
+            raise InputError("the OR-Tools routing solver is not installed or found no tour; use --solver 2-opt")
+    if used == "greedy" and solver != "ortools":
+        routes = [two_opt(b, T, legs.out_s, legs.back_s, pos) for b in greedy]
+        rt = times(routes)
+        if sum(rt) <= sum(best_t) + 1e-6:
+            best, best_t, used = routes, rt, "2-opt"
+    assert all(t <= budget + 1e-6 for t in best_t), "a battery's flight exceeds its time"
+    return best, best_t, used

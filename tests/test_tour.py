@@ -1,0 +1,214 @@
+"""Multirotor view tours (planners/tour.py, jobs/tour_job.py, fisherview tour / export):
+selection by gain per second, battery splitting, ordering, safety, bad input, missions out."""
+
+import csv
+import json
+import zipfile
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+from fisherview.cli import main
+from fisherview.multirotor import Multirotor, leg_time_s
+from fisherview.planners.tour import TourLegs, order_batteries, select_views, two_opt
+from fisherview.safety import SafetyChecker, SafetyLimits
+from fisherview.terrain import Terrain
+
+WPML = "{http://www.dji.com/wpmz/1.0.2}"
+KML = "{http://www.opengis.net/kml/2.2}"
+
+
+class _Map:
+    def __init__(self, u):
+        self.u = u
+
+    def uncertainty(self):
+        return float(self.u.g.sum())
+
+    def fraction_below(self, threshold):
+        return 1.0 - float((self.u.g > 0).mean())
+
+
+class _Obs:
+    def __init__(self, n):
+        self.n = n
+
+    def n_cells(self):
+        return np.full(self.n, 10)
+
+
+class FixedGains:
+    """A utility whose candidates gain fixed amounts, once each."""
+
+    def __init__(self, gains):
+        self.g = np.asarray(gains, float).copy()
+        self.imap = _Map(self)
+
+    def gains(self, obs):
+        return self.g.copy()
+
+    def commit(self, obs, idx):
+        self.g[idx] = 0.0
+
+
+def flat_setup(P, battery_s=400.0, heading=None):
+    terrain = Terrain.flat((0, 0, 2000, 2000), 10.0, 500.0, crs="EPSG:32632")
+    checker = SafetyChecker(terrain, SafetyLimits(clearance_m=20.0, max_agl_m=200.0, geofence_margin_m=0.0))
+    v = Multirotor(cruise_speed_mps=10.0, acceleration_mps2=2.0, climb_rate_mps=5.0, descent_rate_mps=5.0,
+                   battery_s=battery_s, hover_s=2.0)
+    P = np.asarray(P, float)
+    h = np.zeros(len(P)) if heading is None else np.asarray(heading, float)
+    return v, TourLegs(v, checker, (1000.0, 1000.0, 500.0), P, h)
+
+
+def test_selection_is_by_gain_per_second_and_splits_batteries():
+    # equal gains: the nearer view first; a bigger gain far away wins once its rate is higher
+    P = [[1900, 1000, 600], [1050, 1000, 600], [1000, 1900, 600], [1000, 1060, 600]]
+    v, legs = flat_setup(P, battery_s=400.0)
+    u = FixedGains([5.0, 5.0, 50.0, 0.0])
+    sel = select_views(u, _Obs(4), legs, batteries=2, accuracy_m=0.1, complete_fraction=1.0)
+    flat = [c for b in sel.batteries for c in b]
+    assert flat[0] == 2            # 50 / (far) beats 5 / (near): gain per second
+    assert set(flat) == {0, 1, 2} and 3 not in flat           # no gain, never flown
+    assert sel.rows[0]["gain_per_s"] == pytest.approx(50.0 / (legs.out_s[2] + v.hover_s))
+    for b in sel.batteries:        # each battery home within its time
+        t = legs.out_s[b[0]] + legs.back_s[b[-1]] + v.hover_s * len(b) + sum(
+            leg_time_s(v, legs.P[a], legs.P[c]) for a, c in zip(b[:-1], b[1:]))
+        assert t <= v.battery_s + 1e-9
+    assert len(sel.batteries) == 2                            # 3 far views do not fit one 400 s battery
+
+
+def test_a_single_battery_stops_when_full():
+    P = [[1900, 1000, 600], [100, 1000, 600], [1000, 1900, 600]]
+    v, legs = flat_setup(P, battery_s=400.0)
+    sel = select_views(FixedGains([1, 1, 1]), _Obs(3), legs, batteries=1, accuracy_m=0.1, complete_fraction=1.0)
+    assert len(sel.batteries) == 1 and len(sel.batteries[0]) < 3 and sel.stop == "batteries"
+
+
+def test_two_opt_untangles_a_route():
+    P = np.array([[1100, 1000, 600], [1300, 1000, 600], [1200, 1000, 600], [1400, 1000, 600]])
+    v, legs = flat_setup(P, battery_s=2000.0)
+    T = legs.between(np.arange(4))
+    pos = {k: k for k in range(4)}
+    route = two_opt([0, 1, 2, 3], T, legs.out_s, legs.back_s, pos)
+    assert route == [0, 2, 1, 3]          # out along the line and back from its far end
+
+
+@pytest.mark.parametrize("solver", ["2-opt", "ortools"])
+def test_ordering_keeps_every_view_within_the_batteries(solver):
+    if solver == "ortools":
+        pytest.importorskip("ortools")
+    rng = np.random.default_rng(1)
+    P = np.column_stack([rng.uniform(600, 1400, 14), rng.uniform(600, 1400, 14), rng.uniform(580, 650, 14)])
+    v, legs = flat_setup(P, battery_s=500.0, heading=rng.uniform(0, 360, 14))
+    greedy = [list(range(7)), list(range(7, 14))]
+    routes, times, used = order_batteries(legs, greedy, 3, solver)
+    assert sorted(c for r in routes for c in r) == list(range(14))
+    assert all(t <= 500.0 + 1e-6 for t in times) and len(routes) <= 3
+    T = legs.between(np.arange(14))
+    greedy_t = sum(legs.out_s[b[0]] + legs.back_s[b[-1]] + v.hover_s * len(b) + sum(T[a, c] for a, c in
+                                                                                     zip(b[:-1], b[1:]))
+                   for b in greedy)
+    assert sum(times) <= greedy_t + 1e-6 and used in (solver, "greedy")
+
+
+def test_unsafe_legs_are_never_flown():
+    # a 300 m wall between two views: the leg across it is forbidden
+    terrain = Terrain.flat((0, 0, 2000, 2000), 10.0, 500.0, crs="EPSG:32632")
+    z = terrain.elevation.copy()
+    z[:, 98:102] = 800.0
+    terrain = Terrain(z, 10.0, 0.0, 0.0, None, "EPSG:32632", "EPSG:32632", "wall")
+    checker = SafetyChecker(terrain, SafetyLimits(clearance_m=20.0, max_agl_m=400.0, geofence_margin_m=0.0))
+    v = Multirotor(battery_s=2000.0)
+    P = np.array([[800, 1000, 600], [1200, 1000, 600]])
+    legs = TourLegs(v, checker, (700.0, 1000.0, 500.0), P, [0.0, 0.0])
+    assert legs.reachable.tolist() == [True, False]           # the home leg to the far view crosses the wall
+    T = legs.between([0, 1])
+    assert np.isinf(T[0, 1]) and np.isinf(T[1, 0])
+
+
+# ------------------------------------------------------------------ command line
+TOUR = ["tour", "--vehicle", "multirotor", "--terrain", "valley", "--resolution", "10", "--accuracy", "0.2",
+        "--candidates", "120", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def tour_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tour") / "run"
+    assert main([*TOUR, "--camera", "dji-mavic3e", "--batteries", "2", "--battery-time", "240",
+                 "--vertical-datum", "AMSL", "--out", str(out)]) == 0
+    return out
+
+
+def test_tour_run_folder(tour_run):
+    s = json.loads((tour_run / "summary.json").read_text())
+    with open(tour_run / "views.csv", newline="") as fh:
+        views = list(csv.DictReader(fh))
+    assert s["views"] == len(views) > 5 and 1 <= s["batteries_used"] <= 2
+    assert all(t <= 240.0 + 1e-6 for t in s["flight_s"])
+    assert s["min_clearance_m"] >= 30.0 and s["vertical_datum"] == "AMSL"
+    assert [int(r["order"]) for r in views] == list(range(len(views)))
+    pitch = np.array([float(r["gimbal_pitch_deg"]) for r in views])
+    assert np.all((pitch >= -90) & (pitch <= -60))                   # default obliques up to 30 degrees
+    agl = np.array([float(r["agl"]) for r in views])
+    assert np.all((agl >= 35) & (agl <= 120))
+
+
+def test_tour_exports_read_back(tour_run, tmp_path):
+    s = json.loads((tour_run / "summary.json").read_text())
+    with open(tour_run / "views.csv", newline="") as fh:
+        views = list(csv.DictReader(fh))
+    z0 = s["takeoff_xyz"][2]
+    for fmt in ("dji-wpml", "litchi", "qgc-plan"):
+        out = tmp_path / fmt
+        assert main(["export", str(tour_run), "--format", fmt, "--out", str(out)]) == 0
+        man = json.loads((out / "missions.json").read_text())
+        assert len(man["files"]) == s["batteries_used"] and man["dem_vertical_datum"] == "AMSL"
+        assert man["vertical_datum_declared"] is True and len(man["geofence_latlon"]) >= 3
+        photos, heights = 0, []
+        for f in man["files"]:
+            p = out / f["file"]
+            if fmt == "dji-wpml":
+                with zipfile.ZipFile(p) as z:
+                    w = ET.fromstring(z.read("wpmz/waylines.wpml"))
+                    assert "wpmz/template.kml" in z.namelist()
+                photos += sum(a.find(f"{WPML}actionActuatorFunc").text == "takePhoto" for a in w.iter(f"{WPML}action"))
+                heights += [float(e.text) for e in w.iter(f"{WPML}executeHeight")]
+            elif fmt == "litchi":
+                with open(p, newline="") as fh:
+                    rows = list(csv.DictReader(fh))
+                photos += sum(r["actiontype2"] == "1" for r in rows)           # stay, then photo
+                heights += [float(r["altitude(m)"]) for r in rows]
+            else:
+                plan = json.loads(p.read_text())
+                items = plan["mission"]["items"]
+                photos += sum(it["command"] == 2000 for it in items)
+                heights += [it["params"][6] - z0 for it in items if it["command"] == 16]
+                assert plan["geoFence"]["polygons"][0]["inclusion"] is True
+        assert photos == len(views), fmt
+        np.testing.assert_allclose(heights, [float(r["z"]) - z0 for r in views], atol=2e-3)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--camera", "sony-rx1r-ii"], "no gimbal"),
+    (["--battery-time", "20"], "too short for one view and back"),
+    (["--takeoff", "10,10"], "outside the DEM"),
+    (["--takeoff", "46.8013,9.8178,1500"], "lies in the terrain"),
+])
+def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, capsys, extra, message):
+    out = tmp_path / "run"
+    assert main([*TOUR, *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
+    assert not out.exists()
+
+
+def test_a_body_fixed_camera_flies_nadir_views(tmp_path):
+    out = tmp_path / "run"
+    assert main([*TOUR, "--camera", "sony-rx1r-ii", "--max-tilt", "0", "--max-views", "4", "--out", str(out)]) == 0
+    with open(out / "views.csv", newline="") as fh:
+        assert all(float(r["gimbal_pitch_deg"]) == -90.0 for r in csv.DictReader(fh))
+    # no WPML aircraft carries that camera
+    assert main(["export", str(out), "--format", "dji-wpml", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
