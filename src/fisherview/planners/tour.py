@@ -229,23 +229,25 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
 def two_opt(route, T, out_s, back_s, pos) -> list:
     """Asymmetric 2-opt of one battery's route (candidate indices): reverse segments while
     the flight time (take-off leg, legs ``T[pos[a], pos[b]]``, return leg) decreases."""
-    route = list(route)
+    route = np.asarray(route, dtype=np.int64)
+    if len(route) < 2:
+        return [int(c) for c in route]
+    k = np.array([pos[int(c)] for c in route])
 
-    def cost(r):
-        if any(not np.isfinite(T[pos[a], pos[b]]) for a, b in zip(r[:-1], r[1:])):
-            return np.inf
-        return out_s[r[0]] + back_s[r[-1]] + sum(T[pos[a], pos[b]] for a, b in zip(r[:-1], r[1:]))
-    best = cost(route)
+    def cost(kk, rr):
+        return out_s[rr[0]] + back_s[rr[-1]] + T[kk[:-1], kk[1:]].sum()
+    best = cost(k, route)
     improved = True
     while improved:
         improved = False
         for i in range(len(route) - 1):
             for j in range(i + 1, len(route)):
-                r = route[:i] + route[i:j + 1][::-1] + route[j + 1:]
-                c = cost(r)
+                kk = np.concatenate([k[:i], k[i:j + 1][::-1], k[j + 1:]])
+                rr = np.concatenate([route[:i], route[i:j + 1][::-1], route[j + 1:]])
+                c = cost(kk, rr)
                 if c < best - 1e-9:
-                    route, best, improved = r, c, True
-    return route
+                    k, route, best, improved = kk, rr, c, True
+    return [int(c) for c in route]
 
 
 def _ortools_routes(idx, T, out_s, back_s, cap, budget, vehicles):
@@ -265,8 +267,7 @@ def _ortools_routes(idx, T, out_s, back_s, cap, budget, vehicles):
     np.fill_diagonal(cost, 0)
     manager = pywrapcp.RoutingIndexManager(m + 1, vehicles, 0)
     routing = pywrapcp.RoutingModel(manager)
-    cost_list = cost.tolist()
-    cb = routing.RegisterTransitCallback(lambda a, b: cost_list[manager.IndexToNode(a)][manager.IndexToNode(b)])
+    cb = routing.RegisterTransitMatrix(cost.tolist())      # node-indexed, evaluated in C++
     routing.SetArcCostEvaluatorOfAllVehicles(cb)
     routing.AddDimension(cb, 0, int(math.floor(budget * scale)), True, "time")
     for k in range(1, m + 1):      # a view may be dropped, at a price no route saving beats
