@@ -101,6 +101,48 @@ def bench_nbv_step(results, res, repeats):
     print(line)
 
 
+def bench_nbv_variants(results, repeats):
+    """Issue 15's greedy steps over 100 candidates at 5 m (target <= 20 ms each): the
+    matched-observation utility and the two-step lookahead (6 shortlisted views), each
+    against its straightforward implementation measured in the same run."""
+    from fisherview.nbv import nbv_candidates, shortlist
+    from fisherview.matching import MatchedFisherUtility
+    t = fv.Terrain.synthetic("valley", resolution=5.0)
+    imap = fv.InformationMap(t, fv.PAPER_CAMERA)
+    P, R, agl = nbv_candidates(t, 100, seed=0)
+    obs = imap.observations((P, R))
+    u = MatchedFisherUtility(imap)
+    u.commit(obs, [0, 1, 2, 3, 4])
+    med, lo, hi = timed(lambda: u.gains(obs), repeats)
+    t0 = time.perf_counter()
+    for k in range(5):
+        u._set_gain(obs, [k + 10])      # straightforward: commit on a copy, measure
+    tn = (time.perf_counter() - t0) / 5 * 100
+    print(fmt("NBV step, matched-observation Fisher, 100 candidates, 5 m", med, lo, hi)
+          + f"; commit-on-a-copy per candidate {tn * 1e3:.0f} ms -> x{tn / med:.1f}")
+    results["nbv_step_matched_ms_5m"] = med * 1e3
+    results["nbv_step_matched_ratio_vs_naive"] = tn / med
+    imap.add_observed(obs, [0, 1, 2, 3, 4])
+    from fisherview.nbv import _potential
+    avail = np.ones(len(P), bool)
+    avail[:5] = False
+
+    def step():
+        g = imap.gains_observed(obs)
+        firsts = shortlist(g, _potential(imap, obs), avail, 6)
+        return imap.pair_gains_observed(obs, firsts)
+    med, lo, hi = timed(step, repeats)
+    firsts = shortlist(imap.gains_observed(obs), _potential(imap, obs), avail, 6)
+    t0 = time.perf_counter()
+    for k in range(10):                 # straightforward: each pair's gain with its visibility
+        imap.gains_arrays(P[[firsts[0], k + 10]], R[[firsts[0], k + 10]], np.array([0, 2]))
+    tn = (time.perf_counter() - t0) / 10 * 6 * 100
+    print(fmt("NBV step, Fisher with lookahead 6, 100 candidates, 5 m", med, lo, hi)
+          + f"; each pair's gain from scratch {tn * 1e3:.0f} ms -> x{tn / med:.1f}")
+    results["nbv_step_lookahead6_ms_5m"] = med * 1e3
+    results["nbv_step_lookahead6_ratio_vs_naive"] = tn / med
+
+
 def bench_gains(results, repeats):
     import reference as ref
     t = fv.Terrain.synthetic("valley", resolution=5.0)
@@ -315,6 +357,7 @@ def run_all(a, out):
     bench_cycle(results, 1.0, max(3, a.repeats // 2), naive=not a.quick)
     bench_nbv_step(results, 5.0, a.repeats)
     bench_nbv_step(results, 1.0, max(3, a.repeats // 2))
+    bench_nbv_variants(results, a.repeats)
     bench_gains(results, a.repeats)
     bench_fast_evaluator(results, a.repeats)
     if not a.quick:

@@ -118,3 +118,18 @@ def bounds(terrain, F, criterion="E", sigma_max=1.0):
 def uncertainty(terrain, b):
     a = np.where(terrain.roi_mask, terrain.area, 0.0)
     return float(np.nansum(b * a) / a.sum())
+
+
+def prior_information(terrain, sigma_v, sigma_h=0.0):
+    """(ny, nx, 3, 3) the prior DEM's information per ROI cell: n nᵀ / σ_n² along the unit
+    normal n, σ_n² = (σ_v n_z)² + σ_h² (1 - n_z²); zero outside the ROI."""
+    ny, nx = terrain.shape
+    F = np.zeros((ny, nx, 3, 3))
+    for j in range(ny):
+        for i in range(nx):
+            n = terrain.normals[j, i]
+            if not terrain.roi_mask[j, i] or not np.linalg.norm(n) > 0.5:
+                continue
+            var = (sigma_v * n[2]) ** 2 + sigma_h ** 2 * (1 - n[2] ** 2)
+            F[j, i] = np.outer(n, n) / var
+    return F

@@ -49,7 +49,20 @@ def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):
     rows = list(csv.DictReader(open(out / "nbv.csv")))
     keys = [(r["metric"], r["seed"], r["n_views"]) for r in rows]
     assert len(keys) == len(set(keys)) == 6 * 15
-    assert (out / "nbv.png").stat().st_size > 1000 and "| valley | fisher |" in (out / "nbv_summary.md").read_text()
+    summary = (out / "nbv_summary.md").read_text()
+    assert (out / "nbv.png").stat().st_size > 1000 and "| valley | fisher |" in summary
+    assert "| valley | fisher-matched | exploration | 2 |" in summary and "ΔC@5" in summary  # paired differences
+
+
+def test_nbv_variants_and_real_dems_make_labelled_tasks(tmp_path, monkeypatch):
+    from fisherview.jobs.experiment_job import build_tasks
+    monkeypatch.setenv("FISHERVIEW_DEM_DIR", str(tmp_path / "none"))
+    preset = {"nbv": {"terrains": ["valley", "sertig"], "metrics": ["fisher", "la"], "seeds": 2, "candidates": 20,
+                      "select": 5, "variants": {"la": {"metric": "fisher", "lookahead": 4}}}}
+    tasks = build_tasks("nbv", preset, tmp_path)
+    assert [(t["terrain"], t["label"]) for t in tasks[::2]] == [("valley", "fisher"), ("valley", "la")]
+    assert tasks[2]["cfg"].lookahead == 4 and tasks[0]["cfg"].lookahead == 0
+    assert tasks[2]["cfg"].metric == "fisher" and tasks[3]["dir"].endswith("nbv/valley/la/s1")
 
 
 def test_experiment_bad_input(tmp_path):

@@ -423,3 +423,83 @@ def test_narrow_incidence_kernel_falls_back_to_exact_weights_and_both_paths_agre
     np.testing.assert_allclose(poly.information()[roi], exact.information()[roi], rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(poly.gains([[v] for v in views[3:]]), exact.gains([[v] for v in views[3:]]),
                                rtol=1e-12)
+
+
+# ---------------------------------------------------------------- prior DEM information
+@pytest.mark.parametrize("criterion", ["E", "A"])
+@pytest.mark.parametrize("sigma_h", [0.0, 0.4])
+def test_prior_information_and_bounds_match_reference(small_camera, criterion, sigma_h):
+    terrain = hills_terrain(6)
+    views = random_views(terrain, 5, seed=61)
+    imap = fv.InformationMap(terrain, small_camera, criterion=criterion, sigma_max=20.0, prior_sigma_m=3.0,
+                             prior_sigma_h_m=sigma_h)
+    roi = terrain.roi_mask
+    F0 = ref.prior_information(terrain, 3.0, sigma_h)
+    np.testing.assert_allclose(imap.information()[roi], F0[roi], rtol=1e-12, atol=1e-15)
+    assert np.all(imap.bounds()[roi] == 20.0), "the prior alone is rank one: the clamp"
+    imap.add(views)
+    F1, _ = ref.information(terrain, small_camera, views)
+    want = ref.bounds(terrain, F0 + F1, criterion, sigma_max=20.0)
+    np.testing.assert_allclose(imap.bounds()[roi], want[roi], rtol=1e-9)
+    imap.reset()
+    np.testing.assert_allclose(imap.information()[roi], F0[roi], rtol=1e-12, atol=1e-15)
+
+
+def test_prior_makes_the_first_view_of_a_pair_worth_its_information(small_camera):
+    """Two views over the hills: without a prior the first view's gain is zero (one view
+    has no information along its bearing); with the prior DEM's it is positive and equals
+    the oracle's, and the pair's gain is split between the two views."""
+    terrain = hills_terrain(7)
+    a, b = random_views(terrain, 2, seed=70, agl=(30, 40), tilt_deg=10)
+    plain = fv.InformationMap(terrain, small_camera, sigma_max=5.0)
+    assert plain.gain(a) == 0.0
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=5.0, prior_sigma_m=1.0)
+    F0 = ref.prior_information(terrain, 1.0)
+    Fa, _ = ref.information(terrain, small_camera, [a])
+    Fb, _ = ref.information(terrain, small_camera, [b])
+    u = lambda F: ref.uncertainty(terrain, ref.bounds(terrain, F, sigma_max=5.0))  # noqa: E731
+    g1 = imap.gain(a)
+    assert g1 > 0.1
+    assert g1 == pytest.approx(u(F0) - u(F0 + Fa), rel=1e-9)
+    imap.add(a)
+    assert imap.gain(b) == pytest.approx(u(F0 + Fa) - u(F0 + Fa + Fb), rel=1e-9, abs=1e-13)
+    # seen once, most cells' bounds are already below the clamp; unseen ones keep it
+    seen = (imap.counts() == 1) & terrain.roi_mask
+    assert seen.sum() > 20
+    assert np.mean(imap.bounds()[seen] < 5.0) > 0.8
+    assert np.all(imap.bounds()[(imap.counts() == 0) & terrain.roi_mask] == 5.0)
+
+
+def test_no_prior_is_the_paper_model_exactly(small_camera):
+    terrain = hills_terrain(8)
+    views = random_views(terrain, 6, seed=80)
+    a = fv.InformationMap(terrain, small_camera)
+    assert a.prior_sigma_m is None and not a.prior_information().any()
+    a.add(views)
+    F, _ = ref.information(terrain, small_camera, views)
+    roi = terrain.roi_mask
+    np.testing.assert_allclose(a.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
+
+
+@pytest.mark.parametrize("bad", [dict(prior_sigma_m=0.0), dict(prior_sigma_m=-1.0), dict(prior_sigma_m=float("nan")),
+                                 dict(prior_sigma_m=1.0, prior_sigma_h_m=-0.1)])
+def test_bad_prior_is_an_input_error(small_camera, bad):
+    with pytest.raises(fv.InputError):
+        fv.InformationMap(hills_terrain(0), small_camera, **bad)
+
+
+@pytest.mark.parametrize("prior", [None, 2.0])
+@pytest.mark.parametrize("criterion", ["E", "D"])
+def test_pair_gains_kernel_matches_the_gain_of_each_pair(small_camera, prior, criterion):
+    terrain = hills_terrain(9)
+    imap = fv.InformationMap(terrain, small_camera, criterion=criterion, sigma_max=10.0, prior_sigma_m=prior)
+    cands = random_views(terrain, 9, seed=90)
+    obs = imap.observations(cands)
+    imap.add_observed(obs, [2])
+    firsts = np.array([0, 5, 2])
+    got = imap.pair_gains_observed(obs, firsts)
+    for q, a in enumerate(firsts):
+        for k in range(len(cands)):
+            want = imap.gain(cands[a]) if k == a else imap.gain([cands[a], cands[k]])
+            assert got[q, k] == pytest.approx(want, rel=1e-12, abs=1e-15), (a, k)
+    assert got.max() > 0

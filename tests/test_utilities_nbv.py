@@ -156,6 +156,8 @@ def run_cli(*args):
     (["--width", "0"], "at least 1 pixel"),
     (["--hfov", "180"], "field of view"),
     (["--terrain", "mars"], "not found"),
+    (["--prior-sigma", "0"], "--prior-sigma must be positive"),
+    (["--prior-sigma-h", "0.5"], "needs --prior-sigma"),
 ])
 def test_nbv_bad_input(tmp_path, args, words):
     p = run_cli("nbv", "--out", tmp_path / "run", "--quiet", "--evaluator", "none", *args)
@@ -195,3 +197,62 @@ def test_first_fisher_step_breaks_the_zero_gain_tie_by_coverage():
     assert np.all(imap.gains_observed(obs) == 0)  # one view never lowers an E-bound
     res = greedy_select(make_utility("fisher", imap), imap, obs, agl, 1)
     assert res.order[0] == int(np.argmax(obs.n_cells()))
+
+
+# ---------------------------------------------------------------- two-step lookahead
+@pytest.mark.parametrize("name", ["fisher", "exploration", "geometric"])
+def test_pair_gains_equal_the_gain_of_each_pair(scene, name):
+    t, imap, views = scene
+    u = make_utility(name, imap)
+    obs = u.observe(views)
+    u.commit(obs, [1])
+    got = u.pair_gains(obs, [0, 4])
+    for q, a in enumerate((0, 4)):
+        for k in range(len(views)):
+            v = make_utility(name, fv.InformationMap(t, imap.camera))
+            o2 = v.observe(views)
+            v.commit(o2, [1])
+            want = v.gains(o2)[a]
+            if k != a:
+                v.commit(o2, [a])
+                want += v.gains(o2)[k]
+            assert got[q, k] == pytest.approx(want, rel=1e-9, abs=1e-12), (name, a, k)
+
+
+def test_shortlist_takes_half_by_gain_and_half_by_potential():
+    from fisherview.nbv import shortlist
+    g = np.array([0.0, 5.0, 1.0, 4.0, 0.0, 3.0])
+    pot = np.array([9.0, 0.0, 8.0, 0.0, 7.0, 0.0])
+    avail = np.array([True, True, True, False, True, True])
+    assert shortlist(g, pot, avail, 4).tolist() == [1, 5, 0, 2]
+    assert shortlist(g, pot, avail, 1).tolist() == [1]
+    assert sorted(shortlist(g, pot, avail, 50).tolist()) == [0, 1, 2, 4, 5]
+
+
+def test_lookahead_over_every_candidate_opens_the_best_pair():
+    """With every candidate shortlisted the first view is one of the best pair's: where
+    the one-step greedy can only break the zero-gain tie by coverage."""
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(360, 270, 90.0)
+    P, R, agl = nbv_candidates(t, 20, seed=4)
+    imap = fv.InformationMap(t, cam)
+    obs = imap.observations((P, R))
+    n = len(P)
+    pair = np.array([[imap.gain(((P[[a, b]]), R[[a, b]])) if a != b else -np.inf for b in range(n)] for a in range(n)])
+    res = greedy_select(make_utility("fisher", imap), imap, obs, agl, 2, lookahead=n)
+    first = res.order[0]
+    assert pair[first].max() == pytest.approx(pair.max(), rel=1e-12)
+    greedy_first = int(np.argmax(obs.n_cells()))
+    assert pair[greedy_first].max() < pair.max()   # the case where looking ahead matters
+    # deterministic, and lookahead 0 is the one-step greedy
+    imap.reset()
+    again = greedy_select(make_utility("fisher", imap), imap, obs, agl, 2, lookahead=n)
+    assert again.order == res.order
+    imap.reset()
+    assert greedy_select(make_utility("fisher", imap), imap, obs, agl, 1).order == [greedy_first]
+
+
+def test_nbv_bad_lookahead(tmp_path):
+    p = run_cli("nbv", "--out", tmp_path / "run", "--quiet", "--evaluator", "none", "--lookahead", "-1")
+    assert p.returncode == 2 and p.stderr.startswith("error:") and "--lookahead" in p.stderr, p.stderr
+    assert not (tmp_path / "run").exists()

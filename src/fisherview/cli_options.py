@@ -51,6 +51,11 @@ SCENARIO = [
     Opt("--hfov", "camera.hfov_deg", dict(type=float, help="horizontal field of view, degrees")),
     Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
     Opt("--criterion", "information.criterion", dict(choices=["E", "diag", "A", "D"], help="bound criterion")),
+    Opt("--prior-sigma", "information.prior_sigma_m",
+        dict(type=float, help="vertical accuracy (1 sigma, m) of the prior DEM: cells start with information along "
+                              "their normal, so one view already locates them (default: no prior, the paper)")),
+    Opt("--prior-sigma-h", "information.prior_sigma_h_m",
+        dict(type=float, help="horizontal accuracy (1 sigma, m) of the prior DEM, with --prior-sigma")),
     Opt("--no-occlusion", "information.occlusion", _store_true("ignore terrain occlusion (the paper's model)"),
         to_cfg=lambda v: not v, from_cfg=lambda d: not d),
     Opt("--evaluator", "evaluation.evaluator", dict(choices=["fast", "none"], help="progress evaluator")),
@@ -64,6 +69,8 @@ NBV = [
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
     Opt("--select", "select", dict(type=int, help="views to select")),
     Opt("--eval-every", "evaluation.every", dict(type=int, help="evaluate every N views")),
+    Opt("--lookahead", "lookahead", dict(type=int, help="0: greedy; L: two-step lookahead over L shortlisted views "
+                                                        "(each scored by its best pair)")),
 ]
 
 SURVEY = [

@@ -254,11 +254,26 @@ class InformationConfig(Config):
     """None: gains are decreases of the mean bound (eq. 15). Metres: decreases of the
     expected area fraction whose error exceeds this (a Gaussian error with the bound as
     its standard deviation), which stops paying for cells already well inside it."""
+    prior_sigma_m: float | None = None
+    """None: no prior (the paper). Metres: the vertical accuracy (1 sigma) of the prior DEM;
+    every cell starts with information along its normal, so one view already locates it
+    (:class:`~fisherview.information.InformationMap`)."""
+    prior_sigma_h_m: float = 0.0
+    """The prior DEM's horizontal accuracy (1 sigma), metres; with ``prior_sigma_m``."""
+
+    def validate(self):
+        if self.prior_sigma_m is not None and not (self.prior_sigma_m > 0 and math.isfinite(self.prior_sigma_m)):
+            raise InputError(f"--prior-sigma must be positive metres, got {self.prior_sigma_m}")
+        if not (self.prior_sigma_h_m >= 0 and math.isfinite(self.prior_sigma_h_m)):
+            raise InputError(f"--prior-sigma-h must be zero or positive metres, got {self.prior_sigma_h_m}")
+        if self.prior_sigma_h_m > 0 and self.prior_sigma_m is None:
+            raise InputError("--prior-sigma-h needs --prior-sigma (the prior DEM's vertical accuracy)")
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
-        if d["completeness_m"] is None:
-            del d["completeness_m"]
+        for key, default in (("completeness_m", None), ("prior_sigma_m", None), ("prior_sigma_h_m", 0.0)):
+            if d[key] == default:
+                del d[key]
         return d
 
 
@@ -425,8 +440,19 @@ class NBVConfig(_StageConfig):
     information: InformationConfig = field(default_factory=InformationConfig)
     evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(every=5))
     """Progress evaluation, every 5 views by default."""
+    lookahead: int = 0
+    """0: one-step greedy (the paper). L > 0: two-step lookahead over L shortlisted first
+    views, each scored by its best pair (:func:`fisherview.nbv.greedy_select`)."""
+
+    def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
+        d = super().to_dict()
+        if d["lookahead"] == 0:
+            del d["lookahead"]
+        return d
 
     def validate(self):
+        if self.lookahead < 0:
+            raise InputError(f"--lookahead must be 0 (greedy) or a positive shortlist size, got {self.lookahead}")
         if self.candidates < 1:
             raise InputError("--candidates must be at least 1")
         if self.select < 1:

@@ -82,6 +82,16 @@ class InformationMap:
         α >= 90° are not seen.
     occlusion : test the line of sight over the terrain (the paper did not).
     max_range : metres, or None for no range limit.
+    prior_sigma_m : None (the paper: no prior) or the vertical accuracy (1 sigma, metres)
+        of the prior DEM itself. A landmark lies on the prior surface, so every cell starts
+        with the rank-one information ``n nᵀ / σ_n²`` along its unit normal ``n`` (nothing
+        within the surface: a feature can be anywhere on it), with
+        ``σ_n² = (σ_v n_z)² + σ_h² (1 - n_z²)`` (a horizontal error of the DEM moves a
+        sloped surface along its normal). Alone it is singular (bound = ``sigma_max``);
+        with one view it is not, so a first view already lowers a cell's bound to about
+        σ_n when σ_n < ``sigma_max``.
+    prior_sigma_h_m : the prior DEM's horizontal accuracy (1 sigma, metres), with
+        ``prior_sigma_m`` only.
 
     The map holds information for the ROI's bounding window only; cells outside the
     ROI have NaN bounds. ``version`` changes on every commit and reset (planners that
@@ -91,7 +101,8 @@ class InformationMap:
 
     def __init__(self, terrain: Terrain, camera: Camera, criterion: str = "E", sigma_max: float = 1.0,
                  sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None,
-                 completeness_m: float | None = None):
+                 completeness_m: float | None = None, prior_sigma_m: float | None = None,
+                 prior_sigma_h_m: float = 0.0):
         if not isinstance(terrain, Terrain):
             raise InputError("terrain must be a fisherview.Terrain")
         if not isinstance(camera, Camera):
@@ -106,7 +117,13 @@ class InformationMap:
             raise InputError(f"max_range must be positive or None, got {max_range}")
         if completeness_m is not None and not (completeness_m > 0 and math.isfinite(completeness_m)):
             raise InputError(f"the completeness objective's accuracy must be positive metres, got {completeness_m}")
+        if prior_sigma_m is not None and not (prior_sigma_m > 0 and math.isfinite(prior_sigma_m)):
+            raise InputError(f"the prior DEM's vertical accuracy must be positive metres, got {prior_sigma_m}")
+        if not (prior_sigma_h_m >= 0 and math.isfinite(prior_sigma_h_m)):
+            raise InputError(f"the prior DEM's horizontal accuracy must be zero or positive metres, got {prior_sigma_h_m}")
         self.completeness_m = None if completeness_m is None else float(completeness_m)
+        self.prior_sigma_m = None if prior_sigma_m is None else float(prior_sigma_m)
+        self.prior_sigma_h_m = float(prior_sigma_h_m)
         self.terrain = terrain
         self.camera = camera
         self.criterion = criterion
@@ -124,6 +141,13 @@ class InformationMap:
                                      self.sigma_max, criterion, K.weight_series(math.radians(sigma_k_deg)),
                                      self.completeness_m)
         self.reset()
+
+    @classmethod
+    def from_config(cls, terrain: Terrain, camera: Camera, info) -> "InformationMap":
+        """The map an :class:`~fisherview.config.InformationConfig` describes."""
+        return cls(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
+                   completeness_m=info.completeness_m, prior_sigma_m=info.prior_sigma_m,
+                   prior_sigma_h_m=info.prior_sigma_h_m)
 
     # ------------------------------------------------- read-only views for planners
     @property
@@ -172,10 +196,28 @@ class InformationMap:
         return self._scene.total_area
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Forget every committed view."""
+    def prior_information(self) -> np.ndarray:
+        """(wny, wnx, 6) the information every ROI cell starts with, m⁻² (zero without a
+        prior; see ``prior_sigma_m``)."""
         sc = self._scene
-        self._state = K.MapState(np.zeros((sc.wny, sc.wnx, 6)), np.where(sc.roi_w, self.sigma_max, np.nan),
+        F0 = np.zeros((sc.wny, sc.wnx, 6))
+        if self.prior_sigma_m is None:
+            return F0
+        n = self.normals_w
+        nz2 = n[..., 2] ** 2
+        var = self.prior_sigma_m ** 2 * nz2 + self.prior_sigma_h_m ** 2 * (1.0 - nz2)
+        ok = sc.roi_w & (np.linalg.norm(n, axis=-1) > 0.5) & (var > 0)
+        inv = np.where(ok, 1.0 / np.where(ok, var, 1.0), 0.0)
+        for k, (a, b) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+            F0[..., k] = inv * n[..., a] * n[..., b]
+        return F0
+
+    def reset(self) -> None:
+        """Forget every committed view (the cells keep only the prior information)."""
+        sc = self._scene
+        F0 = self.prior_information()
+        # the prior is rank one, so singular: every criterion's bound is the clamp (tested)
+        self._state = K.MapState(F0, np.where(sc.roi_w, self.sigma_max, np.nan),
                                  np.zeros((sc.wny, sc.wnx), dtype=np.int64))
         self.n_views = 0
         self.version = getattr(self, "version", 0) + 1
@@ -252,6 +294,13 @@ class InformationMap:
     def gains_observed(self, obs: Observations) -> np.ndarray:
         """:meth:`gains` of each single view of ``obs`` (same numbers, no visibility work)."""
         return K.gains_from_observations(self._scene, self._params, self._state, obs.offsets, obs.cells, obs.info6)
+
+    def pair_gains_observed(self, obs: Observations, firsts) -> np.ndarray:
+        """(len(firsts), len(obs)): the gain of each view pair ``{firsts[q], k}`` of
+        ``obs`` committed together (row q, column ``firsts[q]``: its single gain)."""
+        firsts = np.ascontiguousarray(np.atleast_1d(firsts), dtype=np.int64)
+        return K.pair_gains_from_observations(self._scene, self._params, self._state, obs.offsets, obs.cells,
+                                              obs.info6, firsts)
 
     def add_observed(self, obs: Observations, indices) -> None:
         """Commit views ``indices`` of ``obs``."""

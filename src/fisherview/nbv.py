@@ -11,7 +11,7 @@ from .camera import Viewpoint
 from .errors import InputError
 from .terrain import Terrain
 
-__all__ = ["nbv_candidates", "GreedyResult", "greedy_select", "rotation_about_axis"]
+__all__ = ["nbv_candidates", "GreedyResult", "greedy_select", "shortlist", "rotation_about_axis"]
 
 
 def rotation_about_axis(axis, angle_rad: float) -> np.ndarray:
@@ -55,8 +55,24 @@ class GreedyResult:
     skipped: list = field(default_factory=list)    # candidates that see no ROI cell
 
 
+def shortlist(g: np.ndarray, potential: np.ndarray, available: np.ndarray, size: int) -> np.ndarray:
+    """The lookahead's first views: the ``ceil(size/2)`` best by single gain ``g`` and the
+    rest by ``potential`` (uncertainty in view), among the ``available`` candidates,
+    without repeats; ties to the lower index."""
+    idx = np.flatnonzero(available)
+    by_gain = idx[np.lexsort((idx, -g[idx]))]
+    by_pot = idx[np.lexsort((idx, -potential[idx]))]
+    out = list(by_gain[:(size + 1) // 2])
+    for c in by_pot:
+        if len(out) >= min(size, len(idx)):
+            break
+        if c not in out:
+            out.append(int(c))
+    return np.array(out, dtype=np.int64)
+
+
 def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=None, eval_every: int = 5,
-                  on_step=None) -> GreedyResult:
+                  on_step=None, lookahead: int = 0) -> GreedyResult:
     """Select ``k`` views greedily by ``utility`` (eq. 16) from the candidates in ``obs``.
 
     ``report_map`` is the InformationMap whose uncertainty and coverage are reported
@@ -65,6 +81,12 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     ties (e.g. the first Fisher step, where no single view lowers any bound) go to the
     candidate that observes the most ROI cells, then to the lowest index, so the result
     is deterministic.
+
+    ``lookahead`` = L > 0: a two-step lookahead. Each step scores the L shortlisted
+    candidates (:func:`shortlist`: half by single gain, half by the area-weighted bound
+    they see) by the gain of their best pair with any other available candidate and
+    commits the best first view only (then selects again), so the first view of a good
+    pair is worth what the pair is worth. ``utility.pair_gains`` scores the pairs.
     """
     n = len(obs)
     if k > n:
@@ -81,7 +103,15 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     for step in range(k):
         g = np.asarray(utility.gains(obs), dtype=np.float64)
         g = np.where(available, np.nan_to_num(g, nan=-np.inf), -np.inf)
-        top = np.flatnonzero(g >= g.max() - 1e-12 * max(abs(g.max()), 1e-300))
+        score = g
+        if lookahead > 0 and available.sum() > 1:
+            firsts = shortlist(g, _potential(report_map, obs), available, lookahead)
+            pg = np.asarray(utility.pair_gains(obs, firsts), dtype=np.float64)
+            pg[:, ~available] = -np.inf
+            pg[np.arange(len(firsts)), firsts] = -np.inf
+            score = np.full(n, -np.inf)
+            score[firsts] = pg.max(axis=1)
+        top = np.flatnonzero(score >= score.max() - 1e-12 * max(abs(score.max()), 1e-300))
         best = int(top[np.argmax(coverage[top])])
         available[best] = False
         utility.commit(obs, [best])
@@ -98,3 +128,11 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
         if on_step is not None:
             on_step(step + 1, row)
     return res
+
+
+def _potential(imap, obs) -> np.ndarray:
+    """Per candidate, the area-weighted current bound of the cells it sees (m³): what it
+    could lower at most."""
+    wb = np.nan_to_num(imap.state.bcache, nan=0.0).ravel() * imap.area_w.ravel()
+    cs = np.concatenate([[0.0], np.cumsum(wb[obs.cells])])
+    return cs[obs.offsets[1:]] - cs[obs.offsets[:-1]]

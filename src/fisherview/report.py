@@ -81,7 +81,7 @@ def build_report(root: Path) -> Path:
         X, Y = t.centers_x[::step], t.centers_y[::step]
         x0, y0 = t.bounds[0], t.bounds[1]
         info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
-        imap = InformationMap(t, cam, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+        imap = InformationMap.from_config(t, cam, info)
         imap.add((P, R))
         bound = imap.bounds()
         f3 = go.Figure()

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ["censored_mean", "bootstrap_ratio", "ratio_text"]
+__all__ = ["censored_mean", "bootstrap_ratio", "bootstrap_mean", "ratio_text"]
 
 
 def censored_mean(times, budgets) -> tuple[float, bool]:
@@ -51,3 +51,19 @@ def ratio_text(r: float, lo: float, hi: float, num_censored: bool, den_censored:
         return "-"
     mark = "?" if num_censored and den_censored else "≥" if num_censored else "≤" if den_censored else ""
     return f"{mark}{r:.2f}x [{lo:.2f}, {hi:.2f}]"
+
+
+def bootstrap_mean(values, n_boot: int = 4000, seed: int = 0, level: float = 0.95):
+    """Mean of ``values`` and its percentile bootstrap interval at ``level`` (for paired
+    differences: one value per seed, both methods on the same candidates).
+
+    >>> bootstrap_mean([0.25, 0.25])
+    (0.25, 0.25, 0.25)
+    """
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return math.nan, math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    q = np.quantile(v[rng.integers(0, len(v), (n_boot, len(v)))].mean(axis=1), [(1 - level) / 2, (1 + level) / 2])
+    return float(v.mean()), float(q[0]), float(q[1])

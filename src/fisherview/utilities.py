@@ -37,7 +37,7 @@ from .errors import InputError
 from . import kernels as K
 from .information import InformationMap, Observations
 
-__all__ = ["Utility", "UTILITIES", "make_utility", "tree_gains_by_sequences", "FisherUtility", "SphericalUtility", "ExplorationUtility",
+__all__ = ["Utility", "UTILITIES", "SURVEY_UTILITIES", "make_utility", "tree_gains_by_sequences", "FisherUtility", "SphericalUtility", "ExplorationUtility",
            "GeometricUtility", "RandomUtility"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -94,6 +94,16 @@ class _Base:
         out = np.empty(len(offsets) - 1)
         for s in range(len(out)):
             out[s] = self._set_gain(obs, np.arange(offsets[s], offsets[s + 1]))
+        return out
+
+    def pair_gains(self, obs: Observations, firsts) -> np.ndarray:
+        """(len(firsts), len(obs)): gains of the view pairs {firsts[q], k} (column
+        ``firsts[q]``: the single gain). Generic: one set gain per pair."""
+        firsts = np.atleast_1d(np.asarray(firsts, dtype=np.int64))
+        out = np.empty((len(firsts), len(obs)))
+        for q, a in enumerate(firsts):
+            for k in range(len(obs)):
+                out[q, k] = self._set_gain(obs, np.array([a] if k == a else [a, k]))
         return out
 
     def _set_gain(self, obs, idx):  # generic: commit on a copy, measure
@@ -161,6 +171,11 @@ class FisherUtility(_Base):
 
     def commit(self, obs, indices):
         self.imap.add_observed(obs, indices)
+
+    def pair_gains(self, obs, firsts):
+        """(len(firsts), len(obs)) gains of the pairs {firsts[q], k} (one kernel pass each)."""
+        return self.imap.pair_gains_observed(obs, firsts)
+
 
     def commit_views(self, P, R):
         self.imap.add((P, R))
@@ -450,8 +465,12 @@ class RandomUtility(_Base):
         return self.imap.bounds()
 
 
+from .matching import MatchedFisherUtility  # noqa: E402  (it builds on InformationMap only)
+
 UTILITIES = {"fisher": FisherUtility, "spherical": SphericalUtility, "exploration": ExplorationUtility,
-             "geometric": GeometricUtility, "random": RandomUtility}
+             "geometric": GeometricUtility, "random": RandomUtility, "fisher-matched": MatchedFisherUtility}
+#: utilities the active (receding-horizon) planner can score planning trees with
+SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random")
 
 
 def make_utility(name: str, imap: InformationMap, seed: int = 0):

@@ -51,7 +51,7 @@ paper:
 quick:
   nbv:
     terrains: [valley]
-    metrics: [fisher, exploration, random]
+    metrics: [fisher, fisher-matched, exploration]
     seeds: 2
     candidates: 40
     select: 15

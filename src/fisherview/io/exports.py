@@ -210,7 +210,7 @@ def _geotiffs(folder: Path, run_dir: Path, cfg, P, R, terrain, camera):
     from ..information import InformationMap
     from ..io.geotiff import write_grid_geotiff
     info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
-    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+    imap = InformationMap.from_config(terrain, camera, info)
     imap.add((P, R))
     write_grid_geotiff(folder / "bound.tif", terrain, imap.bounds(), "Cramer-Rao bound (m)")
     write_grid_geotiff(folder / "observations.tif", terrain, imap.counts().astype(float), "views observing the cell")

@@ -201,7 +201,7 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
                           cfg.get("origin"))
-    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion)
+    imap = InformationMap.from_config(terrain, camera, info)
     imap.add((P, R))
     bound = imap.bounds()
     truth = truth_terrain(cfg)

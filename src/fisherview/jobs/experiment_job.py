@@ -53,6 +53,14 @@ def nbv_task_config(terrain, metric, seed, p, width=None) -> NBVConfig:
     return merge(NBVConfig(), o)
 
 
+def nbv_variant_config(spec, roi, label, seed, p) -> NBVConfig:
+    """A next-best-view task whose ``label`` is a metric or one of the preset's
+    ``variants`` (a metric plus configuration overrides, e.g. a lookahead)."""
+    v = dict((p.get("variants") or {}).get(label) or {"metric": label})
+    cfg = nbv_task_config(spec, v.pop("metric"), seed, p)
+    return merge(cfg, {"scenario.roi": roi, **v})
+
+
 def survey_task_config(terrain, planner, seed, p) -> SurveyConfig:
     """One survey task: the preset merged over the defaults; the seed also picks the start
     corner, and the survey flies its whole budget (no early stop)."""
@@ -70,11 +78,17 @@ def build_tasks(kind: str, preset: dict, out: Path, seeds: int | None = None, te
     tlist = terrains or p.get("terrains", ["valley"])
     tasks = []
     if kind == "nbv":
-        for t in tlist:
+        from .fair_job import fair_terrains
+        found, skipped = fair_terrains(tlist)
+        if skipped:
+            import sys
+            print(f"note: skipping {', '.join(skipped)}: no DEM (set FISHERVIEW_DEM_DIR)", file=sys.stderr)
+        for name, spec, roi in found:
             for m in p["metrics"]:
                 for s in range(n_seeds):
-                    cfg = nbv_task_config(t, m, s, p)
-                    tasks.append({"kind": "nbv", "cfg": cfg, "dir": str(out / "nbv" / _slug(t) / m / f"s{s}")})
+                    cfg = nbv_variant_config(spec, roi, m, s, p)
+                    tasks.append({"kind": "nbv", "cfg": cfg, "dir": str(out / "nbv" / _slug(name) / m / f"s{s}"),
+                                  "label": m, "terrain": _slug(name)})
     elif kind == "resolution":
         for t in tlist:
             for m in p["metrics"]:
@@ -142,13 +156,16 @@ def aggregate(kind, tasks, out: Path) -> dict:
                 continue
             cfg = _cfg_dict(t["cfg"])
             for r in read_csv(d / "progress.csv"):
-                rows.append({"terrain": _slug(cfg["terrain"]), "metric": cfg["metric"], "width": cfg["camera"]["width"],
+                rows.append({"terrain": t.get("terrain") or _slug(cfg["terrain"]), "metric": t.get("label") or
+                             cfg["metric"], "width": cfg["camera"]["width"],
                              "seed": cfg["seed"], **{k: r.get(k, "") for k in ("n_views", "uncertainty", "observed",
                                                                               "mean_agl", "precision", "completeness")}})
         cols = ["terrain", "metric", "width", "seed", "n_views", "uncertainty", "observed", "mean_agl", "precision",
                 "completeness"]
         write_csv(out / f"{kind}.csv", cols, rows)
         table = nbv_table(rows, kind)
+        if kind == "nbv":
+            table += "\n" + nbv_paired_table(rows)
         atomic_write_text(out / f"{kind}_summary.md", table)
         from ..viz import plot_experiment_nbv
         plot_experiment_nbv(rows, out / f"{kind}.png", kind)
@@ -200,8 +217,8 @@ def nbv_table(rows, kind="nbv"):
     groups = {}
     for r in rows:
         groups.setdefault((r["terrain"], r["metric"], r["width"]), []).append(r)
-    lines = ["| terrain | metric | width | seeds | C@10 | C@20 | C@30 | P first eval | P@30 | mean AGL first 20 (m) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| terrain | metric | width | seeds | C@5 | C@10 | C@20 | C@30 | P first eval | P@30 | mean AGL first 20 (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (terrain, metric, width), rs in sorted(groups.items()):
         seeds = sorted({r["seed"] for r in rs})
 
@@ -217,12 +234,49 @@ def nbv_table(rows, kind="nbv"):
                 first.append(_f(min(ev, key=lambda r: int(r["n_views"]))["precision"]))
         n_max = max(int(r["n_views"]) for r in rs)
         agl = [_f(r["mean_agl"]) for r in rs if int(r["n_views"]) == min(20, n_max)]
-        c10, c20, c30, p30 = at(10, "completeness"), at(20, "completeness"), at(30, "completeness"), at(30, "precision")
+        c5, c10, c20, c30 = (at(n, "completeness") for n in (5, 10, 20, 30))
+        p30 = at(30, "precision")
         ms = lambda v: "-" if math.isnan(v[0]) else f"{v[0]:.3f} ({v[1]:.3f})"
         m1 = lambda v: "-" if not v or all(math.isnan(x) for x in v) else f"{np.nanmean(v):.3f}"
-        lines.append(f"| {terrain} | {metric} | {width} | {len(seeds)} | {ms(c10)} | {ms(c20)} | {ms(c30)} | "
+        lines.append(f"| {terrain} | {metric} | {width} | {len(seeds)} | {ms(c5)} | {ms(c10)} | {ms(c20)} | {ms(c30)} | "
                      f"{m1(first)} | {'-' if math.isnan(p30[0]) else f'{p30[0]:.3f}'} | "
                      f"{'-' if not agl else f'{np.mean(agl):.1f}'} |")
+    return "\n".join(lines) + "\n"
+
+
+#: the baselines the Fisher utilities are compared with, paired by seed (same candidates)
+PAIRED_BASELINES = ("geometric", "exploration")
+
+
+def nbv_paired_table(rows, counts=(5, 10, 20, 30)):
+    """Per terrain, each Fisher utility (metric or variant label starting with
+    ``fisher``) minus each of :data:`PAIRED_BASELINES`: the mean over seeds of the paired
+    completeness difference at ``counts`` images, with its 95 % bootstrap interval (an
+    interval above 0 means ahead beyond the seed noise)."""
+    from ..stats import bootstrap_mean
+    val = {}
+    for r in rows:
+        if r["completeness"] not in ("", None):
+            val[(r["terrain"], r["metric"], r["seed"], int(r["n_views"]))] = _f(r["completeness"])
+    keys = sorted({(r["terrain"], r["metric"]) for r in rows})
+    head = " | ".join(f"ΔC@{n}" for n in counts)
+    lines = [f"| terrain | Fisher utility | minus | seeds | {head} |", "|---|---|---|---|" + "---|" * len(counts)]
+    for terrain, ours in keys:
+        if not str(ours).startswith("fisher"):
+            continue
+        for base in PAIRED_BASELINES:
+            if (terrain, base) not in keys:
+                continue
+            seeds = sorted({r["seed"] for r in rows if r["terrain"] == terrain and r["metric"] == ours} &
+                           {r["seed"] for r in rows if r["terrain"] == terrain and r["metric"] == base})
+            cells = []
+            for n in counts:
+                d = [val[(terrain, ours, s, n)] - val[(terrain, base, s, n)] for s in seeds
+                     if (terrain, ours, s, n) in val and (terrain, base, s, n) in val]
+                m, lo, hi = bootstrap_mean(d)
+                cells.append("-" if math.isnan(m) else
+                             f"{'**' if lo > 0 else ''}{m:+.3f} [{lo:+.3f}, {hi:+.3f}]{'**' if lo > 0 else ''}")
+            lines.append(f"| {terrain} | {ours} | {base} | {len(seeds)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -259,7 +313,10 @@ def discover(kind: str, root: Path) -> list[dict]:
     tasks = []
     for m in sorted(Path(root, kind).rglob(marker)):
         cfg = yaml.safe_load((m.parent / "config.yaml").read_text())
-        tasks.append({"kind": "nbv" if kind == "resolution" else kind, "cfg": cfg, "dir": str(m.parent)})
+        task = {"kind": "nbv" if kind == "resolution" else kind, "cfg": cfg, "dir": str(m.parent)}
+        if kind == "nbv":   # nbv/<terrain>/<metric or variant>/s<seed>
+            task.update(label=m.parent.parent.name, terrain=m.parent.parent.parent.name)
+        tasks.append(task)
     return tasks
 
 

@@ -62,8 +62,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
         return out
     nbv_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    mk = lambda: InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
-                          completeness_m=info.completeness_m)
+    mk = lambda: InformationMap.from_config(terrain, camera, info)
     imap = mk()
     utility = make_utility(cfg.metric, imap, sc.seed)
     report = imap if cfg.metric in ("fisher", "random") else mk()
@@ -82,7 +81,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
 
     with progress(f"nbv {cfg.metric}", cfg.select, show_progress) as advance:
         res = greedy_select(utility, report, obs, agl, cfg.select, evaluate if evaluator else None,
-                            ev_cfg.every, on_step=lambda k, row: advance())
+                            ev_cfg.every, on_step=lambda k, row: advance(), lookahead=cfg.lookahead)
     write_csv(out / "candidates.csv", ["index", "x", "y", "z", "qw", "qx", "qy", "qz", "agl"],
               [[k, *P[k], *quaternion_from_matrix(R[k]), agl[k]] for k in range(len(P))])
     views = []

@@ -23,7 +23,7 @@ from ..plausibility import check_roi_larger_than_footprint, check_time_budget, c
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import check_budget, terrain_from_spec
 from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start
-from ..utilities import UTILITIES, make_utility
+from ..utilities import SURVEY_UTILITIES, make_utility
 from ..vehicle import FixedWing
 from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
 
@@ -196,8 +196,8 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     clearance, time to 90 / 95 % completeness, ...).
     """
     out = Path(out)
-    if cfg.metric not in UTILITIES:
-        raise InputError(f"unknown metric {cfg.metric!r}; choose from {', '.join(UTILITIES)}")
+    if cfg.metric not in SURVEY_UTILITIES:
+        raise InputError(f"unknown metric {cfg.metric!r} for a survey; choose from {', '.join(SURVEY_UTILITIES)}")
     d = cfg.to_dict()
     vehicle = FixedWing(**d["vehicle"])
     camera = cfg.camera.camera()
@@ -216,8 +216,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_config(out / "config.yaml", d)
     estimate = survey_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    imap = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
-                          completeness_m=info.completeness_m)
+    imap = InformationMap.from_config(terrain, camera, info)
     safety = SafetyChecker(terrain, limits)
     if cfg.planner == "active":
         flight, extra = _fly_active(cfg, terrain, imap, vehicle, safety, wind, out / "checkpoint.npz", show_progress)
@@ -234,8 +233,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     ev_cfg = cfg.evaluation
     evaluator = make_fast_evaluator(d, camera) if ev_cfg.evaluator == "fast" else None
     e_max = tuple(ev_cfg.e_max)
-    replay = InformationMap(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
-                          completeness_m=info.completeness_m)
+    replay = InformationMap.from_config(terrain, camera, info)
     rows, err = _evaluate_progress(cfg, replay, evaluator, P, R, vt, e_max, show_progress)
     cols = ["time", "n_images", "uncertainty", "observed", "complete_pred", "precision", "completeness"]
     cols += evaluation_columns(e_max)

@@ -215,3 +215,55 @@ def add_from_observations(sc, prm, st, offsets, cells, info6, sel):
                 F[r] += info6[e, r]
             st.counts[jj, ii] += 1
             st.bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], prm.crit, prm.smax)
+
+
+@nb.njit(parallel=True, **_JIT)
+def pair_gains_from_observations(sc, prm, st, offsets, cells, info6, firsts):
+    """Eq. 15 of the view pairs ``{firsts[q], k}`` for every view ``k``: out[q, k] (the
+    single gain of ``firsts[q]`` where ``k == firsts[q]``), from the sparse observation
+    lists. Each pair costs one pass over view ``k``'s cells: a cell that the first view
+    sees too is scored with both views' information. Oracle: ``gains_arrays`` of the pair."""
+    n = offsets.shape[0] - 1
+    wnx = sc.wnx
+    ncell = sc.wny * wnx
+    out = np.zeros((firsts.shape[0], n))
+    mark = np.full(ncell, -1, dtype=np.int64)     # observation index of the first view per cell
+    part = np.zeros(ncell)                        # the first view's own decrease per cell
+    for q in range(firsts.shape[0]):
+        a = firsts[q]
+        ga = 0.0
+        for e in range(offsets[a], offsets[a + 1]):
+            c = cells[e]
+            jj = c // wnx
+            ii = c - jj * wnx
+            F = st.info[jj, ii]
+            b = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
+                                F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
+            part[c] = bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+            mark[c] = e
+            ga += part[c]
+        for k in prange(n):
+            if k == a:
+                out[q, k] = ga / sc.total_area
+                continue
+            g = ga
+            for e in range(offsets[k], offsets[k + 1]):
+                c = cells[e]
+                jj = c // wnx
+                ii = c - jj * wnx
+                F = st.info[jj, ii]
+                ea = mark[c]
+                if ea >= 0:
+                    b = bound_from_info(F[0] + info6[e, 0] + info6[ea, 0], F[1] + info6[e, 1] + info6[ea, 1],
+                                        F[2] + info6[e, 2] + info6[ea, 2], F[3] + info6[e, 3] + info6[ea, 3],
+                                        F[4] + info6[e, 4] + info6[ea, 4], F[5] + info6[e, 5] + info6[ea, 5],
+                                        prm.crit, prm.smax)
+                    g += bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a) - part[c]
+                else:
+                    b = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2],
+                                        F[3] + info6[e, 3], F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
+                    g += bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+            out[q, k] = g / sc.total_area
+        for e in range(offsets[a], offsets[a + 1]):
+            mark[cells[e]] = -1
+    return out

@@ -1,0 +1,184 @@
+"""The matched-observation Fisher utility against its slow per-cell oracle."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fisherview as fv
+import reference as ref
+from conftest import hills_terrain, random_views
+from fisherview.matching import (MAX_SCALE_RATIO, MAX_VIEW_ANGLE_DEG, MatchedFisherUtility, match_probability,
+                                 matched_information_reference)
+from fisherview.nbv import greedy_select, nbv_candidates
+from fisherview.utilities import make_utility
+
+
+def _unit(deg):
+    a = math.radians(deg)
+    return np.array([math.sin(a), 0.0, math.cos(a)])
+
+
+def test_match_probability_analytic_cases():
+    z = _unit(0)
+    assert match_probability(z, 100.0, z, 100.0) == 1.0
+    assert match_probability(z, 100.0, _unit(MAX_VIEW_ANGLE_DEG), 100.0) == pytest.approx(0.0, abs=1e-12)
+    assert match_probability(z, 100.0, _unit(MAX_VIEW_ANGLE_DEG / math.sqrt(2)), 100.0) == pytest.approx(0.5)
+    assert match_probability(z, 100.0, z, 100.0 * MAX_SCALE_RATIO) == pytest.approx(0.0, abs=1e-12)
+    assert match_probability(z, 100.0, z, 100.0 * math.sqrt(MAX_SCALE_RATIO)) == pytest.approx(0.75)
+    assert match_probability(z, 100.0, _unit(90), 100.0) == 0.0
+
+
+def _oracle_state(terrain, imap, obs, order):
+    """(n_window_cells, 6) information from the slow per-cell oracle."""
+    wny, wnx = imap.window[2:]
+    F = imap.prior_information().reshape(-1, 6).copy()
+    per_cell = {}
+    for k in order:
+        for e in range(obs.offsets[k], obs.offsets[k + 1]):
+            per_cell.setdefault(int(obs.cells[e]), []).append((obs.dirs[e], obs.dists[e], obs.info6[e]))
+    for c, lst in per_cell.items():
+        F[c] = matched_information_reference(F[c], lst)
+    return F
+
+
+@pytest.mark.parametrize("prior", [None, 2.0])
+def test_incremental_kernels_match_the_per_cell_oracle(small_camera, prior):
+    terrain = hills_terrain(11)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0, prior_sigma_m=prior)
+    views = random_views(terrain, 8, seed=110, tilt_deg=30)
+    u = MatchedFisherUtility(imap)
+    obs = u.observe(views)
+    order = [3, 0, 6, 1, 7, 2]
+    for step, k in enumerate(order):
+        g = u.gains(obs)
+        # a gain is the decrease of the matched uncertainty when the view is committed
+        for j in (k, order[0]):
+            assert g[j] == pytest.approx(u._set_gain(obs, [j]), rel=1e-9, abs=1e-13)
+        u.commit(obs, [k])
+        F = _oracle_state(terrain, imap, obs, order[:step + 1])
+        np.testing.assert_allclose(u.F, F, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(F).max()))
+    idx = [[0, 1, 2], [1, 3, 4], [2, 4, 5]]
+    wny, wnx = imap.window[2:]
+    roi = imap.roi_w.ravel()
+    want = np.array([ref.bound(F[c][idx], "E", 10.0) for c in np.flatnonzero(roi)])
+    np.testing.assert_allclose(u.b[roi], want, rtol=1e-9)
+    assert u.counts.max() >= 3 and np.isfinite(u.cell_map()[terrain.roi_mask]).all()
+
+
+def _look_at(pos, target=(0.0, 0.0, 0.0)):
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return fv.Viewpoint(pos, np.column_stack([x, np.cross(f, x), f]))
+
+
+def test_a_wide_pair_is_worth_less_than_a_matchable_one():
+    """Over flat ground, two views 80° apart have the paper's best geometry but almost
+    never match; two views 25° apart match. The paper's utility prefers the first pair,
+    the matched one the second."""
+    t = fv.Terrain(np.full((30, 30), 0.0), 2.0, -30.0, -30.0, np.ones((30, 30), bool))
+    cam = fv.Camera(640, 480, 60.0)
+    a, wide, near = (_look_at(60 * _unit(d)) for d in (-35, 35, -10))
+
+    def centre(views):     # the bound of the cell under the look-at point, both models
+        paper = fv.InformationMap(t, cam, sigma_max=5.0)
+        paper.add(views)
+        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0))
+        u.commit(u.observe(views), np.arange(len(views)))
+        j, i = t.cell_index(1.0, 1.0)
+        return paper.bound_at(1.0, 1.0), u.cell_map()[int(j), int(i)]
+    paper_wide, matched_wide = centre([a, wide])
+    paper_near, matched_near = centre([a, near])
+    assert paper_wide < paper_near < 5.0      # the paper's bound prefers the 70° pair
+    assert matched_wide == 5.0                # beyond the 45° limit: never matched, the clamp
+    assert matched_near < 5.0 and matched_near > paper_near   # matched, at its probability
+
+
+FAST = settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@FAST
+@given(seed=st.integers(0, 10_000))
+def test_matched_information_never_exceeds_the_papers(seed):
+    """p_e <= 1, so the matched information is below the paper's in the Loewner order and
+    its bounds are never smaller."""
+    cam = fv.Camera(160, 120, 80.0)
+    terrain = hills_terrain(seed % 5)
+    views = random_views(terrain, 6, seed=seed)
+    imap = fv.InformationMap(terrain, cam, sigma_max=20.0)
+    u = MatchedFisherUtility(imap)
+    obs = u.observe(views)
+    u.commit(obs, np.arange(len(views)))
+    imap.add_observed(obs, np.arange(len(views)))
+    idx = [[0, 1, 2], [1, 3, 4], [2, 4, 5]]
+    Fp = imap.state.info.reshape(-1, 6)
+    roi = imap.roi_w.ravel()
+    for c in np.flatnonzero(roi):
+        D = Fp[c][idx] - u.F[c][idx]
+        assert np.linalg.eigvalsh(D)[0] >= -1e-9 * max(1.0, np.abs(Fp[c]).max())
+    assert np.all(u.b[roi] >= imap.state.bcache.ravel()[roi] - 1e-9)
+
+
+def test_greedy_with_the_matched_utility_runs_and_reports_the_papers_map():
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(360, 270, 90.0)
+    P, R, agl = nbv_candidates(t, 25, seed=3)
+    imap = fv.InformationMap(t, cam)
+    report = fv.InformationMap(t, cam)
+    u = make_utility("fisher-matched", imap)
+    obs = u.observe((P, R))
+    res = greedy_select(u, report, obs, agl, 6)
+    assert len(set(res.order)) == 6
+    assert report.n_views == 6 and report.uncertainty() < 1.0
+    assert u.uncertainty() >= report.uncertainty() - 1e-12
+    res2 = greedy_select(make_utility("fisher-matched", fv.InformationMap(t, cam)), fv.InformationMap(t, cam),
+                         obs, agl, 6)
+    assert res2.order == res.order
+
+
+def test_bad_matching_limits_and_a_survey_with_it_are_input_errors(tmp_path, small_camera):
+    imap = fv.InformationMap(hills_terrain(0), small_camera)
+    with pytest.raises(fv.InputError):
+        MatchedFisherUtility(imap, max_view_angle_deg=0)
+    with pytest.raises(fv.InputError):
+        MatchedFisherUtility(imap, max_scale_ratio=1.0)
+    p = subprocess.run([sys.executable, "-m", "fisherview.cli", "survey", "--metric", "fisher-matched", "--duration",
+                        "30", "--evaluator", "none", "--quiet", "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and p.stderr.startswith("error:") and "for a survey" in p.stderr, p.stderr
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("prior", [None, 2.0])
+def test_pair_gains_kernel_matches_committing_each_pair(small_camera, prior):
+    terrain = hills_terrain(12)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0, prior_sigma_m=prior)
+    views = random_views(terrain, 9, seed=120, tilt_deg=30)
+    u = MatchedFisherUtility(imap)
+    obs = u.observe(views)
+    u.commit(obs, [4, 7])
+    firsts = np.array([0, 3, 4])
+    got = u.pair_gains(obs, firsts)
+    np.testing.assert_allclose(got, u.pair_gains_reference(obs, firsts), rtol=1e-9, atol=1e-13)
+    assert got.max() > 0
+
+
+def test_pair_gains_with_full_slots_do_not_match_the_unremembered_first_view(small_camera):
+    """Once a cell remembers SLOTS views, a new view still adds information but is not a
+    partner for later ones: the pair kernel follows the commits exactly."""
+    terrain = hills_terrain(13)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
+    views = random_views(terrain, 8, seed=130, tilt_deg=20)
+    u = MatchedFisherUtility(imap)
+    u.mem = u.mem[:, :3].copy()          # three slots: fills after three commits
+    obs = u.observe(views)
+    u.commit(obs, [0, 1, 2])
+    assert u.nmem.max() == 3
+    got = u.pair_gains(obs, [3, 5])
+    np.testing.assert_allclose(got, u.pair_gains_reference(obs, [3, 5]), rtol=1e-9, atol=1e-13)
