@@ -142,17 +142,12 @@ def test_greedy_with_the_matched_utility_runs_and_reports_the_papers_map():
     assert res2.order == res.order
 
 
-def test_bad_matching_limits_and_a_survey_with_it_are_input_errors(tmp_path, small_camera):
+def test_bad_matching_limits_are_input_errors(small_camera):
     imap = fv.InformationMap(hills_terrain(0), small_camera)
     with pytest.raises(fv.InputError):
         MatchedFisherUtility(imap, max_view_angle_deg=0)
     with pytest.raises(fv.InputError):
         MatchedFisherUtility(imap, max_scale_ratio=1.0)
-    p = subprocess.run([sys.executable, "-m", "fisherview.cli", "survey", "--metric", "fisher-matched", "--duration",
-                        "30", "--evaluator", "none", "--quiet", "--out", str(tmp_path / "run")],
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode == 2 and p.stderr.startswith("error:") and "for a survey" in p.stderr, p.stderr
-    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize("prior", [None, 2.0])
@@ -182,3 +177,35 @@ def test_pair_gains_with_full_slots_do_not_match_the_unremembered_first_view(sma
     assert u.nmem.max() == 3
     got = u.pair_gains(obs, [3, 5])
     np.testing.assert_allclose(got, u.pair_gains_reference(obs, [3, 5]), rtol=1e-9, atol=1e-13)
+
+
+def test_set_gains_equal_committing_each_set_and_leave_the_state_unchanged(small_camera):
+    terrain = hills_terrain(14)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
+    views = random_views(terrain, 10, seed=140, tilt_deg=30)
+    u = MatchedFisherUtility(imap)
+    obs = u.observe(views)
+    u.commit(obs, [0, 1])
+    before = [a.copy() for a in (u.F, u.b, u.mem, u.nmem)]
+    offsets = np.array([2, 3, 6, 10])          # sets {2}, {3, 4, 5}, {6, ..., 9}
+    got = u.gains_sets(obs, offsets)
+    for a, b in zip(before, (u.F, u.b, u.mem, u.nmem)):
+        np.testing.assert_array_equal(a, b)
+    want = [u._set_gain(obs, np.arange(offsets[s], offsets[s + 1])) for s in range(3)]
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-13)
+    assert got[1] > 0
+
+
+def test_the_active_planner_plans_with_the_matched_utility():
+    """Leaf gains by sequences (the matched utility has no prefix-sharing tree kernel),
+    commits reach the paper's map too."""
+    from fisherview.planners.cycle import make_planner
+    pl, state, imap = make_planner(10.0)
+    u = MatchedFisherUtility(imap)
+    pl.utility = u
+    SP, SR, feas, *_ = pl.tree(state)
+    g = pl.leaf_gains(SP, SR, feas)
+    assert np.isfinite(g).sum() > 10 and np.nanmax(g[np.isfinite(g)]) >= 0
+    n0 = imap.n_views
+    u.commit_views(SP[0], SR[0])
+    assert imap.n_views == n0 + SP.shape[1] and u.counts.sum() > 0

@@ -218,6 +218,73 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
     return out
 
 
+@nb.njit(**_JIT)
+def _matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, set_offsets, crit, smax,
+                       cos_max, th_max, ln_rmax):
+    """Gains of view sets (views ``set_offsets[s]:set_offsets[s+1]`` of the observation
+    lists, applied in order): each set is committed in place with an undo log of the
+    cells it touches, measured, and undone, so the state is unchanged afterwards."""
+    n_sets = set_offsets.shape[0] - 1
+    S = mem.shape[1]
+    ncell = F.shape[0]
+    out = np.zeros(n_sets)
+    stamp = np.full(ncell, -1, dtype=np.int64)
+    logc = np.empty(ncell, dtype=np.int64)
+    logF = np.empty((ncell, 6))
+    logb = np.empty(ncell)
+    logn = np.empty(ncell, dtype=np.int64)
+    logp = np.empty((ncell, S))
+    Fn = np.empty(6)
+    dp = np.empty(S)
+    for s in range(n_sets):
+        nlog = 0
+        for k in range(set_offsets[s], set_offsets[s + 1]):
+            for e in range(offsets[k], offsets[k + 1]):
+                c = cells[e]
+                if stamp[c] != s:
+                    stamp[c] = s
+                    logc[nlog] = c
+                    for r in range(6):
+                        logF[nlog, r] = F[c, r]
+                    logb[nlog] = b[c]
+                    logn[nlog] = nmem[c]
+                    for m in range(nmem[c]):
+                        logp[nlog, m] = mem[c, m, 4]
+                    nlog += 1
+                pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
+                for m in range(nmem[c]):
+                    mem[c, m, 4] += dp[m]
+                for r in range(6):
+                    F[c, r] = Fn[r]
+                b[c] = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
+                if nmem[c] < S:
+                    m = nmem[c]
+                    mem[c, m, 0] = dirs[e, 0]
+                    mem[c, m, 1] = dirs[e, 1]
+                    mem[c, m, 2] = dirs[e, 2]
+                    mem[c, m, 3] = dists[e]
+                    mem[c, m, 4] = pe
+                    for r in range(6):
+                        mem[c, m, 5 + r] = info6[e, r]
+                    nmem[c] += 1
+        g = 0.0
+        for q in range(nlog):
+            c = logc[q]
+            if b[c] < logb[q]:
+                g += (logb[q] - b[c]) * area[c]
+            for r in range(6):
+                F[c, r] = logF[q, r]
+            b[c] = logb[q]
+            for m in range(logn[q], nmem[c]):     # slots this set filled: empty again
+                for r in range(11):
+                    mem[c, m, r] = 0.0
+            nmem[c] = logn[q]
+            for m in range(logn[q]):
+                mem[c, m, 4] = logp[q, m]
+        out[s] = g / total
+    return out
+
+
 class MatchedFisherUtility:
     """Fisher utility (eq. 15) of the expected information of matched observations
     (module docstring). Same protocol as :class:`fisherview.utilities.FisherUtility`
@@ -276,7 +343,26 @@ class MatchedFisherUtility:
         return g
 
     def gains_sets(self, obs, offsets) -> np.ndarray:
-        return np.array([self._set_gain(obs, np.arange(offsets[s], offsets[s + 1])) for s in range(len(offsets) - 1)])
+        """Gains of view sets (views ``offsets[s]:offsets[s+1]`` of ``obs`` together),
+        by an in-place commit with an undo log per set."""
+        return _matched_set_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
+                                  self.total, self.mem, self.nmem, np.ascontiguousarray(offsets, dtype=np.int64),
+                                  *self._lim())
+
+    # ------------------------------------------- what the active planner calls
+    def commit_views(self, P, R) -> None:
+        """Commit executed views (positions (n, 3), rotations (n, 3, 3)) to this
+        utility and to the paper's ``imap``."""
+        obs = self.observe((P, R))
+        self.commit(obs, np.arange(len(P)))
+        self.imap.add_observed(obs, np.arange(len(P)))
+
+    def sequence_gains(self, P, R, offsets) -> np.ndarray:
+        return self.gains_sets(self.observe((P, R)), offsets)
+
+    def tree_gains(self, SP, SR, feasible, M, D) -> np.ndarray:
+        """Leaf gains of a planning tree, each leaf's views as one set (no shared prefixes)."""
+        return K.tree_gains_by_sequences(self, SP, SR, feasible, M, D)
 
     def pair_gains(self, obs, firsts) -> np.ndarray:
         """(len(firsts), len(obs)) gains of the pairs {firsts[q], k}, the second view

@@ -135,21 +135,8 @@ class _Base:
         return tree_gains_by_sequences(self, SP, SR, feasible, M, D)
 
 
-def tree_gains_by_sequences(utility, SP, SR, feasible, M, D) -> np.ndarray:
-    """Every leaf sequence of a planning tree scored on its own by
-    ``utility.sequence_gains`` (no shared prefixes): the reference of the tree kernel."""
-    V = SP.shape[1]
-    sids = K.leaf_segment_ids(M, D)
-    ok = np.all(feasible[sids], axis=1)
-    out = np.full(M ** D, -np.inf)
-    good = np.flatnonzero(ok)
-    if len(good) == 0:
-        return out
-    P = SP[sids[good]].reshape(-1, 3)
-    R = SR[sids[good]].reshape(-1, 3, 3)
-    offsets = np.arange(len(good) + 1, dtype=np.int64) * (D * V)
-    out[good] = utility.sequence_gains(P, R, offsets)
-    return out
+#: every leaf sequence scored on its own (the tree kernel's reference; lives with the kernel)
+tree_gains_by_sequences = K.tree_gains_by_sequences
 
 
 class FisherUtility(_Base):
@@ -470,7 +457,7 @@ from .matching import MatchedFisherUtility  # noqa: E402  (it builds on Informat
 UTILITIES = {"fisher": FisherUtility, "spherical": SphericalUtility, "exploration": ExplorationUtility,
              "geometric": GeometricUtility, "random": RandomUtility, "fisher-matched": MatchedFisherUtility}
 #: utilities the active (receding-horizon) planner can score planning trees with
-SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random")
+SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random", "fisher-matched")
 
 
 def make_utility(name: str, imap: InformationMap, seed: int = 0):

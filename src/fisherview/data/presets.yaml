@@ -2,8 +2,12 @@
 # al. 2023 (Sec. IX-X, Fig. 5, 7, 8); "quick" finishes in minutes on 2 cores.
 paper:
   nbv:
-    terrains: [valley, slope]
-    metrics: [fisher, spherical, exploration, geometric, random]
+    terrains: [valley, slope, sertig]
+    metrics: [fisher, fisher-lookahead6, fisher-matched, fisher-matched-lookahead6, spherical, exploration, geometric,
+              random]
+    variants:   # a label: its metric and configuration overrides
+      fisher-lookahead6: {metric: fisher, lookahead: 6}
+      fisher-matched-lookahead6: {metric: fisher-matched, lookahead: 6}
     seeds: 5
     candidates: 100
     select: 50

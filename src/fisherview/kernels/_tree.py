@@ -212,3 +212,20 @@ def balance_units(seg_cost, M, D, T):
         load[t] += cost[u] + extra[t]
         roots[t].add(r)
     return out
+
+
+def tree_gains_by_sequences(utility, SP, SR, feasible, M, D) -> np.ndarray:
+    """Every leaf sequence of a planning tree scored on its own by
+    ``utility.sequence_gains`` (no shared prefixes): the reference of the tree kernel."""
+    V = SP.shape[1]
+    sids = leaf_segment_ids(M, D)
+    ok = np.all(feasible[sids], axis=1)
+    out = np.full(M ** D, -np.inf)
+    good = np.flatnonzero(ok)
+    if len(good) == 0:
+        return out
+    P = SP[sids[good]].reshape(-1, 3)
+    R = SR[sids[good]].reshape(-1, 3, 3)
+    offsets = np.arange(len(good) + 1, dtype=np.int64) * (D * V)
+    out[good] = utility.sequence_gains(P, R, offsets)
+    return out
