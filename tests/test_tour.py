@@ -123,9 +123,17 @@ def test_unsafe_legs_are_never_flown():
     v = Multirotor(battery_s=2000.0)
     P = np.array([[800, 1000, 600], [1200, 1000, 600]])
     legs = TourLegs(v, checker, (700.0, 1000.0, 500.0), P, [0.0, 0.0])
-    assert legs.reachable.tolist() == [True, False]           # the home leg to the far view crosses the wall
+    # the far view is reached over the wall: climb above the take-off point, level, descend
+    assert legs.reachable.tolist() == [True, True]
+    assert legs.z_transit[0] == 600.0 and legs.z_transit[1] >= 800.0 + 20.0
+    up, level, down = (legs.z_transit[1] - 500) / v.climb_rate_mps, v.horizontal_time_s(500.0), \
+        (legs.z_transit[1] - 600) / v.descent_rate_mps
+    assert legs.out_s[1] == pytest.approx(up + level + down)
     T = legs.between([0, 1])
-    assert np.isinf(T[0, 1]) and np.isinf(T[1, 0])
+    assert np.isinf(T[0, 1]) and np.isinf(T[1, 0])            # the straight leg through the wall: never
+    # a take-off point off the map reaches nothing
+    fenced = SafetyChecker(terrain, SafetyLimits(clearance_m=20.0, max_agl_m=400.0, geofence_margin_m=0.0))
+    assert TourLegs(v, fenced, (-5000.0, 1000.0, 500.0), P, [0.0, 0.0]).reachable.tolist() == [False, False]
 
 
 # ------------------------------------------------------------------ command line
@@ -155,39 +163,54 @@ def test_tour_run_folder(tour_run):
     assert np.all((agl >= 35) & (agl <= 120))
 
 
+def _waypoints(path, fmt, z0):
+    """(lat, lon, height above the take-off point, photo?) of each waypoint of one mission file."""
+    if fmt == "dji-wpml":
+        with zipfile.ZipFile(path) as z:
+            assert "wpmz/template.kml" in z.namelist()
+            w = ET.fromstring(z.read("wpmz/waylines.wpml"))
+        out = []
+        for m in w.findall(f"{KML}Document/{KML}Folder/{KML}Placemark"):
+            lon, lat = (float(v) for v in m.find(f"{KML}Point/{KML}coordinates").text.split(","))
+            shot = any(a.find(f"{WPML}actionActuatorFunc").text == "takePhoto" for a in m.iter(f"{WPML}action"))
+            out.append((lat, lon, float(m.find(f"{WPML}executeHeight").text), shot))
+        return out
+    if fmt == "litchi":
+        with open(path, newline="") as fh:
+            return [(float(r["latitude"]), float(r["longitude"]), float(r["altitude(m)"]), r["actiontype2"] == "1")
+                    for r in csv.DictReader(fh)]                                 # stay, then photo
+    plan = json.loads(path.read_text())
+    items = plan["mission"]["items"]
+    assert items[0]["command"] == 22 and items[-1]["command"] == 21
+    assert plan["geoFence"]["polygons"][0]["inclusion"] is True
+    return [(it["params"][4], it["params"][5], it["params"][6] - z0, k + 1 < len(items) and
+             items[k + 1]["command"] == 2000) for k, it in enumerate(items) if it["command"] == 16]
+
+
 def test_tour_exports_read_back(tour_run, tmp_path):
     s = json.loads((tour_run / "summary.json").read_text())
     with open(tour_run / "views.csv", newline="") as fh:
         views = list(csv.DictReader(fh))
     z0 = s["takeoff_xyz"][2]
+    hlat, hlon = s["takeoff_latlon"]
     for fmt in ("dji-wpml", "litchi", "qgc-plan"):
         out = tmp_path / fmt
         assert main(["export", str(tour_run), "--format", fmt, "--out", str(out)]) == 0
         man = json.loads((out / "missions.json").read_text())
         assert len(man["files"]) == s["batteries_used"] and man["dem_vertical_datum"] == "AMSL"
         assert man["vertical_datum_declared"] is True and len(man["geofence_latlon"]) >= 3
-        photos, heights = 0, []
+        shots = []
         for f in man["files"]:
-            p = out / f["file"]
-            if fmt == "dji-wpml":
-                with zipfile.ZipFile(p) as z:
-                    w = ET.fromstring(z.read("wpmz/waylines.wpml"))
-                    assert "wpmz/template.kml" in z.namelist()
-                photos += sum(a.find(f"{WPML}actionActuatorFunc").text == "takePhoto" for a in w.iter(f"{WPML}action"))
-                heights += [float(e.text) for e in w.iter(f"{WPML}executeHeight")]
-            elif fmt == "litchi":
-                with open(p, newline="") as fh:
-                    rows = list(csv.DictReader(fh))
-                photos += sum(r["actiontype2"] == "1" for r in rows)           # stay, then photo
-                heights += [float(r["altitude(m)"]) for r in rows]
-            else:
-                plan = json.loads(p.read_text())
-                items = plan["mission"]["items"]
-                photos += sum(it["command"] == 2000 for it in items)
-                heights += [it["params"][6] - z0 for it in items if it["command"] == 16]
-                assert plan["geoFence"]["polygons"][0]["inclusion"] is True
-        assert photos == len(views), fmt
-        np.testing.assert_allclose(heights, [float(r["z"]) - z0 for r in views], atol=2e-3)
+            wp = _waypoints(out / f["file"], fmt, z0)
+            shot = [w for w in wp if w[3]]
+            assert len(shot) == f["views"]
+            # transits: start and end above the take-off point, no lower than the first / last photo
+            for end, photo in ((wp[0], shot[0]), (wp[-1], shot[-1])):
+                assert not end[3] and end[0] == pytest.approx(hlat, abs=1e-7) and end[1] == pytest.approx(hlon, abs=1e-7)
+                assert end[2] >= photo[2] - 1e-3
+            shots += shot
+        assert len(shots) == len(views), fmt
+        np.testing.assert_allclose([w[2] for w in shots], [float(r["z"]) - z0 for r in views], atol=2e-3)
 
 
 @pytest.mark.parametrize("extra, message", [

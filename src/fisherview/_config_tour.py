@@ -144,6 +144,9 @@ class TourConfig(Config):
     """The multirotor (its gimbal range is replaced by the preset's)."""
     safety: "SafetyConfig" = field(default_factory=_default_safety)
     """Terrain clearance, height ceiling (120 m: the usual legal limit) and geofence margin."""
+    planner: str = "fisher"
+    """``fisher`` (views by Fisher gain per second), or the DJI-style baselines ``nadir-grid``
+    and ``oblique`` (the nadir grid plus four oblique grids), flown through at the accuracy's height."""
     accuracy_m: float = 0.1
     """Vertical accuracy required, metres: the views' height range and the completion bound."""
     batteries: int = 1
@@ -156,6 +159,14 @@ class TourConfig(Config):
     """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
     complete_fraction: float = 0.95
     """Stop when this ROI fraction has a bound below the accuracy."""
+    side_overlap: float = 0.7
+    """Baselines: overlap of neighbouring lanes' footprints (DJI's default 70 %)."""
+    forward_overlap: float = 0.8
+    """Baselines: overlap of consecutive photos along a lane (DJI's default 80 %)."""
+    oblique_pitch_deg: float = -45.0
+    """Baseline ``oblique``: gimbal pitch of the four oblique grids, degrees (DJI's default -45)."""
+    evaluator: str = "none"
+    """``fast``: judge the views with the fast evaluator (precision / completeness at the accuracy)."""
     solver: str = "auto"
     """Ordering: ``auto`` (OR-Tools when installed, else 2-opt), ``ortools``, ``2-opt``."""
     vertical_datum: str | None = None
@@ -184,6 +195,10 @@ class TourConfig(Config):
             raise InputError(f"the oblique tilt must be within 0..90 degrees from nadir, got {self.max_tilt_deg}")
         if not (0 < self.complete_fraction <= 1):
             raise InputError(f"the completion fraction must be in (0, 1], got {self.complete_fraction}")
+        if self.planner not in ("fisher", "nadir-grid", "oblique"):
+            raise InputError(f"unknown tour planner {self.planner!r}; choose fisher, nadir-grid or oblique")
+        if self.evaluator not in ("none", "fast"):
+            raise InputError(f"unknown evaluator {self.evaluator!r}; choose none or fast")
         if self.solver not in ("auto", "ortools", "2-opt"):
             raise InputError(f"unknown solver {self.solver!r}; choose auto, ortools or 2-opt")
         if self.vertical_datum is not None and self.vertical_datum not in ("AMSL", "ellipsoidal"):

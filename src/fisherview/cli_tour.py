@@ -22,6 +22,8 @@ TOUR = [
     Opt("--camera", "camera_preset", dict(help="camera preset with a gimbal (see 'fisherview cameras'): "
                                                "dji-mavic3e, dji-phantom4-rtk, dji-m30-wide")),
     Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
+    Opt("--planner", "planner", dict(choices=["fisher", "nadir-grid", "oblique"],
+                                     help="views by Fisher gain per second, or a DJI-style baseline")),
     Opt("--accuracy", "accuracy_m", dict(type=float, help="vertical accuracy required, m")),
     Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
@@ -30,6 +32,10 @@ TOUR = [
                                                             "(0: nadir only)")),
     Opt("--complete-fraction", "complete_fraction", dict(type=float, help="stop when this ROI fraction has a bound "
                                                                           "below the accuracy")),
+    Opt("--side-overlap", "side_overlap", dict(type=float, help="baselines: lane overlap")),
+    Opt("--forward-overlap", "forward_overlap", dict(type=float, help="baselines: photo overlap along a lane")),
+    Opt("--oblique-pitch", "oblique_pitch_deg", dict(type=float, help="baseline oblique: gimbal pitch, degrees")),
+    Opt("--evaluator", "evaluator", dict(choices=["none", "fast"], help="judge the views with the fast evaluator")),
     Opt("--solver", "solver", dict(choices=["auto", "ortools", "2-opt"], help="tour ordering")),
     Opt("--takeoff", "vehicle.takeoff", dict(help="take-off point LAT,LON[,ALT] (default: the ROI's south-west "
                                                   "corner, on the ground)")),
@@ -91,10 +97,15 @@ def cmd_tour(args):
     import json
     s = json.loads((out / "summary.json").read_text())
     flights = ", ".join(f"{t:.0f} s" for t in s["flight_s"])
-    print(f"done: {s['views']} views on {s['batteries_used']} of {s['batteries']} batteries ({flights}; "
+    print(f"done: {s['planner']}, {s['views']} views on {s['batteries_used']} batteries ({flights}; "
           f"ordered by {s['solver']}) -> {args.out}")
     print(f"area with a bound below {s['accuracy_m']:g} m: {s['complete_at_accuracy']:.1%}; mean bound "
           f"{s['uncertainty_m']:.3f} m; min clearance {s['min_clearance_m']:.1f} m")
+    t = s.get("time_to_complete_s")
+    print(f"{s['complete_fraction']:.0%} predicted complete after " + (f"{t:.0f} s of flight, {s['images_to_complete']} "
+          "images" if t is not None else "no image of this tour")
+          + (f"; fast judge: precision {s['fast_precision']:.3f}, completeness {s['fast_completeness']:.3f}"
+             if "fast_precision" in s else ""))
     return 0
 
 

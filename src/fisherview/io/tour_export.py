@@ -5,6 +5,12 @@ folder renamed when complete) with ``flight01.kmz`` (``.csv``, ``.plan``), ... i
 order and ``missions.json``: per file its battery, views, flight time and vertical
 reference, the take-off point, the DEM's vertical datum (and whether it was declared) and
 the geofence polygon (WGS84), which DJI WPML and Litchi CSV have no element for.
+
+Each battery's mission starts above the take-off point at the transit height the planner
+checked, flies level to above the first view, descends to it, flies the views, climbs
+above the last one to the return's transit height and flies level to above the take-off
+point (these transit waypoints take no photo); then DJI's ``goHome`` and the plan's
+landing bring it down (Litchi: its finish action).
 """
 
 from __future__ import annotations
@@ -44,13 +50,24 @@ def tour_missions(run_dir, vertical_datum=None, geoid_undulation_m=None) -> list
     datum = vertical_datum or s.get("vertical_datum")
     N = s.get("geoid_undulation_m") if geoid_undulation_m is None else geoid_undulation_m
     out = []
+    home = s["takeoff_xyz"]
     for b in sorted({int(r["battery"]) for r in rows}):
         rs = sorted((r for r in rows if int(r["battery"]) == b), key=lambda r: int(r["order"]))
-        out.append(Mission(crs=s["crs"], takeoff_xyz=s["takeoff_xyz"],
-                           positions=[[float(r[k]) for k in ("x", "y", "z")] for r in rs],
-                           heading_deg=[float(r["heading_deg"]) for r in rs],
-                           gimbal_pitch_deg=[float(r["gimbal_pitch_deg"]) for r in rs],
-                           capture=np.ones(len(rs), bool), speed_mps=float(s["speed_mps"]),
+        P = [[float(r[k]) for k in ("x", "y", "z")] for r in rs]
+        H = [float(r["heading_deg"]) for r in rs]
+        G = [float(r["gimbal_pitch_deg"]) for r in rs]
+        C = [True] * len(rs)
+        # the transits the planner checked: climb above the take-off point, level to above the
+        # first view, down to it; back the same way from the last view
+        z_out, z_back = (float(rs[0].get("transit_out_z") or P[0][2]), float(rs[-1].get("transit_back_z") or P[-1][2]))
+        head = [[home[0], home[1], z_out]] + ([[P[0][0], P[0][1], z_out]] if z_out > P[0][2] + 0.01 else [])
+        tail = ([[P[-1][0], P[-1][1], z_back]] if z_back > P[-1][2] + 0.01 else []) + [[home[0], home[1], z_back]]
+        P = head + P + tail
+        H = [H[0]] * len(head) + H + [H[-1]] * len(tail)
+        G = [G[0]] * len(head) + G + [G[-1]] * len(tail)
+        C = [False] * len(head) + C + [False] * len(tail)
+        out.append(Mission(crs=s["crs"], takeoff_xyz=home, positions=P, heading_deg=H, gimbal_pitch_deg=G,
+                           capture=C, speed_mps=float(s["speed_mps"]),
                            hover_s=float(s.get("hover_s", 0.0)), geofence_xy=fence if len(fence) >= 3 else None,
                            vertical_datum=datum, geoid_undulation_m=N, name=f"fisherview battery {b}"))
     return out

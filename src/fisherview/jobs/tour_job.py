@@ -12,6 +12,7 @@ written atomically (:mod:`fisherview.io.runs`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -26,14 +27,17 @@ from ..information import InformationMap
 from ..io.missions import assumed_datum_note
 from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv
 from ..multirotor import Multirotor
-from ..planners.tour import TourLegs, gimbal_candidates, order_batteries, select_views
+from ..multirotor import world_from_camera_gimbal
+from ..planners.grid import five_direction_grids, nadir_grid
+from ..planners.tour import TourLegs, TourSelection, gimbal_candidates, order_batteries, select_views, split_sequence
 from ..requirement import height_for_accuracy
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import terrain_from_spec
 from ..utilities import make_utility
 
+FLIGHT_COLUMNS = ["image", "battery", "t_s", "complete", "uncertainty"]
 VIEW_COLUMNS = ["order", "battery", "x", "y", "z", "qw", "qx", "qy", "qz", "heading_deg", "gimbal_pitch_deg", "agl",
-                "t", "candidate"]
+                "t", "candidate", "transit_out_z", "transit_back_z"]
 PROGRESS_COLUMNS = ["n_views", "battery", "candidate", "gain", "cost_s", "gain_per_s", "battery_s", "uncertainty",
                     "complete"]
 MARKERS = ["views.csv", "batteries.csv", "summary.json"]
@@ -114,22 +118,72 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
     home = takeoff_point(terrain, vehicle, checker)
     h = height_for_accuracy(cfg.accuracy_m, camera.height, camera.sigma_px, 0.8)
     lo = limits.clearance_m + 5.0
-    hi = min(limits.max_agl_m - 1.0, h)
+    hi = min(limits.max_agl_m - 20.0, h)      # 20 m below the ceiling: straight legs over uneven ground
     if hi < lo:
         raise InputError(f"an accuracy of {cfg.accuracy_m:g} m needs views at most {h:.0f} m above ground, below the "
                          f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
     agl = (max(lo, 0.6 * hi), hi)
-    P, R, heading, pitch, agl_c = gimbal_candidates(terrain, vehicle, cfg.candidates, sc.seed, agl, cfg.max_tilt_deg)
     imap = InformationMap(terrain, camera, "E", 2.0 * cfg.accuracy_m, 30.0, True)
-    utility = make_utility("fisher", imap, sc.seed)
-    obs = imap.observations((P, R))
-    legs = TourLegs(vehicle, checker, home, P, heading)
-    sel = select_views(utility, obs, legs, cfg.batteries, cfg.accuracy_m, cfg.complete_fraction, cfg.max_views,
-                       on_step)
-    routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
+    skipped = 0
+    if cfg.planner == "fisher":
+        P, R, heading, pitch, agl_c = gimbal_candidates(terrain, vehicle, cfg.candidates, sc.seed, agl,
+                                                        cfg.max_tilt_deg)
+        utility = make_utility("fisher", imap, sc.seed)
+        obs = imap.observations((P, R))
+        legs = TourLegs(vehicle, checker, home, P, heading)
+        sel = select_views(utility, obs, legs, cfg.batteries, cfg.accuracy_m, cfg.complete_fraction,
+                           cfg.max_views, on_step)
+        routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
+    else:      # the DJI-style baselines, flown through at the accuracy's height as DJI's planners fly them
+        if cfg.planner == "oblique":
+            if not vehicle.gimbal_reaches(cfg.oblique_pitch_deg):
+                raise InputError(f"the oblique grids need a gimbal pitch of {cfg.oblique_pitch_deg:g} degrees, which "
+                                 f"the camera {cfg.camera_preset or ''} cannot reach")
+            P, heading, pitch, _ = five_direction_grids(terrain, camera, hi, cfg.side_overlap, cfg.forward_overlap,
+                                                        cfg.oblique_pitch_deg)
+        else:
+            P, heading, pitch = nadir_grid(terrain, camera, hi, cfg.side_overlap, cfg.forward_overlap)
+        R = np.stack([world_from_camera_gimbal(h_, p_) for h_, p_ in zip(heading, pitch)])
+        agl_c = P[:, 2] - terrain.height_at(P[:, 0], P[:, 1])
+        vehicle = dataclasses.replace(vehicle, capture="fly-through")
+        legs = TourLegs(vehicle, checker, home, P, heading)
+        routes, times, skipped = split_sequence(legs, range(len(P)))
+        sel, solver = TourSelection(batteries=routes, stop="grid"), "grid order"
+        imap.add((P[[c for r in routes for c in r]], R[[c for r in routes for c in r]]))
     return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
                 heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
-                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker))
+                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker), skipped=skipped)
+
+
+def flight_progress(cfg: TourConfig, plan) -> list[dict]:
+    """The predicted map after each image in flight order (a fresh map): cumulative flight
+    time (previous batteries' flights plus the arrival time; battery swaps not counted),
+    the ROI fraction with a bound below the accuracy and the mean bound."""
+    imap = InformationMap(plan["terrain"], plan["camera"], "E", 2.0 * cfg.accuracy_m, 30.0, True)
+    legs, cap = plan["legs"], plan["vehicle"].capture_s
+    used = [c for r in plan["routes"] for c in r]
+    obs = imap.observations((plan["P"][used], plan["R"][used]))
+    rows, k, before = [], 0, 0.0
+    for b, (route, ft) in enumerate(zip(plan["routes"], plan["times"]), start=1):
+        for t in _arrivals(legs, route, cap):
+            imap.add_observed(obs, [k])
+            k += 1
+            rows.append({"image": k, "battery": b, "t_s": before + t + cap, "complete": imap.fraction_below(
+                cfg.accuracy_m), "uncertainty": imap.uncertainty()})
+        before += ft
+    return rows
+
+
+def _judge(cfg: TourConfig, plan) -> dict:
+    """The fast evaluator's precision and completeness at the accuracy (empty when not asked)."""
+    if cfg.evaluator != "fast":
+        return {}
+    from .common import make_fast_evaluator, metrics_row
+    flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": cfg.scenario.resolution / 2}}
+    ev = make_fast_evaluator(flat, plan["camera"])
+    used = [c for r in plan["routes"] for c in r]
+    row, _ = metrics_row(ev, plan["P"][used], plan["R"][used], len(used), (cfg.accuracy_m,))
+    return {"fast_precision": row["precision"], "fast_completeness": row["completeness"]}
 
 
 def _arrivals(legs: TourLegs, route, cap) -> list[float]:
@@ -160,8 +214,13 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
             rows.append({"order": order, "battery": b, "x": plan["P"][c, 0], "y": plan["P"][c, 1],
                          "z": plan["P"][c, 2], "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
                          "heading_deg": plan["heading"][c], "gimbal_pitch_deg": plan["pitch"][c],
-                         "agl": plan["agl"][c], "t": t, "candidate": c})
+                         "agl": plan["agl"][c], "t": t, "candidate": c,
+                         "transit_out_z": legs.z_transit[c] if c == route[0] else None,
+                         "transit_back_z": legs.z_transit[c] if c == route[-1] else None})
             order += 1
+    flight = flight_progress(cfg, plan)
+    reached = [r for r in flight if r["complete"] >= cfg.complete_fraction]
+    write_csv(out / "flight.csv", FLIGHT_COLUMNS, flight)
     write_csv(out / "progress.csv", PROGRESS_COLUMNS, plan["selection"].rows)
     write_csv(out / "views.csv", VIEW_COLUMNS, rows)
     write_csv(out / "geofence.csv", ["x", "y"], [list(p) for p in plan["fence"]])
@@ -183,7 +242,10 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "capture": vehicle.capture, "hover_s": vehicle.hover_s if vehicle.capture == "hover" else 0.0,
                "dji_wpml": (_camera(cfg)[1] or {}).get("dji_wpml"), "uncertainty_m": imap.uncertainty(),
                "complete_at_accuracy": imap.fraction_below(cfg.accuracy_m), "accuracy_m": cfg.accuracy_m,
-               "agl_range_m": list(plan["agl_range"]),
+               "agl_range_m": list(plan["agl_range"]), "planner": cfg.planner, "views_skipped": plan["skipped"],
+               "time_to_complete_s": reached[0]["t_s"] if reached else None,
+               "images_to_complete": reached[0]["image"] if reached else None,
+               "complete_fraction": cfg.complete_fraction, **_judge(cfg, plan),
                "min_clearance_m": float(min([*safe, float(np.min(plan["legs"].home_clearance[used]))]))}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     write_config(out / "config.yaml", d)

@@ -7,13 +7,14 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
    the ROI, z = ground + U(agl range)), each with a uniform heading and a gimbal pitch
    -90 + U(0, max tilt), clipped to the gimbal's range.
 2. **Reach** (:class:`TourLegs`): a battery's flight climbs vertically above the take-off
-   point to the first view's height, flies level to it, flies straight view to view, and
-   back level above the take-off point at the last view's height, then descends. Every
-   straight leg is checked with the safety module's path test (terrain clearance over
-   the local terrain maximum, the height ceiling and the geofence, samples half a cell
-   apart); the vertical climb and descent above the take-off point are not (they are the
-   take-off and the landing). Views whose leg from or to the take-off point is unsafe are
-   dropped; unsafe legs between views are never flown.
+   point to a transit height that clears the terrain on the straight line to the first
+   view, flies level to above it and descends to it, flies straight view to view, and
+   returns the same way. Every straight leg is checked with the safety module's path test
+   (terrain clearance over the local terrain maximum, the height ceiling and the
+   geofence, samples half a cell apart; the level transit legs without the ceiling); the
+   vertical climbs and descents are not (above the take-off point they are the take-off
+   and the landing, above a view they end at a safe view). Views whose transit is unsafe
+   are dropped; unsafe legs between views are never flown.
 3. **Selection** (:func:`select_views`): greedy by the Fisher utility *per second*: a
    candidate's gain divided by the travel time from the current position plus its
    capture time, among the candidates that still leave time to fly home within the
@@ -44,7 +45,8 @@ from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_
 from ..nbv import nbv_candidates
 from ..safety import SafetyChecker, _path_ok
 
-__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection"]
+__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection",
+           "split_sequence"]
 
 
 def gimbal_candidates(terrain, vehicle: Multirotor, n: int, seed: int, agl_m, max_tilt_deg: float):
@@ -81,29 +83,62 @@ def _legs_ok(A, B, upper, elev, fence, x0, y0, res, step, clearance, max_agl):
     return ok, worst
 
 
+@nb.njit(cache=True)
+def _transit_heights(hx, hy, P, upper, x0, y0, res, step, clearance):
+    """Per view: the lowest height clearing the local terrain maximum by ``clearance``
+    (plus 1 m) along the straight line from (hx, hy) to the view; inf off the map."""
+    ny, nx = upper.shape
+    out = np.empty(P.shape[0])
+    for m in range(P.shape[0]):
+        dx, dy = P[m, 0] - hx, P[m, 1] - hy
+        n = max(2, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)) + 1)
+        z = -np.inf
+        for s in range(n):
+            t = s / (n - 1)
+            i = int(math.floor((hx + t * dx - x0) / res))
+            j = int(math.floor((hy + t * dy - y0) / res))
+            if i < 0 or j < 0 or i >= nx or j >= ny:
+                z = np.inf
+                break
+            z = max(z, upper[j, i] + clearance + 1.0)
+        out[m] = z
+    return out
+
+
 class TourLegs:
     """Leg times and safety of a candidate set for one take-off point.
 
-    ``out_s[i]`` / ``back_s[i]``: from the take-off point to view i (vertical climb, then
-    level) and back (level, then descent), seconds; ``reachable[i]``: both legs safe.
-    :meth:`between` gives view-to-view times (inf where unsafe)."""
+    A battery's flight to view i climbs vertically above the take-off point to the transit
+    height ``z_transit[i]`` (the lowest clearing the terrain along the straight line by the
+    clearance, at least the view's height), flies level to above the view and descends to
+    it; the return mirrors it. ``out_s[i]`` / ``back_s[i]`` are those times (s);
+    ``reachable[i]``: the level transit leg keeps the clearance and the geofence (not the
+    height ceiling: it climbs as high as the terrain on the way needs) and the view itself
+    is safe. :meth:`between` gives view-to-view times (inf where unsafe)."""
 
     def __init__(self, vehicle: Multirotor, checker: SafetyChecker, home_xyz, P, heading):
         self.vehicle, self.checker = vehicle, checker
         self.home = np.asarray(home_xyz, dtype=np.float64)
-        self.P = np.asarray(P, dtype=np.float64)
+        self.P = np.ascontiguousarray(np.asarray(P, dtype=np.float64).reshape(-1, 3))
         self.heading = np.asarray(heading, dtype=np.float64)
-        above = np.column_stack([np.full(len(self.P), self.home[0]), np.full(len(self.P), self.home[1]),
-                                 self.P[:, 2]])
-        self.above_home = above
-        climb = vehicle.vertical_time_s(self.P[:, 2] - self.home[2])
-        descend = vehicle.vertical_time_s(self.home[2] - self.P[:, 2])
-        self.out_s = climb + leg_time_s(vehicle, above, self.P, self.heading, self.heading, stop=True)
-        self.back_s = leg_time_s(vehicle, self.P, above, self.heading, self.heading, stop=True) + descend
-        ok_out, w_out = self.safe(above, self.P)
-        ok_back, w_back = self.safe(self.P, above)
-        self.reachable = ok_out & ok_back & (self.P[:, 2] > self.home[2])
-        self.home_clearance = np.minimum(w_out, w_back)
+        t, lim = checker.terrain, checker.limits
+        req = _transit_heights(self.home[0], self.home[1], self.P, checker.upper, t.x0, t.y0, t.resolution,
+                               checker.step_m, lim.clearance_m)
+        self.z_transit = np.maximum(req, self.P[:, 2])
+        n = len(self.P)
+        zt = np.where(np.isfinite(self.z_transit), self.z_transit, self.P[:, 2])
+        above_home = np.column_stack([np.full(n, self.home[0]), np.full(n, self.home[1]), zt])
+        above_view = np.column_stack([self.P[:, :2], zt])
+        level = leg_time_s(vehicle, above_home, above_view, self.heading, self.heading, stop=True)
+        self.out_s = vehicle.vertical_time_s(zt - self.home[2]) + level + vehicle.vertical_time_s(self.P[:, 2] - zt)
+        self.back_s = vehicle.vertical_time_s(zt - self.P[:, 2]) + level + vehicle.vertical_time_s(self.home[2] - zt)
+        c = checker
+        ok_level, w_level = _legs_ok(np.ascontiguousarray(above_home), np.ascontiguousarray(above_view), c.upper,
+                                     c.elev, c.fence_check, t.x0, t.y0, t.resolution, c.step_m, lim.clearance_m,
+                                     np.inf)
+        ok_view, w_view = self.safe(self.P, self.P)
+        self.reachable = np.isfinite(self.z_transit) & ok_level & ok_view & (self.P[:, 2] > self.home[2])
+        self.home_clearance = np.minimum(w_level, w_view)
 
     def safe(self, A, B):
         """(ok, worst clearance) of straight legs A[k] -> B[k] (arrays (k, 3))."""
@@ -317,3 +352,40 @@ def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "
             best, best_t, used = routes, rt, "2-opt"
     assert all(t <= budget + 1e-6 for t in best_t), "a battery's flight exceeds its time"
     return best, best_t, used
+
+
+def split_sequence(legs: TourLegs, order) -> tuple[list, list, int]:
+    """A fixed flight order (a baseline's grid) cut into batteries: views are flown in
+    ``order`` while the battery still gets home; an unsafe leg between two views also ends
+    the battery (the next starts from the take-off point). Views whose take-off or return
+    leg is unsafe are skipped. Returns (routes, flight times (s), views skipped)."""
+    v = legs.vehicle
+    cap, budget = v.capture_s, v.battery_s
+    order = [int(c) for c in order]
+    skipped = sum(not legs.reachable[c] for c in order)
+    order = [c for c in order if legs.reachable[c]]
+    if not order:
+        raise InputError("no view of the grid is reachable from the take-off point within the clearance, the height "
+                         "limit and the geofence")
+    single = legs.out_s[order] + cap + legs.back_s[order]
+    if single.min() > budget:
+        raise InputError(f"a battery of {budget:.0f} s is too short for one view and back: the nearest view needs "
+                         f"{single.min():.0f} s (take-off, flight, capture, return, landing)")
+    routes, times, cur, t = [], [], [], 0.0
+    for k, c in enumerate(order):
+        if single[k] > budget:          # too far for any battery
+            skipped += 1
+            continue
+        if cur:
+            leg = float(leg_time_s(v, legs.P[cur[-1]], legs.P[c], legs.heading[cur[-1]], legs.heading[c]))
+            safe = bool(legs.safe(legs.P[cur[-1]][None], legs.P[c][None])[0][0])
+            if safe and t + leg + cap + legs.back_s[c] <= budget:
+                cur.append(c)
+                t += leg + cap
+                continue
+            routes.append(cur)
+            times.append(t + float(legs.back_s[cur[-1]]))
+        cur, t = [c], float(legs.out_s[c]) + cap
+    routes.append(cur)
+    times.append(t + float(legs.back_s[cur[-1]]))
+    return routes, times, skipped
