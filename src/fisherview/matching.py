@@ -97,6 +97,28 @@ def _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max
     return pe
 
 
+@nb.njit(inline="always", **_JIT)
+def _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax):
+    """Commit observation e to cell c: its information, bound, the slots' use
+    probabilities, and e remembered in a free slot."""
+    pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
+    for m in range(nmem[c]):
+        mem[c, m, 4] += dp[m]
+    for r in range(6):
+        F[c, r] = Fn[r]
+    b[c] = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
+    if nmem[c] < mem.shape[1]:
+        m = nmem[c]
+        mem[c, m, 0] = dirs[e, 0]
+        mem[c, m, 1] = dirs[e, 1]
+        mem[c, m, 2] = dirs[e, 2]
+        mem[c, m, 3] = dists[e]
+        mem[c, m, 4] = pe
+        for r in range(6):
+            mem[c, m, 5 + r] = info6[e, r]
+        nmem[c] += 1
+
+
 @nb.njit(parallel=True, **_JIT)
 def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, crit, smax, cos_max, th_max,
                    ln_rmax):
@@ -125,23 +147,8 @@ def _matched_commit(offsets, cells, dirs, dists, info6, F, b, mem, nmem, counts,
         k = sel[q]
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
-            for m in range(nmem[c]):
-                mem[c, m, 4] += dp[m]
-            for r in range(6):
-                F[c, r] = Fn[r]
-            b[c] = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
+            _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax)
             counts[c] += 1
-            if nmem[c] < mem.shape[1]:
-                m = nmem[c]
-                mem[c, m, 0] = dirs[e, 0]
-                mem[c, m, 1] = dirs[e, 1]
-                mem[c, m, 2] = dirs[e, 2]
-                mem[c, m, 3] = dists[e]
-                mem[c, m, 4] = pe
-                for r in range(6):
-                    mem[c, m, 5 + r] = info6[e, r]
-                nmem[c] += 1
 
 
 @nb.njit(**_JIT)
@@ -251,22 +258,7 @@ def _matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, me
                     for m in range(nmem[c]):
                         logp[nlog, m] = mem[c, m, 4]
                     nlog += 1
-                pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
-                for m in range(nmem[c]):
-                    mem[c, m, 4] += dp[m]
-                for r in range(6):
-                    F[c, r] = Fn[r]
-                b[c] = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-                if nmem[c] < S:
-                    m = nmem[c]
-                    mem[c, m, 0] = dirs[e, 0]
-                    mem[c, m, 1] = dirs[e, 1]
-                    mem[c, m, 2] = dirs[e, 2]
-                    mem[c, m, 3] = dists[e]
-                    mem[c, m, 4] = pe
-                    for r in range(6):
-                        mem[c, m, 5 + r] = info6[e, r]
-                    nmem[c] += 1
+                _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax)
         g = 0.0
         for q in range(nlog):
             c = logc[q]

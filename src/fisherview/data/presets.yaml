@@ -16,7 +16,7 @@ paper:
     height: 1080
   resolution:
     terrains: [valley]
-    metrics: [fisher, spherical, exploration]
+    metrics: [fisher, fisher-matched, spherical, exploration]
     seeds: 3
     candidates: 100
     select: 30
