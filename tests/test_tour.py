@@ -235,3 +235,32 @@ def test_a_body_fixed_camera_flies_nadir_views(tmp_path):
     # no WPML aircraft carries that camera
     assert main(["export", str(out), "--format", "dji-wpml", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("crs, datum", [("EPSG:32632+3855", "AMSL"), ("EPSG:2056+5728", "AMSL"),
+                                        ("EPSG:4979", "ellipsoidal"), ("EPSG:32632", None), (None, None)])
+def test_the_dem_crs_declares_its_vertical_datum(crs, datum):
+    from fisherview.io.tour_export import dem_vertical_datum
+    assert dem_vertical_datum(crs)[0] == datum
+
+
+def test_a_dem_with_a_compound_crs_declares_amsl(tmp_path, capsys):
+    import rasterio
+    from rasterio.transform import from_origin
+    X, Y = np.meshgrid(np.arange(60), np.arange(60))
+    z = (1500 + 2.0 * X + 1.0 * Y).astype(np.float32)
+    dem = tmp_path / "dem.tif"
+    with rasterio.open(dem, "w", driver="GTiff", width=60, height=60, count=1, dtype="float32",
+                       crs="EPSG:32632+3855", transform=from_origin(562000, 5183600, 10, 10)) as dst:
+        dst.write(z, 1)
+    from pyproj import Transformer
+    lon, lat = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True).transform(562300, 5183300)
+    out = tmp_path / "run"
+    assert main(["tour", "--terrain", str(dem), "--resolution", "10", "--accuracy", "0.2", "--candidates", "60",
+                 "--max-views", "6", "--takeoff", f"{lat},{lon}", "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["vertical_datum"] == "AMSL" and "EGM2008" in s["vertical_datum_source"]
+    assert "note:" not in capsys.readouterr().err                  # declared by the DEM: nothing assumed
+    assert main(["export", str(out), "--format", "qgc-plan", "--out", str(tmp_path / "plan")]) == 0
+    man = json.loads((tmp_path / "plan" / "missions.json").read_text())
+    assert man["vertical_datum_declared"] and "EGM2008" in man["vertical_datum_source"]

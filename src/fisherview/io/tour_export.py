@@ -25,7 +25,27 @@ from ..errors import InputError
 from .missions import MISSION_FORMATS, Mission, assumed_datum_note, write_mission
 from .runs import atomic_dir, read_config, read_csv
 
-__all__ = ["is_tour_run", "export_tour", "tour_missions"]
+__all__ = ["is_tour_run", "export_tour", "tour_missions", "dem_vertical_datum"]
+
+
+def dem_vertical_datum(crs_text) -> tuple[str | None, str | None]:
+    """The vertical datum a DEM's CRS declares: (``AMSL``, name) for a compound CRS with a
+    gravity-related (geoid) height, (``ellipsoidal``, name) for a 3D CRS with ellipsoidal
+    heights, (None, None) when it declares none (a 2D CRS) or cannot be read."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+    try:
+        crs = CRS.from_user_input(crs_text)
+    except (CRSError, TypeError, ValueError):
+        return None, None
+    for sub in crs.sub_crs_list if crs.is_compound else [crs]:
+        for axis in sub.axis_info:
+            name = axis.name.lower()
+            if "gravity-related" in name or (sub.is_vertical and "ellipsoidal" not in name):
+                return "AMSL", sub.name
+            if "ellipsoidal height" in name:
+                return "ellipsoidal", sub.name
+    return None, None
 
 
 def is_tour_run(run_dir) -> bool:
@@ -99,6 +119,7 @@ def export_tour(run_dir, fmt: str, out, vertical_datum=None, geoid_undulation_m=
         fence = [[float(a), float(b)] for a, b in zip(lat, lon)]
     manifest = {"format": fmt, "run": str(run_dir), "vertical_reference": vertical_reference(m0, fmt, dji_height_mode),
                 "dem_vertical_datum": m0.datum, "vertical_datum_declared": m0.vertical_datum is not None,
+                "vertical_datum_source": "option" if vertical_datum else s.get("vertical_datum_source"),
                 "geoid_undulation_m": m0.geoid_undulation_m, "takeoff_latlon": s.get("takeoff_latlon"),
                 "takeoff_height_m": float(m0.takeoff_xyz[2]), "geofence_latlon": fence,
                 "geofence_in_file": fmt == "qgc-plan", "files": []}

@@ -25,6 +25,7 @@ from ..camera import quaternion_from_matrix
 from ..errors import InputError
 from ..information import InformationMap
 from ..io.missions import assumed_datum_note
+from ..io.tour_export import dem_vertical_datum
 from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv
 from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
@@ -204,6 +205,12 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
     if out.is_dir() and any(out.iterdir()) and not overwrite and not (out / "config.yaml").is_file():
         raise InputError(f"output folder {out} already holds other files; use --overwrite or another --out")
     plan = plan_tour(cfg, on_step)
+    datum, source = cfg.vertical_datum, "option" if cfg.vertical_datum else "assumed"
+    declared, name = dem_vertical_datum(plan["terrain"].source_crs)
+    if declared and not datum:
+        datum, source = declared, f"DEM ({name})"
+    elif declared and declared != datum:
+        print(f"note: the DEM declares {declared} heights ({name}); --vertical-datum {datum} is used", file=sys.stderr)
     d = cfg.to_dict()
     prepare_run_dir(out, d, overwrite)
     legs, vehicle, terrain = plan["legs"], plan["vehicle"], plan["terrain"]
@@ -237,7 +244,8 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "flight_s": [float(t) for t in plan["times"]], "total_flight_s": float(sum(plan["times"])),
                "solver": plan["solver"], "stop": plan["selection"].stop, "crs": terrain.crs,
                "takeoff_xyz": [float(v) for v in home], "takeoff_latlon": [float(lat), float(lon)],
-               "vertical_datum": cfg.vertical_datum, "vertical_datum_declared": cfg.vertical_datum is not None,
+               "vertical_datum": datum, "vertical_datum_declared": datum is not None,
+               "vertical_datum_source": source,
                "geoid_undulation_m": cfg.geoid_undulation_m, "speed_mps": vehicle.cruise_speed_mps,
                "capture": vehicle.capture, "hover_s": vehicle.hover_s if vehicle.capture == "hover" else 0.0,
                "dji_wpml": (_camera(cfg)[1] or {}).get("dji_wpml"), "uncertainty_m": imap.uncertainty(),
@@ -249,6 +257,6 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "min_clearance_m": float(min([*safe, float(np.min(plan["legs"].home_clearance[used]))]))}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     write_config(out / "config.yaml", d)
-    if cfg.vertical_datum is None:
+    if datum is None:
         print(assumed_datum_note(), file=sys.stderr)
     return out
