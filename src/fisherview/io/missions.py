@@ -12,7 +12,9 @@ Vertical references (every export states its own; the DEM's datum is ``vertical_
   datum). ``dji_height_mode="WGS84"`` writes ellipsoidal heights instead, which needs the
   geoid undulation ``N`` at the site (ellipsoidal = AMSL + N) unless the DEM is
   ellipsoidal; the template then carries EGM96 heights (``heightMode`` EGM96) and the
-  executable file WGS84 ellipsoidal ones (``executeHeightMode`` WGS84).
+  executable file WGS84 ellipsoidal ones (``executeHeightMode`` WGS84). The template's
+  required ``ellipsoidHeight`` repeats the relative height when no ellipsoidal height is
+  known (the heights flown are the executable file's).
 * **Litchi CSV**: ``altitudemode`` 0, altitude above the take-off point (Litchi's valid
   range is -200..500 m; outside it is refused).
 * **QGroundControl .plan**: MAVLink ``MAV_FRAME_GLOBAL`` (altitude AMSL), QGC altitude
@@ -213,7 +215,7 @@ def _mission_config(doc, m: Mission, drone: str, rth_height_m: float):
     _el(mc, "finishAction", "goHome")
     _el(mc, "exitOnRCLost", "executeLostAction")
     _el(mc, "executeRCLostAction", "goBack")
-    _el(mc, "takeOffSecurityHeight", max(1.2, min(1500.0, 20.0)))
+    _el(mc, "takeOffSecurityHeight", 20.0)          # m above the take-off point; DJI's range 1.2..1500
     _el(mc, "globalTransitionalSpeed", min(15.0, m.speed_mps))
     _el(mc, "globalRTHHeight", rth_height_m)
     di = _el(mc, "droneInfo")
