@@ -55,6 +55,7 @@ def bench_cycle(results, res, repeats, naive=True, key=None):
     line = fmt(f"planning cycle, paper tree (7^3), valley {res:g} m, 100 m AGL", med, lo, hi)
     extra = {}
     if naive:
+        pl.leaf_gains_naive(SP, SR, feas)   # warm-up: a cold Numba cache would time compilation
         t0 = time.perf_counter()
         slow = pl.leaf_gains_naive(SP, SR, feas)
         tn = time.perf_counter() - t0
@@ -105,7 +106,7 @@ def bench_nbv_variants(results, repeats):
     """Issue 15's greedy steps over 100 candidates at 5 m (target <= 20 ms each): the
     matched-observation utility and the two-step lookahead (6 shortlisted views), each
     against its straightforward implementation measured in the same run."""
-    from fisherview.nbv import nbv_candidates, shortlist
+    from fisherview.nbv import _potential, nbv_candidates, shortlist
     from fisherview.matching import MatchedFisherUtility
     t = fv.Terrain.synthetic("valley", resolution=5.0)
     imap = fv.InformationMap(t, fv.PAPER_CAMERA)
@@ -114,6 +115,7 @@ def bench_nbv_variants(results, repeats):
     u = MatchedFisherUtility(imap)
     u.commit(obs, [0, 1, 2, 3, 4])
     med, lo, hi = timed(lambda: u.gains(obs), repeats)
+    u._set_gain(obs, [9])               # warm-up
     t0 = time.perf_counter()
     for k in range(5):
         u._set_gain(obs, [k + 10])      # straightforward: commit on a copy, measure
@@ -122,8 +124,24 @@ def bench_nbv_variants(results, repeats):
           + f"; commit-on-a-copy per candidate {tn * 1e3:.0f} ms -> x{tn / med:.1f}")
     results["nbv_step_matched_ms_5m"] = med * 1e3
     results["nbv_step_matched_ratio_vs_naive"] = tn / med
+    avail_m = np.ones(len(P), bool)
+    avail_m[:5] = False
+
+    def step_matched():
+        g = u.gains(obs)
+        return u.pair_gains(obs, shortlist(g, _potential(imap, obs), avail_m, 6))
+    med, lo, hi = timed(step_matched, repeats)
+    firsts = shortlist(u.gains(obs), _potential(imap, obs), avail_m, 6)
+    u._set_gain(obs, [firsts[0], 9])    # warm-up
+    t0 = time.perf_counter()
+    for k in range(5):                  # straightforward: commit each pair on a copy, measure
+        u._set_gain(obs, [firsts[0], k + 10])
+    tn = (time.perf_counter() - t0) / 5 * 6 * 100
+    print(fmt("NBV step, matched Fisher with lookahead 6, 100 candidates, 5 m", med, lo, hi)
+          + f"; commit-on-a-copy per pair {tn * 1e3:.0f} ms -> x{tn / med:.1f}")
+    results["nbv_step_matched_lookahead6_ms_5m"] = med * 1e3
+    results["nbv_step_matched_lookahead6_ratio_vs_naive"] = tn / med
     imap.add_observed(obs, [0, 1, 2, 3, 4])
-    from fisherview.nbv import _potential
     avail = np.ones(len(P), bool)
     avail[:5] = False
 
@@ -133,6 +151,7 @@ def bench_nbv_variants(results, repeats):
         return imap.pair_gains_observed(obs, firsts)
     med, lo, hi = timed(step, repeats)
     firsts = shortlist(imap.gains_observed(obs), _potential(imap, obs), avail, 6)
+    imap.gains_arrays(P[[firsts[0], 9]], R[[firsts[0], 9]], np.array([0, 2]))   # warm-up
     t0 = time.perf_counter()
     for k in range(10):                 # straightforward: each pair's gain with its visibility
         imap.gains_arrays(P[[firsts[0], k + 10]], R[[firsts[0], k + 10]], np.array([0, 2]))

@@ -503,3 +503,25 @@ def test_pair_gains_kernel_matches_the_gain_of_each_pair(small_camera, prior, cr
             want = imap.gain(cands[a]) if k == a else imap.gain([cands[a], cands[k]])
             assert got[q, k] == pytest.approx(want, rel=1e-12, abs=1e-15), (a, k)
     assert got.max() > 0
+
+
+def test_pair_gains_of_views_far_apart_are_the_sum_of_their_single_gains():
+    """The kernel's shortcut for pairs whose cell boxes are disjoint, on a terrain large
+    enough to have them: every pair still equals its gain computed from scratch."""
+    from fisherview.nbv import nbv_candidates
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(160, 120, 40.0)
+    P, R, _ = nbv_candidates(t, 16, seed=5)
+    imap = fv.InformationMap(t, cam)
+    obs = imap.observations((P, R))
+    imap.add_observed(obs, [0, 1, 2])
+    firsts = np.array([3, 4])
+    got = imap.pair_gains_observed(obs, firsts)
+    box = fv.kernels.view_boxes(obs.offsets, obs.cells, imap.window[3])
+    disjoint = [(q, k) for q, a in enumerate(firsts) for k in range(len(P)) if k != a and
+                fv.kernels.boxes_disjoint(box, a, k)]
+    assert len(disjoint) >= 3
+    for q, a in enumerate(firsts):
+        for k in range(len(P)):
+            want = imap.gain((P[[a]], R[[a]])) if k == a else imap.gain((P[[a, k]], R[[a, k]]))
+            assert got[q, k] == pytest.approx(want, rel=1e-12, abs=1e-15), (a, k)

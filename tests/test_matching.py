@@ -209,3 +209,13 @@ def test_the_active_planner_plans_with_the_matched_utility():
     n0 = imap.n_views
     u.commit_views(SP[0], SR[0])
     assert imap.n_views == n0 + SP.shape[1] and u.counts.sum() > 0
+
+
+def test_pair_gains_of_views_far_apart_match_committing_each_pair():
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(160, 120, 40.0)
+    P, R, _ = nbv_candidates(t, 16, seed=5)
+    u = MatchedFisherUtility(fv.InformationMap(t, cam))
+    obs = u.observe((P, R))
+    u.commit(obs, [0, 1, 2, 6])
+    np.testing.assert_allclose(u.pair_gains(obs, [3, 4]), u.pair_gains_reference(obs, [3, 4]), rtol=1e-9, atol=1e-13)

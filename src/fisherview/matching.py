@@ -120,8 +120,9 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, 
 
 
 @nb.njit(parallel=True, **_JIT)
-def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, crit, smax, cos_max, th_max,
+def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, crit, smax, cos_max, th_max,
                    ln_rmax):
+    """Single-view gains; ``dec[e]`` receives each observation's area-weighted decrease."""
     n = offsets.shape[0] - 1
     out = np.zeros(n)
     for k in prange(n):
@@ -132,8 +133,8 @@ def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, n
             c = cells[e]
             _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
             bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-            if bn < b[c]:
-                g += (b[c] - bn) * area[c]
+            dec[e] = (b[c] - bn) * area[c] if bn < b[c] else 0.0
+            g += dec[e]
         out[k] = g / total
     return out
 
@@ -151,16 +152,22 @@ def _matched_commit(offsets, cells, dirs, dists, info6, F, b, mem, nmem, counts,
             counts[c] += 1
 
 
-@nb.njit(**_JIT)
-def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, crit, smax, cos_max,
-                        th_max, ln_rmax):
-    """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain)."""
+@nb.njit(parallel=True, **_JIT)
+def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, wnx, crit,
+                        smax, cos_max, th_max, ln_rmax):
+    """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain),
+    from the observations' single decreases ``dec`` (:func:`_matched_gains`): only the
+    cells both views see are scored again, the second view after the first."""
     n = offsets.shape[0] - 1
     S = mem.shape[1]
     ncell = F.shape[0]
+    box = K.view_boxes(offsets, cells, wnx)
+    gsum = np.zeros(n)
+    for k in range(n):
+        for e in range(offsets[k], offsets[k + 1]):
+            gsum[k] += dec[e]
     out = np.zeros((firsts.shape[0], n))
     mark = np.full(ncell, -1, dtype=np.int64)
-    part = np.zeros(ncell)
     Fa = np.zeros((ncell, 6))          # the cell's information with the first view applied
     dpa = np.zeros((ncell, S))         # rise of each slot's use probability by the first view
     pea = np.zeros(ncell)              # the first view's own use probability
@@ -168,7 +175,6 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
     dp = np.empty(S)
     for q in range(firsts.shape[0]):
         a = firsts[q]
-        ga = 0.0
         for e in range(offsets[a], offsets[a + 1]):
             c = cells[e]
             pea[c] = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
@@ -176,27 +182,24 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
                 Fa[c, r] = Fn[r]
             for m in range(nmem[c]):
                 dpa[c, m] = dp[m]
-            bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-            part[c] = (b[c] - bn) * area[c] if bn < b[c] else 0.0
             mark[c] = e
-            ga += part[c]
-        out[q, a] = ga / total
-        for k in range(n):
+        out[q, a] = gsum[a] / total
+        for k in prange(n):
             if k == a:
                 continue
-            g = ga
+            g = gsum[a] + gsum[k]
+            if K.boxes_disjoint(box, a, k):
+                out[q, k] = g / total
+                continue
+            Fk = np.empty(6)
             for e in range(offsets[k], offsets[k + 1]):
                 c = cells[e]
                 ea = mark[c]
                 if ea < 0:
-                    _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
-                    bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-                    if bn < b[c]:
-                        g += (b[c] - bn) * area[c]
                     continue
                 # both views see the cell: e after ea, against the slots as ea left them
                 for r in range(6):
-                    Fn[r] = Fa[c, r]
+                    Fk[r] = Fa[c, r]
                 qk = 1.0
                 for m in range(nmem[c]):
                     pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], mem[c, m, 0], mem[c, m, 1],
@@ -205,7 +208,7 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
                         qk *= 1.0 - pm
                         d = (1.0 - mem[c, m, 4] - dpa[c, m]) * pm
                         for r in range(6):
-                            Fn[r] += d * mem[c, m, 5 + r]
+                            Fk[r] += d * mem[c, m, 5 + r]
                 if nmem[c] < S:           # the first view is remembered: a partner too
                     pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], dirs[ea, 0], dirs[ea, 1],
                                   dirs[ea, 2], dists[ea], cos_max, th_max, ln_rmax)
@@ -213,12 +216,12 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
                         qk *= 1.0 - pm
                         d = (1.0 - pea[c]) * pm
                         for r in range(6):
-                            Fn[r] += d * info6[ea, r]
+                            Fk[r] += d * info6[ea, r]
                 pe = 1.0 - qk
                 for r in range(6):
-                    Fn[r] += pe * info6[e, r]
-                bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-                g += ((b[c] - bn) * area[c] if bn < b[c] else 0.0) - part[c]
+                    Fk[r] += pe * info6[e, r]
+                bn = K.bound_from_info(Fk[0], Fk[1], Fk[2], Fk[3], Fk[4], Fk[5], crit, smax)
+                g += ((b[c] - bn) * area[c] if bn < b[c] else 0.0) - dec[ea] - dec[e]
             out[q, k] = g / total
         for e in range(offsets[a], offsets[a + 1]):
             mark[cells[e]] = -1
@@ -314,8 +317,13 @@ class MatchedFisherUtility:
         return self.imap.observations(views)
 
     def gains(self, obs: Observations) -> np.ndarray:
-        return _matched_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
-                              self.total, self.mem, self.nmem, *self._lim())
+        return self._gains_and_decreases(obs)[0]
+
+    def _gains_and_decreases(self, obs):
+        dec = np.zeros(len(obs.cells))
+        g = _matched_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
+                           self.total, self.mem, self.nmem, dec, *self._lim())
+        return g, dec
 
     def commit(self, obs: Observations, indices) -> None:
         sel = np.atleast_1d(np.asarray(indices, dtype=np.int64))
@@ -360,8 +368,9 @@ class MatchedFisherUtility:
         """(len(firsts), len(obs)) gains of the pairs {firsts[q], k}, the second view
         matched against the cell's remembered views and the first."""
         firsts = np.ascontiguousarray(np.atleast_1d(firsts), dtype=np.int64)
+        dec = self._gains_and_decreases(obs)[1]
         return _matched_pair_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
-                                   self.total, self.mem, self.nmem, firsts, *self._lim())
+                                   self.total, self.mem, self.nmem, firsts, dec, self.imap.window[3], *self._lim())
 
     def pair_gains_reference(self, obs, firsts) -> np.ndarray:
         """:meth:`pair_gains` by committing each pair on a copy (the slow reference)."""

@@ -160,7 +160,7 @@ class FisherUtility(_Base):
         self.imap.add_observed(obs, indices)
 
     def pair_gains(self, obs, firsts):
-        """(len(firsts), len(obs)) gains of the pairs {firsts[q], k} (one kernel pass each)."""
+        """(len(firsts), len(obs)) gains of the pairs {firsts[q], k} (shared cells only)."""
         return self.imap.pair_gains_observed(obs, firsts)
 
 

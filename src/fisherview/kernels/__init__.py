@@ -26,7 +26,7 @@ from ._horizons import FAR_RADIUS_M, HORIZON_RADIUS, HQ, N_SECTORS, build_occlus
 from ._los import (cell_clear, clear_from_tables, ladder_clear, line_of_sight_clear, ray_sector, relief_of,  # noqa: E402
                    segment_clear, view_zclear)
 from ._map import (add_from_observations, add_views, collect_observations, count_observations, gains_from_observations,  # noqa: E402
-                   gains_sets, gains_single, observation_weights, pair_gains_from_observations)
+                   gains_sets, gains_single, observation_weights, pair_gains_from_observations, view_boxes, boxes_disjoint)
 from ._scene import build_scene, roi_window  # noqa: E402
 from ._tree import TreeWork, balance_units, leaf_segment_ids, tree_gains, tree_gains_by_sequences  # noqa: E402
 from ._types import CRITERIA, JIT, W_DEG, MapState, Params, Relief, Scene, make_params  # noqa: E402
@@ -41,6 +41,6 @@ __all__ = [
     "bound_from_info", "weight_series", "footprint", "row_span", "segment_boxes",
     "observe_row", "cell_info", "walk_buffers", "view_begin", "visible_row",
     "gains_single", "gains_sets", "add_views", "observation_weights", "count_observations", "collect_observations",
-    "gains_from_observations", "pair_gains_from_observations", "add_from_observations", "tree_gains", "tree_gains_by_sequences", "balance_units", "leaf_segment_ids",
+    "gains_from_observations", "pair_gains_from_observations", "view_boxes", "boxes_disjoint", "add_from_observations", "tree_gains", "tree_gains_by_sequences", "balance_units", "leaf_segment_ids",
     "_G", "_eig_series", "_g_of_r", "_estrin_np",
 ]

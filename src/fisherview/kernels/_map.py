@@ -217,52 +217,91 @@ def add_from_observations(sc, prm, st, offsets, cells, info6, sel):
             st.bcache[jj, ii] = bound_from_info(F[0], F[1], F[2], F[3], F[4], F[5], prm.crit, prm.smax)
 
 
+@nb.njit(**_JIT)
+def view_boxes(offsets, cells, wnx):
+    """(n, 4) int64: per view of the observation lists, the window box of its cells
+    (row min, row max, column min, column max); an empty view gets an empty box."""
+    n = offsets.shape[0] - 1
+    out = np.empty((n, 4), dtype=np.int64)
+    for k in range(n):
+        out[k, 0] = out[k, 2] = 1 << 40
+        out[k, 1] = out[k, 3] = -(1 << 40)
+        for e in range(offsets[k], offsets[k + 1]):
+            jj = cells[e] // wnx
+            ii = cells[e] - jj * wnx
+            out[k, 0] = min(out[k, 0], jj)
+            out[k, 1] = max(out[k, 1], jj)
+            out[k, 2] = min(out[k, 2], ii)
+            out[k, 3] = max(out[k, 3], ii)
+    return out
+
+
+@nb.njit(inline="always", **_JIT)
+def boxes_disjoint(box, a, k):
+    """Do views a and k of ``view_boxes`` see no common cell for certain?"""
+    return box[a, 1] < box[k, 0] or box[k, 1] < box[a, 0] or box[a, 3] < box[k, 2] or box[k, 3] < box[a, 2]
+
+
 @nb.njit(parallel=True, **_JIT)
-def pair_gains_from_observations(sc, prm, st, offsets, cells, info6, firsts):
-    """Eq. 15 of the view pairs ``{firsts[q], k}`` for every view ``k``: out[q, k] (the
-    single gain of ``firsts[q]`` where ``k == firsts[q]``), from the sparse observation
-    lists. Each pair costs one pass over view ``k``'s cells: a cell that the first view
-    sees too is scored with both views' information. Oracle: ``gains_arrays`` of the pair."""
+def observation_decreases(sc, prm, st, offsets, cells, info6):
+    """Per observation e of the sparse lists, the area-weighted decrease of its cell's
+    bound were its view committed alone (the summands of eq. 15, un-normalised)."""
     n = offsets.shape[0] - 1
     wnx = sc.wnx
-    ncell = sc.wny * wnx
-    out = np.zeros((firsts.shape[0], n))
-    mark = np.full(ncell, -1, dtype=np.int64)     # observation index of the first view per cell
-    part = np.zeros(ncell)                        # the first view's own decrease per cell
-    for q in range(firsts.shape[0]):
-        a = firsts[q]
-        ga = 0.0
-        for e in range(offsets[a], offsets[a + 1]):
+    dec = np.zeros(cells.shape[0])
+    for k in prange(n):
+        for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
             jj = c // wnx
             ii = c - jj * wnx
             F = st.info[jj, ii]
-            b = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
-                                F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-            part[c] = bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
-            mark[c] = e
-            ga += part[c]
+            b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
+                                    F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
+            dec[e] = bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+    return dec
+
+
+@nb.njit(parallel=True, **_JIT)
+def pair_gains_from_observations(sc, prm, st, offsets, cells, info6, firsts):
+    """Eq. 15 of the view pairs ``{firsts[q], k}`` for every view ``k``: out[q, k] (the
+    single gain of ``firsts[q]`` where ``k == firsts[q]``), from the sparse observation
+    lists. A pair's gain is the two single gains plus, on the cells both views see, the
+    joint decrease minus the two single ones: only shared cells need a bound, and pairs
+    whose cell boxes are disjoint none. Oracle: ``gains_arrays`` of the pair."""
+    n = offsets.shape[0] - 1
+    wnx = sc.wnx
+    ncell = sc.wny * wnx
+    box = view_boxes(offsets, cells, wnx)
+    dec = observation_decreases(sc, prm, st, offsets, cells, info6)
+    gsum = np.zeros(n)
+    for k in range(n):
+        for e in range(offsets[k], offsets[k + 1]):
+            gsum[k] += dec[e]
+    out = np.zeros((firsts.shape[0], n))
+    mark = np.full(ncell, -1, dtype=np.int64)     # observation index of the first view per cell
+    for q in range(firsts.shape[0]):
+        a = firsts[q]
+        for e in range(offsets[a], offsets[a + 1]):
+            mark[cells[e]] = e
         for k in prange(n):
             if k == a:
-                out[q, k] = ga / sc.total_area
+                out[q, k] = gsum[a] / sc.total_area
                 continue
-            g = ga
-            for e in range(offsets[k], offsets[k + 1]):
-                c = cells[e]
-                jj = c // wnx
-                ii = c - jj * wnx
-                F = st.info[jj, ii]
-                ea = mark[c]
-                if ea >= 0:
+            g = gsum[a] + gsum[k]
+            if not boxes_disjoint(box, a, k):
+                for e in range(offsets[k], offsets[k + 1]):
+                    c = cells[e]
+                    ea = mark[c]
+                    if ea < 0:
+                        continue
+                    jj = c // wnx
+                    ii = c - jj * wnx
+                    F = st.info[jj, ii]
                     b = bound_from_info(F[0] + info6[e, 0] + info6[ea, 0], F[1] + info6[e, 1] + info6[ea, 1],
                                         F[2] + info6[e, 2] + info6[ea, 2], F[3] + info6[e, 3] + info6[ea, 3],
                                         F[4] + info6[e, 4] + info6[ea, 4], F[5] + info6[e, 5] + info6[ea, 5],
                                         prm.crit, prm.smax)
-                    g += bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a) - part[c]
-                else:
-                    b = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2],
-                                        F[3] + info6[e, 3], F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-                    g += bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+                    g += bound_decrease(b, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a) - dec[ea] - dec[e]
             out[q, k] = g / sc.total_area
         for e in range(offsets[a], offsets[a + 1]):
             mark[cells[e]] = -1
