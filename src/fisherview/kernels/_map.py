@@ -180,6 +180,18 @@ def collect_observations(sc, prm, P, R, offsets, cells, weights, info6, dirs, di
                 e += 1
 
 
+@nb.njit(inline="always", **_JIT)
+def observation_decrease(sc, prm, st, c, info6, e, wnx):
+    """Area-weighted decrease of window cell c's bound by observation e alone (eq. 15's
+    summand, un-normalised)."""
+    jj = c // wnx
+    ii = c - jj * wnx
+    F = st.info[jj, ii]
+    b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
+                            F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
+    return bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+
+
 @nb.njit(parallel=True, **_JIT)
 def gains_from_observations(sc, prm, st, offsets, cells, info6):
     """Eq. 15 of single views given their sparse observation lists."""
@@ -189,13 +201,7 @@ def gains_from_observations(sc, prm, st, offsets, cells, info6):
     for k in prange(n):
         g = 0.0
         for e in range(offsets[k], offsets[k + 1]):
-            c = cells[e]
-            jj = c // wnx
-            ii = c - jj * wnx
-            F = st.info[jj, ii]
-            b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
-                                    F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-            g += bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+            g += observation_decrease(sc, prm, st, cells[e], info6, e, wnx)
         out[k] = g / sc.total_area
     return out
 
@@ -251,13 +257,7 @@ def observation_decreases(sc, prm, st, offsets, cells, info6):
     dec = np.zeros(cells.shape[0])
     for k in prange(n):
         for e in range(offsets[k], offsets[k + 1]):
-            c = cells[e]
-            jj = c // wnx
-            ii = c - jj * wnx
-            F = st.info[jj, ii]
-            b_new = bound_from_info(F[0] + info6[e, 0], F[1] + info6[e, 1], F[2] + info6[e, 2], F[3] + info6[e, 3],
-                                    F[4] + info6[e, 4], F[5] + info6[e, 5], prm.crit, prm.smax)
-            dec[e] = bound_decrease(b_new, st.bcache[jj, ii], sc.area_w[jj, ii], prm.phi_a)
+            dec[e] = observation_decrease(sc, prm, st, cells[e], info6, e, wnx)
     return dec
 
 
