@@ -72,6 +72,42 @@ def test_qgc_plan_structure_and_coordinates(run, tmp_path):
     assert all(it["frame"] == 0 and it["AltitudeMode"] == 2 for it in img)
 
 
+def test_qgc_plan_geofence_is_the_roi_plus_margin(run, tmp_path):
+    """The fixed-wing plan's inclusion fence read back: the ROI plus the run's geofence
+    margin (within the map), shrunk by one cell; the home and every waypoint inside it."""
+    from shapely.geometry import MultiPoint, Point, Polygon, box
+    from shapely.ops import unary_union
+
+    from fisherview.io.runs import read_config
+    from fisherview.scenario import terrain_from_spec
+    out = tmp_path / "f.plan"
+    p = run_cli("export", run, "--format", "qgc-plan", "--out", out)
+    assert p.returncode == 0 and "outside its geofence" not in p.stderr, p.stderr
+    plan = json.loads(out.read_text())
+    fence = plan["geoFence"]
+    assert fence["version"] == 2 and fence["circles"] == []
+    (poly,) = fence["polygons"]
+    assert poly["inclusion"] is True and poly["version"] == 1 and len(poly["polygon"]) >= 4
+    tf = Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
+    shape = Polygon([tf.transform(lon, lat) for lat, lon in poly["polygon"]])
+    assert shape.is_valid
+    cfg = read_config(run)
+    margin = cfg["safety"]["geofence_margin_m"]
+    t = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0))
+    res = t.resolution
+    jj, ii = np.nonzero(t.roi_mask)
+    cells = unary_union([box(t.x0 + i * res, t.y0 + j * res, t.x0 + (i + 1) * res, t.y0 + (j + 1) * res)
+                         for j, i in zip(jj, ii)])
+    mapbox = box(*t.bounds)
+    expected = cells.buffer(margin).intersection(mapbox)
+    assert shape.covers(cells)                                         # the whole ROI
+    assert shape.within(expected.buffer(res))                          # no more than ROI + margin
+    assert expected.buffer(-2.5 * res).within(shape)                   # and not much less
+    home = plan["mission"]["plannedHomePosition"]
+    pts = [tf.transform(it["params"][5], it["params"][4]) for it in plan["mission"]["items"] if it["frame"] == 0]
+    assert shape.covers(MultiPoint(pts)) and shape.covers(Point(tf.transform(home[1], home[0])))
+
+
 def test_kml_parses_with_fastkml(run, tmp_path):
     out = tmp_path / "m.kml"
     assert run_cli("export", run, "--format", "kml", "--out", out).returncode == 0

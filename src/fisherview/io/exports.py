@@ -9,6 +9,10 @@ Yaw in the CSV/GeoJSON exports is the compass heading of the image top (degrees
 clockwise from north); pitch (nose up) and roll (right wing down) of the camera carrier
 in degrees, so that common photogrammetry software can read them as image orientation
 priors.
+
+The ``.plan`` carries the geofence the survey was planned in (the ROI plus the run's
+``safety.geofence_margin_m``, within the map) as one inclusion polygon, as the multirotor
+missions do (:func:`fence_polygon`); a waypoint or home outside it is named in a ``note:``.
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ import numpy as np
 from ..camera import Camera, attitude_from_world_from_camera, matrix_from_quaternion, quaternion_from_matrix
 from ..config import InformationConfig, VehicleConfig
 from ..errors import InputError
+from ..safety import SafetyChecker, SafetyLimits
+from .missions import qgc_geofence
 from .runs import atomic_dir, atomic_write_text, read_csv
 
-__all__ = ["FORMATS", "export_run", "to_wgs84"]
+__all__ = ["FORMATS", "export_run", "to_wgs84", "fence_polygon", "run_fence"]
 
 FORMATS = ("qgc-plan", "wpl", "kml", "geojson", "csv", "colmap", "geotiff")
 
@@ -44,6 +50,40 @@ def to_wgs84(crs: str, x, y):
     from pyproj import Transformer
     tf = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     return tf.transform(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+
+
+def fence_polygon(terrain, fence) -> np.ndarray:
+    """The geofence as one polygon (m, 2) in the world frame: the largest region of the
+    fence mask's cells (``fence``: bool, the grid's shape, :class:`SafetyChecker`'s), shrunk
+    by one cell (paths are checked against the mask shrunk by one cell) and simplified
+    within half a cell."""
+    from rasterio.features import shapes
+    from rasterio.transform import Affine
+    from shapely.geometry import shape
+    res = terrain.resolution
+    tf = Affine(res, 0.0, terrain.x0, 0.0, res, terrain.y0)       # row j grows northwards
+    polys = [shape(g) for g, v in shapes(fence.astype(np.uint8), mask=fence, transform=tf) if v]
+    poly = max(polys, key=lambda p: p.area).buffer(-res).simplify(0.5 * res)
+    if poly.geom_type != "Polygon":
+        poly = max(poly.geoms, key=lambda p: p.area)
+    return np.asarray(poly.exterior.coords)[:-1]
+
+
+def run_fence(cfg, terrain) -> np.ndarray:
+    """The geofence polygon a fixed-wing run was planned in (its safety limits on its terrain)."""
+    return fence_polygon(terrain, SafetyChecker(terrain, SafetyLimits.from_dict(cfg.get("safety"))).fence)
+
+
+def _outside_note(terrain, fence_xy, items):
+    """A ``note:`` line when mission positions lie outside the fence polygon (else None)."""
+    from pyproj import Transformer
+    from shapely.geometry import Point, Polygon
+    lonlat = [(it["params"][5], it["params"][4]) for it in items if it["frame"] == MAV_FRAME_GLOBAL]
+    x, y = Transformer.from_crs("EPSG:4326", terrain.crs, always_xy=True).transform(*np.array(lonlat).T)
+    poly = Polygon(fence_xy)
+    out = sum(not poly.covers(Point(a, b)) for a, b in zip(np.atleast_1d(x), np.atleast_1d(y)))
+    return (f"note: {out} of the plan's {len(lonlat)} positions lie outside its geofence polygon (the ROI plus "
+            "the run's geofence margin)") if out else None
 
 
 def _load(run_dir: Path):
@@ -109,7 +149,7 @@ def _mission(cfg, P, t, traj, terrain, home_latlon=None):
     return home, items
 
 
-def _plan_json(cfg, home, items):
+def _plan_json(cfg, home, items, fence_xy, crs):
     out = []
     for k, it in enumerate(items, start=1):
         d = {"autoContinue": True, "command": it["command"], "doJumpId": k, "frame": it["frame"],
@@ -119,7 +159,7 @@ def _plan_json(cfg, home, items):
         out.append(d)
     speed = VehicleConfig.from_dict(cfg.get("vehicle")).airspeed_mps
     plan = {"fileType": "Plan", "version": 1, "groundStation": "fisherview",
-            "geoFence": {"circles": [], "polygons": [], "version": 2},
+            "geoFence": qgc_geofence(crs, fence_xy),
             "rallyPoints": {"points": [], "version": 2},
             "mission": {"version": 2, "firmwareType": MAV_AUTOPILOT_PX4, "vehicleType": MAV_TYPE_FIXED_WING,
                         "cruiseSpeed": speed, "hoverSpeed": 5.0, "globalPlanAltitudeMode": 2,
@@ -230,7 +270,7 @@ def export_run(run_dir, fmt: str, out, home=None) -> Path:
     if not out.parent.exists():
         raise InputError(f"the folder of {out} does not exist")
     cfg, P, R, t, traj, terrain, camera = _load(run_dir)
-    att = _attitudes(R)
+    att, note = _attitudes(R), None
     if fmt in ("colmap", "geotiff"):
         with atomic_dir(out) as tmp:
             if fmt == "colmap":
@@ -240,11 +280,21 @@ def export_run(run_dir, fmt: str, out, home=None) -> Path:
         return out
     if fmt in ("qgc-plan", "wpl"):
         home, items = _mission(cfg, P, t, traj, terrain, home)
-        text = _plan_json(cfg, home, items) if fmt == "qgc-plan" else _wpl(home, items)
+        if fmt == "qgc-plan":
+            fence = run_fence(cfg, terrain)
+            text = _plan_json(cfg, home, items, fence, terrain.crs)
+            home_item = {"frame": MAV_FRAME_GLOBAL, "params": [0, 0, 0, 0, home[0], home[1], home[2]]}
+            note = _outside_note(terrain, fence, [home_item, *items])
+        else:
+            text = _wpl(home, items)
     elif fmt == "kml":
         text = _kml(cfg, P, t, traj, terrain, att)
     elif fmt == "geojson":
         text = _geojson(P, t, traj, terrain, att)
     else:
         text = _csv(P, t, terrain, att)
-    return atomic_write_text(out, text)
+    out = atomic_write_text(out, text)
+    if fmt == "qgc-plan" and note:
+        import sys
+        print(note, file=sys.stderr)
+    return out

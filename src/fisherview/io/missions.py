@@ -55,7 +55,8 @@ from ..errors import InputError
 from .runs import atomic_path
 
 __all__ = ["Mission", "MISSION_FORMATS", "VERTICAL_DATUMS", "DJI_DRONES", "mission_heights", "dji_wpml_texts",
-           "litchi_csv_text", "qgc_plan_text", "write_mission", "vertical_reference", "assumed_datum_note"]
+           "litchi_csv_text", "qgc_plan_text", "qgc_geofence", "write_mission", "vertical_reference",
+           "assumed_datum_note"]
 
 MISSION_FORMATS = {"dji-wpml": ".kmz", "litchi": ".csv", "qgc-plan": ".plan"}
 VERTICAL_DATUMS = ("AMSL", "ellipsoidal")
@@ -180,9 +181,9 @@ def vertical_reference(m: Mission, fmt: str, dji_height_mode: str = "relativeToS
     return f"DJI executeHeightMode relativeToStartPoint: heights relative to the take-off point; {dem}"
 
 
-def _wgs84(m: Mission, x, y):
+def _wgs84(crs: str, x, y):
     from pyproj import Transformer
-    tf = Transformer.from_crs(m.crs, "EPSG:4326", always_xy=True)
+    tf = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     lon, lat = tf.transform(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
     return np.atleast_1d(lon), np.atleast_1d(lat)
 
@@ -309,7 +310,7 @@ def dji_wpml_texts(m: Mission, drone: str = "m3e", dji_height_mode: str = "relat
     else:
         exec_h, tmpl_h, tmpl_mode = h["relative"], h["relative"], "relativeToStartPoint"
     ell = h["ellipsoidal"] if h["ellipsoidal"] is not None else h["relative"]
-    lon, lat = _wgs84(m, m.positions[:, 0], m.positions[:, 1])
+    lon, lat = _wgs84(m.crs, m.positions[:, 0], m.positions[:, 1])
     heading = _signed_heading(m.heading_deg)
     rth = float(max(h["relative"].max(), 20.0))
     ref = vertical_reference(m, "dji-wpml", dji_height_mode)
@@ -320,7 +321,7 @@ def dji_wpml_texts(m: Mission, drone: str = "m3e", dji_height_mode: str = "relat
     _el(tdoc, "author", "fisherview")
     mc = _mission_config(tdoc, m, drone, rth)
     if h["takeoff_ellipsoidal"] is not None:   # DJI: the reference take-off point is in ellipsoidal heights
-        tlon, tlat = _wgs84(m, m.takeoff_xyz[0], m.takeoff_xyz[1])
+        tlon, tlat = _wgs84(m.crs, m.takeoff_xyz[0], m.takeoff_xyz[1])
         _el(mc, "takeOffRefPoint", f"{tlat[0]:.9f},{tlon[0]:.9f},{h['takeoff_ellipsoidal']:.3f}")
         _el(mc, "takeOffRefPointAGLHeight", 0)
     tf = ET.SubElement(tdoc, f"{{{KML_NS}}}Folder")
@@ -385,7 +386,7 @@ def litchi_csv_text(m: Mission) -> str:
     if len(bad):
         raise InputError(f"Litchi altitudes must be within -200..500 m of the take-off point; waypoint {bad[0]} is "
                          f"{rel[bad[0]]:.0f} m")
-    lon, lat = _wgs84(m, m.positions[:, 0], m.positions[:, 1])
+    lon, lat = _wgs84(m.crs, m.positions[:, 0], m.positions[:, 1])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(LITCHI_COLUMNS)
@@ -412,6 +413,17 @@ def _item(command, frame, params, jump, amsl=None):
     return d
 
 
+def qgc_geofence(crs: str, fence_xy) -> dict:
+    """A plan's ``geoFence``: the polygon ``fence_xy`` ((m, 2), world frame; None: none) as
+    one inclusion polygon of [lat, lon] vertices."""
+    polygons = []
+    if fence_xy is not None:
+        flon, flat = _wgs84(crs, fence_xy[:, 0], fence_xy[:, 1])
+        polygons.append({"inclusion": True, "polygon": [[float(a), float(b)] for a, b in zip(flat, flon)],
+                         "version": 1})
+    return {"circles": [], "polygons": polygons, "version": 2}
+
+
 def qgc_plan_text(m: Mission, autopilot: str = "px4") -> str:
     """A QGroundControl plan: take-off at the take-off point to the first waypoint's
     altitude, then per waypoint the gimbal setpoint (executed on the way to it), the
@@ -424,8 +436,8 @@ def qgc_plan_text(m: Mission, autopilot: str = "px4") -> str:
         raise InputError("MAVLink altitudes are AMSL and the DEM is ellipsoidal: give the geoid undulation at the "
                          "site (--geoid-undulation, metres, ellipsoidal minus AMSL)")
     amsl = h["amsl"]
-    lon, lat = _wgs84(m, m.positions[:, 0], m.positions[:, 1])
-    tlon, tlat = _wgs84(m, m.takeoff_xyz[0], m.takeoff_xyz[1])
+    lon, lat = _wgs84(m.crs, m.positions[:, 0], m.positions[:, 1])
+    tlon, tlat = _wgs84(m.crs, m.takeoff_xyz[0], m.takeoff_xyz[1])
     tlat, tlon = float(tlat[0]), float(tlon[0])
     nan = float("nan")
     items = [_item(MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL, [0.0, 0.0, 0.0, float(m.heading_deg[0]), tlat, tlon,
@@ -444,16 +456,10 @@ def qgc_plan_text(m: Mission, autopilot: str = "px4") -> str:
                                len(items) + 1))
     items.append(_item(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL, [0.0, 0.0, 0.0, nan, tlat, tlon, float(h["takeoff_amsl"])],
                        len(items) + 1, float(h["takeoff_amsl"])))
-    polygons = []
-    if m.geofence_xy is not None:
-        flon, flat = _wgs84(m, m.geofence_xy[:, 0], m.geofence_xy[:, 1])
-        polygons.append({"inclusion": True, "polygon": [[float(a), float(b)] for a, b in zip(flat, flon)],
-                         "version": 1})
     plan = {"fileType": "Plan", "version": 1, "groundStation": "fisherview",
             "fisherview": {"verticalReference": vertical_reference(m, "qgc-plan"), "demVerticalDatum": m.datum,
                            "datumDeclared": m.vertical_datum is not None},
-            "geoFence": {"circles": [], "polygons": polygons, "version": 2},
-            "rallyPoints": {"points": [], "version": 2},
+            "geoFence": qgc_geofence(m.crs, m.geofence_xy), "rallyPoints": {"points": [], "version": 2},
             "mission": {"version": 2, "firmwareType": AUTOPILOTS[autopilot], "vehicleType": MAV_TYPE_QUADROTOR,
                         "cruiseSpeed": float(m.speed_mps), "hoverSpeed": float(m.speed_mps),
                         "globalPlanAltitudeMode": QGC_ALT_ABSOLUTE,

@@ -24,6 +24,7 @@ from .._config_tour import TourConfig, parse_takeoff
 from ..camera import quaternion_from_matrix
 from ..errors import InputError
 from ..information import InformationMap
+from ..io.exports import fence_polygon
 from ..io.missions import assumed_datum_note
 from ..io.tour_export import dem_vertical_datum
 from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv
@@ -87,21 +88,6 @@ def takeoff_point(terrain, vehicle: Multirotor, checker: SafetyChecker) -> np.nd
     return np.array([x, y, ground if alt is None else max(alt, ground)])
 
 
-def fence_polygon(terrain, checker: SafetyChecker) -> np.ndarray:
-    """The geofence as one polygon (m, 2) in the world frame: the largest region of the
-    fence mask's cells, shrunk by one cell and simplified within half a cell."""
-    from rasterio.features import shapes
-    from rasterio.transform import Affine
-    from shapely.geometry import shape
-    res = terrain.resolution
-    tf = Affine(res, 0.0, terrain.x0, 0.0, res, terrain.y0)       # row j grows northwards
-    polys = [shape(g) for g, v in shapes(checker.fence.astype(np.uint8), mask=checker.fence, transform=tf) if v]
-    poly = max(polys, key=lambda p: p.area).buffer(-res).simplify(0.5 * res)
-    if poly.geom_type != "Polygon":
-        poly = max(poly.geoms, key=lambda p: p.area)
-    return np.asarray(poly.exterior.coords)[:-1]
-
-
 def plan_tour(cfg: TourConfig, on_step=None) -> dict:
     """Plan without writing: the terrain, the views per battery and their numbers."""
     sc = cfg.scenario
@@ -153,7 +139,7 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         imap.add((P[[c for r in routes for c in r]], R[[c for r in routes for c in r]]))
     return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
                 heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
-                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker), skipped=skipped)
+                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker.fence), skipped=skipped)
 
 
 def flight_progress(cfg: TourConfig, plan) -> list[dict]:
