@@ -384,7 +384,10 @@ def run_all(a, out):
     bench_scaling(results, out)
     if not a.quick:
         bench_memory(results)
-    import runpy  # issue 18: a regional DEM with a small ROI (benchmarks/big_dem.py)
+    import runpy  # issue 17: a multirotor tour, 200 of 2,000 views over 1 km² (benchmarks/tour_bench.py)
+    runpy.run_path(str(Path(__file__).with_name("tour_bench.py")))["bench_tour"](results, 1 if a.quick else 3,
+                                                                                 terrain_of_area)
+    # issue 18: a regional DEM with a small ROI (benchmarks/big_dem.py)
     runpy.run_path(str(Path(__file__).with_name("big_dem.py")))["bench_big_dem"](results)
     if not a.quick:  # issue 18: a 4 km² ROI, and the judges' scaling with ROI area (~2.5 min)
         runpy.run_path(str(Path(__file__).with_name("large_roi.py")))["bench_large_roi"](results)
