@@ -20,6 +20,8 @@ KML = "{http://www.opengis.net/kml/2.2}"
 
 
 class _Map:
+    n_views = 0
+
     def __init__(self, u):
         self.u = u
 

@@ -169,6 +169,10 @@ class TourConfig(Config):
     """``fast``: judge the views with the fast evaluator (precision / completeness at the accuracy)."""
     solver: str = "auto"
     """Ordering: ``auto`` (OR-Tools when installed, else 2-opt), ``ortools``, ``2-opt``."""
+    receding: bool = False
+    """Receding horizon (:mod:`fisherview.planners.receding`): replan after each battery from the views flown."""
+    replan_every: int | None = None
+    """Receding horizon: replan after every this many views too (implies ``receding``); None: after each battery."""
     vertical_datum: str | None = None
     """The DEM's vertical datum, ``AMSL`` or ``ellipsoidal``; None: assumed AMSL (a note says so)."""
     geoid_undulation_m: float | None = None
@@ -177,10 +181,17 @@ class TourConfig(Config):
     def to_dict(self) -> dict:
         d = super().to_dict()
         d["command"] = "tour"
-        for k in ("max_views", "vertical_datum", "geoid_undulation_m"):
+        for k in ("max_views", "vertical_datum", "geoid_undulation_m", "replan_every"):
             if d[k] is None:
                 del d[k]
+        if not d["receding"]:      # one-shot tours keep the config.yaml they had
+            del d["receding"]
         return d
+
+    @property
+    def replans(self) -> bool:
+        """The receding-horizon variant is asked for (``receding`` or ``replan_every``)."""
+        return bool(self.receding) or self.replan_every is not None
 
     def validate(self):
         if not (self.accuracy_m > 0) or not math.isfinite(self.accuracy_m):
@@ -201,5 +212,13 @@ class TourConfig(Config):
             raise InputError(f"unknown evaluator {self.evaluator!r}; choose none or fast")
         if self.solver not in ("auto", "ortools", "2-opt"):
             raise InputError(f"unknown solver {self.solver!r}; choose auto, ortools or 2-opt")
+        if not isinstance(self.receding, bool):
+            raise InputError(f"receding must be true or false, got {self.receding!r}")
+        if self.replan_every is not None and (isinstance(self.replan_every, bool) or
+                                              not isinstance(self.replan_every, int) or self.replan_every < 1):
+            raise InputError(f"--replan-every must be a whole number of views >= 1, got {self.replan_every!r}")
+        if self.replans and self.planner != "fisher":
+            raise InputError(f"the receding horizon replans the Fisher planner's views; the {self.planner} baseline "
+                             "flies a fixed pattern (drop --receding / --replan-every or use --planner fisher)")
         if self.vertical_datum is not None and self.vertical_datum not in ("AMSL", "ellipsoidal"):
             raise InputError(f"unknown vertical datum {self.vertical_datum!r}; choose AMSL or ellipsoidal")

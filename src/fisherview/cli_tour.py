@@ -37,6 +37,10 @@ TOUR = [
     Opt("--oblique-pitch", "oblique_pitch_deg", dict(type=float, help="baseline oblique: gimbal pitch, degrees")),
     Opt("--evaluator", "evaluator", dict(choices=["none", "fast"], help="judge the views with the fast evaluator")),
     Opt("--solver", "solver", dict(choices=["auto", "ortools", "2-opt"], help="tour ordering")),
+    Opt("--receding", "receding", dict(action="store_true", help="receding horizon: replan after each battery from "
+                                                                 "the information gathered so far")),
+    Opt("--replan-every", "replan_every", dict(type=int, help="receding horizon: replan after every N views too "
+                                                              "(implies --receding)")),
     Opt("--takeoff", "vehicle.takeoff", dict(help="take-off point LAT,LON[,ALT] (default: the ROI's south-west "
                                                   "corner, on the ground)")),
     Opt("--speed", "vehicle.cruise_speed_mps", dict(type=float, help="cruise speed, m/s")),
@@ -97,8 +101,9 @@ def cmd_tour(args):
     import json
     s = json.loads((out / "summary.json").read_text())
     flights = ", ".join(f"{t:.0f} s" for t in s["flight_s"])
+    rh = f"; receding horizon, {s['replans']} replans" if s.get("receding") else ""
     print(f"done: {s['planner']}, {s['views']} views on {s['batteries_used']} batteries ({flights}; "
-          f"ordered by {s['solver']}) -> {args.out}")
+          f"ordered by {s['solver']}{rh}) -> {args.out}")
     print(f"area with a bound below {s['accuracy_m']:g} m: {s['complete_at_accuracy']:.1%}; mean bound "
           f"{s['uncertainty_m']:.3f} m; min clearance {s['min_clearance_m']:.1f} m")
     t = s.get("time_to_complete_s")

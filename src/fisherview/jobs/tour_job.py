@@ -5,9 +5,10 @@ Everything is planned and checked before the output folder is touched, so bad in
 too short for one view and back, obliques asked of a camera without a gimbal) leaves
 nothing behind. The run folder then holds ``config.yaml``, ``views.csv`` (flight order,
 battery, pose, compass heading and gimbal pitch, arrival time), ``batteries.csv``,
-``progress.csv`` (the selection), ``geofence.csv`` (the fence polygon, world frame) and
-``summary.json`` (take-off point, vertical datum, times, completeness); each file is
-written atomically (:mod:`fisherview.io.runs`).
+``progress.csv`` (the selection; of the first plan with the receding horizon),
+``geofence.csv`` (the fence polygon, world frame), ``replans.csv`` (receding horizon: one
+row per plan) and ``summary.json`` (take-off point, vertical datum, times, completeness);
+each file is written atomically (:mod:`fisherview.io.runs`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write
 from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
 from ..planners.grid import five_direction_grids, nadir_grid
+from ..planners.receding import receding_tour
 from ..planners.tour import TourLegs, TourSelection, gimbal_candidates, order_batteries, select_views, split_sequence
 from ..requirement import height_for_accuracy
 from ..safety import SafetyChecker, SafetyLimits
@@ -42,6 +44,8 @@ VIEW_COLUMNS = ["order", "battery", "x", "y", "z", "qw", "qx", "qy", "qz", "head
                 "t", "candidate", "transit_out_z", "transit_back_z"]
 PROGRESS_COLUMNS = ["n_views", "battery", "candidate", "gain", "cost_s", "gain_per_s", "battery_s", "uncertainty",
                     "complete"]
+REPLAN_COLUMNS = ["replan", "views_flown", "battery", "battery_s_used", "complete", "uncertainty", "planned_views",
+                  "planned_batteries", "stop"]
 MARKERS = ["views.csv", "batteries.csv", "summary.json"]
 
 
@@ -111,16 +115,22 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
                          f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
     agl = (max(lo, 0.6 * hi), hi)
     imap = InformationMap(terrain, camera, "E", 2.0 * cfg.accuracy_m, 30.0, True)
-    skipped = 0
+    skipped, replans = 0, None
     if cfg.planner == "fisher":
         P, R, heading, pitch, agl_c = gimbal_candidates(terrain, vehicle, cfg.candidates, sc.seed, agl,
                                                         cfg.max_tilt_deg)
-        utility = make_utility("fisher", imap, sc.seed)
         obs = imap.observations((P, R))
         legs = TourLegs(vehicle, checker, home, P, heading)
-        sel = select_views(utility, obs, legs, cfg.batteries, cfg.accuracy_m, cfg.complete_fraction,
-                           cfg.max_views, on_step)
-        routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
+        if cfg.replans:     # fly and replan; the gathered map is the predicted one (no link here)
+            rt = receding_tour(lambda m: make_utility("fisher", m, sc.seed), imap, obs, legs, cfg.batteries,
+                               cfg.accuracy_m, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
+                               on_step=on_step)
+            routes, times, solver, replans = rt.routes, rt.times, rt.solver, rt.replans
+            sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
+        else:
+            sel = select_views(make_utility("fisher", imap, sc.seed), obs, legs, cfg.batteries, cfg.accuracy_m,
+                               cfg.complete_fraction, cfg.max_views, on_step)
+            routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
     else:      # the DJI-style baselines, flown through at the accuracy's height as DJI's planners fly them
         if cfg.planner == "oblique":
             if not vehicle.gimbal_reaches(cfg.oblique_pitch_deg):
@@ -139,7 +149,8 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         imap.add((P[[c for r in routes for c in r]], R[[c for r in routes for c in r]]))
     return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
                 heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
-                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker.fence), skipped=skipped)
+                solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker.fence), skipped=skipped,
+                replans=replans)
 
 
 def flight_progress(cfg: TourConfig, plan) -> list[dict]:
@@ -217,6 +228,8 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
     write_csv(out / "progress.csv", PROGRESS_COLUMNS, plan["selection"].rows)
     write_csv(out / "views.csv", VIEW_COLUMNS, rows)
     write_csv(out / "geofence.csv", ["x", "y"], [list(p) for p in plan["fence"]])
+    if plan["replans"] is not None:
+        write_csv(out / "replans.csv", REPLAN_COLUMNS, plan["replans"])
     write_csv(out / "batteries.csv", ["battery", "views", "flight_s", "battery_s"],
               [[b, len(r), t, vehicle.battery_s] for b, (r, t) in enumerate(zip(plan["routes"], plan["times"]), 1)])
     from pyproj import Transformer
@@ -240,6 +253,8 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "time_to_complete_s": reached[0]["t_s"] if reached else None,
                "images_to_complete": reached[0]["image"] if reached else None,
                "complete_fraction": cfg.complete_fraction, **_judge(cfg, plan),
+               "receding": cfg.replans, "replan_every": cfg.replan_every,
+               "replans": 0 if plan["replans"] is None else len(plan["replans"]) - 1,
                "min_clearance_m": float(min([*safe, float(np.min(plan["legs"].home_clearance[used]))]))}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     write_config(out / "config.yaml", d)

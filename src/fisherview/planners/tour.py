@@ -198,14 +198,20 @@ def _first_safe(legs: TourLegs, cur, rate, chunk: int = 16) -> int:
 
 
 def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float, complete_fraction: float,
-                 max_views: int | None = None, on_step=None) -> TourSelection:
-    """Greedy selection by gain per second of flight (module docstring, step 3)."""
+                 max_views: int | None = None, on_step=None, start=None, exclude=None) -> TourSelection:
+    """Greedy selection by gain per second of flight (module docstring, step 3).
+
+    A replanning (:mod:`fisherview.planners.receding`) continues a battery in flight:
+    ``start`` = (seconds since its take-off, candidate it is at), the first of the
+    ``batteries``; ``exclude`` (bool mask) marks candidates already flown. It then
+    returns what fits (possibly nothing) instead of refusing."""
     v = legs.vehicle
     cap, budget = v.capture_s, v.battery_s
-    n = len(legs.P)
     avail = legs.reachable & (obs.n_cells() > 0)
+    if exclude is not None:
+        avail &= ~np.asarray(exclude, dtype=bool)
     single = legs.out_s + cap + legs.back_s
-    if not np.any(avail & (single <= budget)):
+    if start is None and exclude is None and not np.any(avail & (single <= budget)):
         cand = np.flatnonzero(avail)
         if not len(cand):
             raise InputError("no candidate view is reachable from the take-off point within the clearance, the "
@@ -215,18 +221,18 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     sel = TourSelection(batteries=[[]])
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
-    t, cur = 0.0, None
+    t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
     while True:
         if max_views is not None and sum(map(len, sel.batteries)) >= max_views:
             sel.stop = "views"
             break
         g = np.asarray(utility.gains(obs), dtype=np.float64)
-        if not sel.rows and not (g[avail] > 0).any():
+        if not sel.rows and imap.n_views == 0 and not (g[avail] > 0).any():
             g = coverage          # the first Fisher step: no single view lowers a bound (see docstring)
         cost = (legs.out_s if cur is None else legs.from_view(cur)) + cap
         fits = avail & (t + cost + legs.back_s <= budget) & (g > 0)
         if not fits.any():
-            if not sel.batteries[-1] or len(sel.batteries) >= batteries or not (avail & (g > 0)).any():
+            if cur is None or len(sel.batteries) >= batteries or not (avail & (g > 0)).any():
                 sel.stop = "batteries" if (avail & (g > 0)).any() else "no gain"
                 break
             sel.batteries.append([])
