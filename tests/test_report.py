@@ -41,3 +41,34 @@ def test_report_renders_in_headless_chromium(tmp_path):
     dom = subprocess.run(cmd + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=300).stdout
     assert dom.count('class="main-svg"') >= 3, "plotly did not draw the figures"
     assert "valley · active" in dom and "valley · coverage" in dom
+
+
+def test_tour_report_shows_one_trace_per_battery(tmp_path):
+    import json
+    import re
+
+    from fisherview.cli import main
+    from fisherview.report import tour_figure
+    run = tmp_path / "tour"
+    assert main(["tour", "--vehicle", "multirotor", "--terrain", "valley", "--resolution", "10", "--accuracy", "0.2",
+                 "--candidates", "150", "--batteries", "3", "--battery-time", "200", "--vertical-datum", "AMSL",
+                 "--quiet", "--out", str(run)]) == 0
+    s = json.loads((run / "summary.json").read_text())
+    n = s["batteries_used"]
+    assert n >= 2
+    r = run_cli("report", run)
+    assert r.returncode == 0, r.stderr
+    text = (run / "report.html").read_text()
+    names = re.findall(r'"name":\s*"(battery \d+)"', text)
+    assert sorted(names) == sorted(f"battery {b}" for b in range(1, n + 1))      # one trace per battery
+    fig = tour_figure(run)
+    batteries = [t for t in fig.data if (t.name or "").startswith("battery ")]
+    assert [t.name for t in batteries] == [f"battery {b}" for b in range(1, n + 1)]
+    assert len({t.line.color for t in batteries}) == n                            # a colour each
+    assert sum(t.type == "surface" for t in fig.data) == 1                         # the terrain
+    views = [ln.split(",") for ln in (run / "views.csv").read_text().splitlines()[1:]]
+    for b, t in enumerate(batteries, start=1):                                     # a marker per view
+        assert sum(sz > 0 for sz in t.marker.size) == sum(int(v[1]) == b for v in views)
+    # the gimbal directions: one segment per view after the path, from the view downwards
+    ends = [t.z[k] for t in batteries for k, tx in enumerate(t.text) if tx == "gimbal direction" and t.z[k] is not None]
+    assert len(ends) == 2 * s["views"] and all(a > b for a, b in zip(ends[::2], ends[1::2]))

@@ -1,9 +1,11 @@
 """``fisherview report DIR``: one self-contained, interactive HTML page (plotly, offline).
 
-DIR is a run folder (a survey or a next-best-view run) or an experiment folder. The page
-holds: the terrain in 3D with the flown path and camera frusta, the predicted bound map
-and the evaluator's error map side by side, the progress curves of every method, and the
-summary table. plotly.js is embedded, so the page needs no network.
+DIR is a run folder (a survey, a next-best-view run or a multirotor tour) or an
+experiment folder. The page holds: the terrain in 3D with the flown path and camera
+frusta, the predicted bound map and the evaluator's error map side by side, the progress
+curves of every method, and the summary table. A tour (``fisherview tour``) is shown per
+battery in 3D instead (:func:`tour_figure`). plotly.js is embedded, so the page needs no
+network.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ def _run_dirs(root: Path) -> list[Path]:
 
 
 def _label(d: Path, cfg: dict) -> str:
+    if cfg.get("command") == "tour":
+        return f"{Path(str(cfg['scenario']['terrain'])).stem} · tour {cfg['planner']} · seed {cfg['scenario']['seed']}"
     if cfg.get("command") == "survey":
         return f"{Path(str(cfg['terrain'])).stem} · {cfg['planner']} · seed {cfg['seed']}"
     return f"{Path(str(cfg['terrain'])).stem} · {cfg.get('metric')} · {cfg['camera']['width']} px · seed {cfg['seed']}"
@@ -50,6 +54,70 @@ def _frustum_lines(P, R, camera, depth=25.0):
     return xs, ys, zs
 
 
+#: one colour per battery (cycled)
+BATTERY_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+                   "#bcbd22", "#7f7f7f"]
+
+
+def tour_figure(d: Path):
+    """A tour run in 3D: the terrain surface, and one trace per battery in its own colour:
+    the flight from the take-off point (transits included, as the missions fly it), a
+    marker at each view and a line from it along the gimbal's direction (half-way to the
+    ground); the geofence on the ground and the take-off point."""
+    import plotly.graph_objects as go
+
+    from .io.tour_export import tour_missions
+    from .multirotor import world_from_camera_gimbal
+    from .scenario import terrain_from_spec
+    cfg = read_config(d)
+    sc = cfg["scenario"]
+    t = terrain_from_spec(sc["terrain"], sc["resolution"], sc.get("roi"), sc.get("terrain_seed", 0),
+                          sc.get("origin"), geofence_margin_m=cfg.get("safety", {}).get("geofence_margin_m", 100.0))
+    views = read_csv(d / "views.csv")
+    missions = tour_missions(d)
+    x0, y0 = t.bounds[0], t.bounds[1]
+    step = max(1, int(round(max(t.shape) / 160)))
+    fig = go.Figure(go.Surface(x=t.centers_x[::step] - x0, y=t.centers_y[::step] - y0, z=t.elevation[::step, ::step],
+                               colorscale="Greys", showscale=False, opacity=0.85, name="terrain", hoverinfo="skip"))
+    home = missions[0].takeoff_xyz
+    for b, m in enumerate(missions, start=1):
+        rows = [r for r in views if int(r["battery"]) == b]
+        agl = iter(float(r["agl"]) for r in rows)
+        xs, ys, zs, size, text = [home[0]], [home[1]], [home[2]], [0], ["take-off"]
+        for k, (p, h, g, shot) in enumerate(zip(m.positions, m.heading_deg, m.gimbal_pitch_deg, m.capture)):
+            xs.append(p[0]); ys.append(p[1]); zs.append(p[2])
+            size.append(5 if shot else 0)
+            text.append(f"battery {b}: heading {h:.0f}°, gimbal {g:.0f}°" if shot else f"battery {b}: transit")
+        xs.append(home[0]); ys.append(home[1]); zs.append(home[2]); size.append(0); text.append("landing")
+        for p, h, g, shot in zip(m.positions, m.heading_deg, m.gimbal_pitch_deg, m.capture):
+            if not shot:
+                continue
+            axis = world_from_camera_gimbal(float(h), float(g))[:, 2]
+            q = p + axis * 0.5 * next(agl) / max(-axis[2], 0.5)
+            for v in (None, p, q):       # a break, then the gimbal's direction from the view
+                xs.append(None if v is None else v[0]); ys.append(None if v is None else v[1])
+                zs.append(None if v is None else v[2]); size.append(0); text.append("gimbal direction")
+        c = BATTERY_COLOURS[(b - 1) % len(BATTERY_COLOURS)]
+        fig.add_trace(go.Scatter3d(x=[v - x0 if v is not None else None for v in xs],
+                                   y=[v - y0 if v is not None else None for v in ys], z=zs, mode="lines+markers",
+                                   name=f"battery {b}", text=text, hoverinfo="text", line=dict(color=c, width=4),
+                                   marker=dict(color=c, size=size), connectgaps=False))
+    if (d / "geofence.csv").is_file():
+        f = np.array([[float(r["x"]), float(r["y"])] for r in read_csv(d / "geofence.csv")])
+        if len(f):
+            f = np.vstack([f, f[:1]])
+            fig.add_trace(go.Scatter3d(x=f[:, 0] - x0, y=f[:, 1] - y0, z=t.height_at(f[:, 0], f[:, 1]), mode="lines",
+                                       name="geofence", line=dict(color="black", width=2, dash="dash")))
+    fig.add_trace(go.Scatter3d(x=[home[0] - x0], y=[home[1] - y0], z=[home[2]], mode="markers", name="take-off",
+                               marker=dict(color="black", size=7, symbol="diamond")))
+    s = json.loads((d / "summary.json").read_text())
+    fig.update_layout(title=f"{_label(d, cfg)}: {s['views']} views, {len(missions)} batteries (a colour each; "
+                            "lines: the gimbal's direction)", height=650,
+                      scene=dict(aspectmode="data", xaxis_title="east (m)", yaxis_title="north (m)",
+                                 zaxis_title="elevation (m)"), margin=dict(l=0, r=0, t=40, b=0))
+    return fig
+
+
 def build_report(root: Path) -> Path:
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
@@ -68,6 +136,10 @@ def build_report(root: Path) -> Path:
     shown = {}
     for d in runs:
         cfg = read_config(d)
+        if cfg.get("command") == "tour":
+            if len(figs) < 4:
+                figs.append(tour_figure(d))
+            continue
         key = (str(cfg["terrain"]), cfg.get("planner") or cfg.get("metric"))
         shown.setdefault(key, d)
     for (terrain_spec, method), d in list(shown.items())[:4]:
@@ -132,6 +204,11 @@ def build_report(root: Path) -> Path:
     table_rows = []
     for d in runs:
         cfg = read_config(d)
+        if cfg.get("command") == "tour":       # predicted completion and the fast judge, if asked
+            s = json.loads((d / "summary.json").read_text())
+            table_rows.append([_label(d, cfg), s["views"], f"{s['uncertainty_m']:.3f}", s.get("fast_precision"),
+                               s.get("fast_completeness"), s.get("time_to_complete_s"), None])
+            continue
         if not (d / "progress.csv").is_file():
             continue
         rows = read_csv(d / "progress.csv")
@@ -154,7 +231,8 @@ def build_report(root: Path) -> Path:
     fc.update_xaxes(title="flight time (s) / number of images")
     fc.update_yaxes(range=[0, 1.02])
     fc.update_layout(height=420, title="progress of every run")
-    figs.append(fc)
+    if fc.data or not any(read_config(d).get("command") == "tour" for d in runs):
+        figs.append(fc)           # a folder of tours alone has no evaluated progress to show
     head = ["run", "images", "uncertainty (m)", "precision", "completeness", "time to 95 % (s)", "violations"]
     table = "<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>" + "".join(
         "<tr>" + "".join(f"<td>{html.escape('' if v is None else str(v))}</td>" for v in r) + "</tr>"
