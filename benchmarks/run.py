@@ -114,7 +114,11 @@ def bench_nbv_variants(results, repeats):
     obs = imap.observations((P, R))
     u = MatchedFisherUtility(imap)
     u.commit(obs, [0, 1, 2, 3, 4])
-    med, lo, hi = timed(lambda: u.gains(obs), repeats)
+
+    def gains_matched():
+        u._kept = None                  # what a commit does: no terms kept from the last call
+        return u.gains(obs)
+    med, lo, hi = timed(gains_matched, repeats)
     u._set_gain(obs, [9])               # warm-up
     t0 = time.perf_counter()
     for k in range(5):
@@ -128,6 +132,7 @@ def bench_nbv_variants(results, repeats):
     avail_m[:5] = False
 
     def step_matched():
+        u._kept = None                  # each repeat a new step (gains, then pairs reusing its terms)
         g = u.gains(obs)
         return u.pair_gains(obs, shortlist(g, _potential(imap, obs), avail_m, 6))
     med, lo, hi = timed(step_matched, repeats)

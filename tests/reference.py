@@ -44,8 +44,10 @@ def line_of_sight_clear(terrain, L, P):
     return True
 
 
-def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, max_range=None):
-    """(w, F) of cell (j, i) in ``view``, or None when not observed."""
+def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, max_range=None,
+                density_range=None):
+    """(w, F) of cell (j, i) in ``view``, or None when not observed. With ``density_range``
+    (d_ref, m) w also carries the feature-density factor min(1, (d_ref / d)²)."""
     L = np.array([terrain.centers_x[i], terrain.centers_y[j], terrain.elevation[j, i]])
     P = view.position
     R = view.world_from_camera
@@ -66,6 +68,8 @@ def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, m
         return None
     alpha = math.acos(min(cosa, 1.0))
     w = math.exp(-alpha ** 2 / (2 * math.radians(sigma_k_deg) ** 2))
+    if density_range is not None:
+        w *= min(1.0, (density_range / n) ** 2)
     J = np.eye(3) / n - np.outer(d, d) / n ** 3          # eq. 11
     Sigma_inv = np.eye(3) / camera.sigma_bearing_rad ** 2
     return w, J.T @ Sigma_inv @ J                        # eq. 2

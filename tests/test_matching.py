@@ -164,6 +164,28 @@ def test_pair_gains_kernel_matches_committing_each_pair(small_camera, prior):
     assert got.max() > 0
 
 
+def test_pair_gains_after_gains_reuse_the_kept_terms_until_a_commit(small_camera):
+    """The greedy step calls gains, then pair_gains on the same observations: the pair
+    kernel reuses the single pass's terms, and a commit in between discards them."""
+    terrain = hills_terrain(14)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
+    views = random_views(terrain, 9, seed=140, tilt_deg=30)
+    u = MatchedFisherUtility(imap)
+    obs = u.observe(views)
+    u.commit(obs, [2])
+    g = u.gains(obs)
+    g[:] = -1.0                              # the caller's copy: the kept gains are not changed
+    kept = u._kept
+    np.testing.assert_allclose(u.pair_gains(obs, [0, 5]), u.pair_gains_reference(obs, [0, 5]), rtol=1e-9, atol=1e-13)
+    assert u._kept is kept and (u.gains(obs) >= 0).all()
+    u.commit(obs, [5])                       # stale terms would give the pairs of the old state
+    np.testing.assert_allclose(u.pair_gains(obs, [0, 6]), u.pair_gains_reference(obs, [0, 6]), rtol=1e-9, atol=1e-13)
+    assert u._kept is not kept
+    fresh = MatchedFisherUtility(imap)
+    fresh.commit(obs, [2, 5])
+    np.testing.assert_allclose(u.gains(obs), fresh.gains(obs), rtol=1e-12, atol=0)
+
+
 def test_pair_gains_with_full_slots_do_not_match_the_unremembered_first_view(small_camera):
     """Once a cell remembers SLOTS views, a new view still adds information but is not a
     partner for later ones: the pair kernel follows the commits exactly."""

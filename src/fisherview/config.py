@@ -260,6 +260,9 @@ class InformationConfig(Config):
     (:class:`~fisherview.information.InformationMap`)."""
     prior_sigma_h_m: float = 0.0
     """The prior DEM's horizontal accuracy (1 sigma), metres; with ``prior_sigma_m``."""
+    density_range_m: float | None = None
+    """None: one landmark per cell (the paper). Metres: views farther than this give
+    ``(d_ref / d)²`` of their information (fewer features per cell at a coarser GSD)."""
 
     def validate(self):
         if self.prior_sigma_m is not None and not (self.prior_sigma_m > 0 and math.isfinite(self.prior_sigma_m)):
@@ -268,10 +271,13 @@ class InformationConfig(Config):
             raise InputError(f"--prior-sigma-h must be zero or positive metres, got {self.prior_sigma_h_m}")
         if self.prior_sigma_h_m > 0 and self.prior_sigma_m is None:
             raise InputError("--prior-sigma-h needs --prior-sigma (the prior DEM's vertical accuracy)")
+        if self.density_range_m is not None and not (self.density_range_m > 0 and math.isfinite(self.density_range_m)):
+            raise InputError(f"--density-range must be positive metres, got {self.density_range_m}")
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
-        for key, default in (("completeness_m", None), ("prior_sigma_m", None), ("prior_sigma_h_m", 0.0)):
+        for key, default in (("completeness_m", None), ("prior_sigma_m", None), ("prior_sigma_h_m", 0.0),
+                             ("density_range_m", None)):
             if d[key] == default:
                 del d[key]
         return d

@@ -92,6 +92,10 @@ class InformationMap:
         σ_n when σ_n < ``sigma_max``.
     prior_sigma_h_m : the prior DEM's horizontal accuracy (1 sigma, metres), with
         ``prior_sigma_m`` only.
+    density_range_m : None (the paper: one landmark per cell) or a distance ``d_ref``,
+        metres: an observation from ``d > d_ref`` carries ``(d_ref / d)²`` of its
+        information, as the features a cell yields fall with the pixels it covers
+        (:func:`fisherview.kernels.cell_info`).
 
     The map holds information for the ROI's bounding window only; cells outside the
     ROI have NaN bounds. ``version`` changes on every commit and reset (planners that
@@ -102,7 +106,7 @@ class InformationMap:
     def __init__(self, terrain: Terrain, camera: Camera, criterion: str = "E", sigma_max: float = 1.0,
                  sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None,
                  completeness_m: float | None = None, prior_sigma_m: float | None = None,
-                 prior_sigma_h_m: float = 0.0):
+                 prior_sigma_h_m: float = 0.0, density_range_m: float | None = None):
         if not isinstance(terrain, Terrain):
             raise InputError("terrain must be a fisherview.Terrain")
         if not isinstance(camera, Camera):
@@ -121,6 +125,9 @@ class InformationMap:
             raise InputError(f"the prior DEM's vertical accuracy must be positive metres, got {prior_sigma_m}")
         if not (prior_sigma_h_m >= 0 and math.isfinite(prior_sigma_h_m)):
             raise InputError(f"the prior DEM's horizontal accuracy must be zero or positive metres, got {prior_sigma_h_m}")
+        if density_range_m is not None and not (density_range_m > 0 and math.isfinite(density_range_m)):
+            raise InputError(f"the density reference distance must be positive metres, got {density_range_m}")
+        self.density_range_m = None if density_range_m is None else float(density_range_m)
         self.completeness_m = None if completeness_m is None else float(completeness_m)
         self.prior_sigma_m = None if prior_sigma_m is None else float(prior_sigma_m)
         self.prior_sigma_h_m = float(prior_sigma_h_m)
@@ -139,7 +146,7 @@ class InformationMap:
                                      float(roi_z.max()), camera.tan_half_h, camera.tan_half_v,
                                      camera.sigma_bearing_rad, math.radians(sigma_k_deg), occlusion, max_range,
                                      self.sigma_max, criterion, K.weight_series(math.radians(sigma_k_deg)),
-                                     self.completeness_m)
+                                     self.completeness_m, self.density_range_m)
         self.reset()
 
     @classmethod
@@ -147,7 +154,7 @@ class InformationMap:
         """The map an :class:`~fisherview.config.InformationConfig` describes."""
         return cls(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
                    completeness_m=info.completeness_m, prior_sigma_m=info.prior_sigma_m,
-                   prior_sigma_h_m=info.prior_sigma_h_m)
+                   prior_sigma_h_m=info.prior_sigma_h_m, density_range_m=info.density_range_m)
 
     # ------------------------------------------------- read-only views for planners
     @property

@@ -75,33 +75,42 @@ def match_probability(dir_a, dist_a, dir_b, dist_b, max_view_angle_deg=MAX_VIEW_
 
 
 @nb.njit(inline="always", **_JIT)
-def _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax):
-    """Fn = the cell's information with observation e added; dp[m] = rise of slot m's
-    use probability; returns e's own use probability."""
+def _slot_terms(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax):
+    """Observation e against cell c's remembered slots: ``Sx`` = Σ_m dp[m] F_m with
+    ``dp[m]`` = (1 - p_m) p(e, m), the rise of slot m's use probability p_m, and
+    ``pmo[m]`` = p(e, m); returns Π_m (1 - p(e, m)) (e's own use probability is 1 minus it)."""
     for r in range(6):
-        Fn[r] = F[c, r]
+        Sx[r] = 0.0
     q = 1.0
     for m in range(nmem[c]):
         pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], mem[c, m, 0], mem[c, m, 1], mem[c, m, 2],
                       mem[c, m, 3], cos_max, th_max, ln_rmax)
+        pmo[m] = pm
         dp[m] = 0.0
         if pm > 0.0:
             q *= 1.0 - pm
             d = (1.0 - mem[c, m, 4]) * pm
             dp[m] = d
             for r in range(6):
-                Fn[r] += d * mem[c, m, 5 + r]
-    pe = 1.0 - q
+                Sx[r] += d * mem[c, m, 5 + r]
+    return q
+
+
+@nb.njit(inline="always", **_JIT)
+def _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, Sx, dp, pmo, cos_max, th_max, ln_rmax):
+    """Fn = the cell's information with observation e added (``Sx``, ``dp``, ``pmo`` as
+    :func:`_slot_terms` leaves them); returns e's own use probability."""
+    pe = 1.0 - _slot_terms(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax)
     for r in range(6):
-        Fn[r] += pe * info6[e, r]
+        Fn[r] = F[c, r] + Sx[r] + pe * info6[e, r]
     return pe
 
 
 @nb.njit(inline="always", **_JIT)
-def _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax):
+def _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max, ln_rmax):
     """Commit observation e to cell c: its information, bound, the slots' use
-    probabilities, and e remembered in a free slot."""
-    pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
+    probabilities, and e remembered in a free slot (``Fn``, ``Sx``, ``dp``, ``pmo``: scratch)."""
+    pe = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, Sx, dp, pmo, cos_max, th_max, ln_rmax)
     for m in range(nmem[c]):
         mem[c, m, 4] += dp[m]
     for r in range(6):
@@ -120,9 +129,12 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, 
 
 
 @nb.njit(parallel=True, **_JIT)
-def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, crit, smax, cos_max, th_max,
-                   ln_rmax):
-    """Single-view gains; ``dec[e]`` receives each observation's area-weighted decrease."""
+def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, S1, q1, poff, pmc, crit,
+                   smax, cos_max, th_max, ln_rmax):
+    """Single-view gains. Per observation e it keeps what a pair needs again
+    (:func:`_matched_pair_gains`): ``dec[e]``, its area-weighted decrease; ``S1[e]`` and
+    ``q1[e]``, :func:`_slot_terms`' sum and product; ``pmc[poff[e]:poff[e] + nmem[c]]``,
+    its match probabilities with the cell's slots."""
     n = offsets.shape[0] - 1
     out = np.zeros(n)
     for k in prange(n):
@@ -131,7 +143,12 @@ def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, n
         g = 0.0
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
+            q = _slot_terms(e, c, dirs, dists, mem, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max, th_max,
+                            ln_rmax)
+            q1[e] = q
+            pe = 1.0 - q
+            for r in range(6):
+                Fn[r] = F[c, r] + S1[e, r] + pe * info6[e, r]
             bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
             dec[e] = (b[c] - bn) * area[c] if bn < b[c] else 0.0
             g += dec[e]
@@ -143,21 +160,27 @@ def _matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, n
 def _matched_commit(offsets, cells, dirs, dists, info6, F, b, mem, nmem, counts, sel, crit, smax, cos_max, th_max,
                     ln_rmax):
     Fn = np.empty(6)
+    Sx = np.empty(6)
     dp = np.empty(mem.shape[1])
+    pmo = np.empty(mem.shape[1])
     for q in range(sel.shape[0]):
         k = sel[q]
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax)
+            _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
+                         ln_rmax)
             counts[c] += 1
 
 
 @nb.njit(parallel=True, **_JIT)
-def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, wnx, crit,
-                        smax, cos_max, th_max, ln_rmax):
+def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, S1, q1, poff,
+                        pmc, wnx, crit, smax, cos_max, th_max, ln_rmax):
     """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain),
-    from the observations' single decreases ``dec`` (:func:`_matched_gains`): only the
-    cells both views see are scored again, the second view after the first."""
+    from what :func:`_matched_gains` kept per observation: only the cells both views see
+    are scored again, the second view e after the first ea. Against the slots as ea left
+    them, e's slot sum is ``S1[e]`` less the rise ea gave each slot times p(e, m), and
+    its product ``q1[e]`` times (1 - p(e, ea)) when ea is remembered; so no match
+    probability but p(e, ea) is computed again."""
     n = offsets.shape[0] - 1
     S = mem.shape[1]
     ncell = F.shape[0]
@@ -172,16 +195,17 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
     dpa = np.zeros((ncell, S))         # rise of each slot's use probability by the first view
     pea = np.zeros(ncell)              # the first view's own use probability
     Fn = np.empty(6)
-    dp = np.empty(S)
     for q in range(firsts.shape[0]):
         a = firsts[q]
         for e in range(offsets[a], offsets[a + 1]):
             c = cells[e]
-            pea[c] = _cell_update(e, c, dirs, dists, info6, F, mem, nmem, Fn, dp, cos_max, th_max, ln_rmax)
+            pe = 1.0 - q1[e]
+            pea[c] = pe
             for r in range(6):
-                Fa[c, r] = Fn[r]
+                Fa[c, r] = F[c, r] + S1[e, r] + pe * info6[e, r]
+            o = poff[e]
             for m in range(nmem[c]):
-                dpa[c, m] = dp[m]
+                dpa[c, m] = (1.0 - mem[c, m, 4]) * pmc[o + m]
             mark[c] = e
         out[q, a] = gsum[a] / total
         for k in prange(n):
@@ -197,18 +221,15 @@ def _matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, m
                 ea = mark[c]
                 if ea < 0:
                     continue
-                # both views see the cell: e after ea, against the slots as ea left them
                 for r in range(6):
-                    Fk[r] = Fa[c, r]
-                qk = 1.0
+                    Fk[r] = Fa[c, r] + S1[e, r]
+                o = poff[e]
                 for m in range(nmem[c]):
-                    pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], mem[c, m, 0], mem[c, m, 1],
-                                  mem[c, m, 2], mem[c, m, 3], cos_max, th_max, ln_rmax)
-                    if pm > 0.0:
-                        qk *= 1.0 - pm
-                        d = (1.0 - mem[c, m, 4] - dpa[c, m]) * pm
+                    d = dpa[c, m] * pmc[o + m]
+                    if d > 0.0:
                         for r in range(6):
-                            Fk[r] += d * mem[c, m, 5 + r]
+                            Fk[r] -= d * mem[c, m, 5 + r]
+                qk = q1[e]
                 if nmem[c] < S:           # the first view is remembered: a partner too
                     pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], dirs[ea, 0], dirs[ea, 1],
                                   dirs[ea, 2], dists[ea], cos_max, th_max, ln_rmax)
@@ -245,7 +266,9 @@ def _matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, me
     logn = np.empty(ncell, dtype=np.int64)
     logp = np.empty((ncell, S))
     Fn = np.empty(6)
+    Sx = np.empty(6)
     dp = np.empty(S)
+    pmo = np.empty(S)
     for s in range(n_sets):
         nlog = 0
         for k in range(set_offsets[s], set_offsets[s + 1]):
@@ -261,7 +284,8 @@ def _matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, me
                     for m in range(nmem[c]):
                         logp[nlog, m] = mem[c, m, 4]
                     nlog += 1
-                _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, dp, crit, smax, cos_max, th_max, ln_rmax)
+                _cell_commit(e, c, dirs, dists, info6, F, b, mem, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
+                             ln_rmax)
         g = 0.0
         for q in range(nlog):
             c = logc[q]
@@ -309,6 +333,8 @@ class MatchedFisherUtility:
         self.mem = np.zeros((n, SLOTS, 11))
         self.nmem = np.zeros(n, dtype=np.int64)
         self.counts = np.zeros(n, dtype=np.int64)
+        self._version = 0
+        self._kept = None
 
     def _lim(self):
         return self.crit, self.smax, self.cos_max, self.th_max, self.ln_rmax
@@ -317,16 +343,27 @@ class MatchedFisherUtility:
         return self.imap.observations(views)
 
     def gains(self, obs: Observations) -> np.ndarray:
-        return self._gains_and_decreases(obs)[0]
+        return self._gains_and_decreases(obs)[0].copy()
 
     def _gains_and_decreases(self, obs):
-        dec = np.zeros(len(obs.cells))
+        """(gains, what a pair needs again per observation); kept until the next commit,
+        so :meth:`pair_gains` after :meth:`gains` on the same ``obs`` reuses it."""
+        c = self._kept
+        if c is not None and c[0] is obs and c[1] == self._version:
+            return c[2], c[3]
+        ne = len(obs.cells)
+        dec, S1, q1 = np.zeros(ne), np.zeros((ne, 6)), np.ones(ne)
+        poff = np.zeros(ne + 1, dtype=np.int64)
+        np.cumsum(self.nmem[obs.cells], out=poff[1:])
+        pmc = np.zeros(poff[-1])
         g = _matched_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
-                           self.total, self.mem, self.nmem, dec, *self._lim())
-        return g, dec
+                           self.total, self.mem, self.nmem, dec, S1, q1, poff, pmc, *self._lim())
+        self._kept = (obs, self._version, g, (dec, S1, q1, poff, pmc))
+        return g, self._kept[3]
 
     def commit(self, obs: Observations, indices) -> None:
         sel = np.atleast_1d(np.asarray(indices, dtype=np.int64))
+        self._version += 1
         _matched_commit(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.mem, self.nmem,
                         self.counts, sel, *self._lim())
 
@@ -335,11 +372,11 @@ class MatchedFisherUtility:
         return float(np.nansum(self.b * self.area) / self.total)
 
     def _set_gain(self, obs, idx):
-        saved = (self.F.copy(), self.b.copy(), self.mem.copy(), self.nmem.copy(), self.counts.copy())
+        saved = (self.F.copy(), self.b.copy(), self.mem.copy(), self.nmem.copy(), self.counts.copy(), self._version)
         before = self.uncertainty()
         self.commit(obs, idx)
         g = before - self.uncertainty()
-        self.F, self.b, self.mem, self.nmem, self.counts = saved
+        self.F, self.b, self.mem, self.nmem, self.counts, self._version = saved
         return g
 
     def gains_sets(self, obs, offsets) -> np.ndarray:
@@ -368,9 +405,9 @@ class MatchedFisherUtility:
         """(len(firsts), len(obs)) gains of the pairs {firsts[q], k}, the second view
         matched against the cell's remembered views and the first."""
         firsts = np.ascontiguousarray(np.atleast_1d(firsts), dtype=np.int64)
-        dec = self._gains_and_decreases(obs)[1]
+        kept = self._gains_and_decreases(obs)[1]
         return _matched_pair_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
-                                   self.total, self.mem, self.nmem, firsts, dec, self.imap.window[3], *self._lim())
+                                   self.total, self.mem, self.nmem, firsts, *kept, self.imap.window[3], *self._lim())
 
     def pair_gains_reference(self, obs, firsts) -> np.ndarray:
         """:meth:`pair_gains` by committing each pair on a copy (the slow reference)."""

@@ -89,6 +89,7 @@ class Params(NamedTuple):
     wpoly: bool             #: evaluate the incidence weight by the polynomial ``wc`` (else acos/exp)
     wc: np.ndarray          #: (W_DEG + 1,) power-basis coefficients in cos α of the weight
     phi_a: float            #: 0: gains are decreases of the bound (eq. 15); > 0: of erfc(phi_a / bound)
+    dref2: float            #: 0: off; > 0: d_ref², m², of the feature-density factor min(1, d_ref² / d²)
 
 
 class MapState(NamedTuple):
@@ -100,9 +101,11 @@ class MapState(NamedTuple):
 
 
 def make_params(x0, y0, res, zlo, zhi, tan_half_h, tan_half_v, sigma_bearing_rad, sigma_k_rad, occlusion,
-                max_range, sigma_max, criterion, weight_coef=None, completeness_m=None) -> Params:
+                max_range, sigma_max, criterion, weight_coef=None, completeness_m=None,
+                density_range_m=None) -> Params:
     """A :class:`Params` with the right types (Numba compiles once per field types).
-    ``completeness_m``: see :func:`fisherview.kernels._walk.bound_decrease` (None: eq. 15)."""
+    ``completeness_m``: see :func:`fisherview.kernels._walk.bound_decrease` (None: eq. 15);
+    ``density_range_m``: see :func:`fisherview.kernels._walk.cell_info` (None: the paper)."""
     wc = np.zeros(W_DEG + 1)
     if weight_coef is not None:
         wc[:len(weight_coef)] = weight_coef
@@ -110,4 +113,5 @@ def make_params(x0, y0, res, zlo, zhi, tan_half_h, tan_half_v, sigma_bearing_rad
                   1.0 / float(sigma_bearing_rad) ** 2, 2.0 * float(sigma_k_rad) ** 2, bool(occlusion),
                   float(np.inf if max_range is None else max_range), float(sigma_max), int(CRITERIA[criterion]
                   if isinstance(criterion, str) else criterion), weight_coef is not None, wc,
-                  0.0 if completeness_m is None else float(completeness_m) / math.sqrt(2.0))
+                  0.0 if completeness_m is None else float(completeness_m) / math.sqrt(2.0),
+                  0.0 if density_range_m is None else float(density_range_m) ** 2)
