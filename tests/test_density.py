@@ -92,5 +92,6 @@ def test_density_never_adds_information_and_far_range_is_the_paper(seed, scale, 
 def test_bad_density_range_is_an_input_error(bad, small_camera):
     with pytest.raises(fv.InputError):
         fv.InformationMap(hills_terrain(0), small_camera, density_range_m=bad)
-    with pytest.raises(fv.InputError):
-        InformationConfig(density_range_m=bad).validate()
+    if bad != float("inf"):                  # the configuration's "off"
+        with pytest.raises(fv.InputError):
+            InformationConfig(density_range_m=bad).validate()

@@ -2,6 +2,7 @@
 settings it implies for both planners and the evaluation, and its bad inputs."""
 
 import ast
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -9,10 +10,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+import fisherview as fv
 from fisherview import config as C
 from fisherview.camera import PAPER_CAMERA, Camera
 from fisherview.errors import InputError
-from fisherview.requirement import (COMPLETE_FACTOR, SIGMA_MAX_FACTOR, height_for_accuracy, height_for_gsd, requirement_settings,
+from fisherview.requirement import (COMPLETE_FACTOR, DENSITY_FACTOR, SIGMA_MAX_FACTOR, height_for_accuracy, height_for_gsd, requirement_settings,
                                     resolve_requirement, stereo_depth_error)
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "fisherview"
@@ -86,6 +88,15 @@ def test_settings_follow_the_requirement():
     assert cfg.information.sigma_max == pytest.approx(SIGMA_MAX_FACTOR * 0.25)
     assert cfg.active.max_agl_m == pytest.approx(1.5 * 54.0) and cfg.start.agl_m == pytest.approx(54.0)
     assert cfg.evaluation.e_max == (0.25,)
+    assert cfg.information.density_range_m == pytest.approx(DENSITY_FACTOR * 54.0)
+    # the user can turn the density factor off (inf) or set it
+    off = resolve_requirement(C.merge(C.SurveyConfig(), {"accuracy_m": 0.25, "information.density_range_m": math.inf}),
+                              {"information.density_range_m"})
+    assert off.information.density_range_m == math.inf
+    off.information.validate()
+    t = fv.Terrain.synthetic("valley", resolution=20.0)
+    assert fv.InformationMap.from_config(t, fv.PAPER_CAMERA, off.information).density_range_m is None
+    assert fv.InformationMap.from_config(t, fv.PAPER_CAMERA, cfg.information).density_range_m == pytest.approx(54.0)
     # a GSD alone: its height, and the accuracy reached there
     g = resolve_requirement(C.merge(C.SurveyConfig(), {"gsd_cm": 10.0}))
     assert g.coverage.agl_m == pytest.approx(72.0)

@@ -262,7 +262,8 @@ class InformationConfig(Config):
     """The prior DEM's horizontal accuracy (1 sigma), metres; with ``prior_sigma_m``."""
     density_range_m: float | None = None
     """None: one landmark per cell (the paper). Metres: views farther than this give
-    ``(d_ref / d)²`` of their information (fewer features per cell at a coarser GSD)."""
+    ``(d_ref / d)²`` of their information (fewer features per cell at a coarser GSD).
+    A requirement (``--accuracy``/``--gsd``) sets it to its height; ``inf`` turns it off."""
 
     def validate(self):
         if self.prior_sigma_m is not None and not (self.prior_sigma_m > 0 and math.isfinite(self.prior_sigma_m)):
@@ -271,8 +272,8 @@ class InformationConfig(Config):
             raise InputError(f"--prior-sigma-h must be zero or positive metres, got {self.prior_sigma_h_m}")
         if self.prior_sigma_h_m > 0 and self.prior_sigma_m is None:
             raise InputError("--prior-sigma-h needs --prior-sigma (the prior DEM's vertical accuracy)")
-        if self.density_range_m is not None and not (self.density_range_m > 0 and math.isfinite(self.density_range_m)):
-            raise InputError(f"--density-range must be positive metres, got {self.density_range_m}")
+        if self.density_range_m is not None and not self.density_range_m > 0:
+            raise InputError(f"--density-range must be positive metres (inf: off), got {self.density_range_m}")
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()

@@ -154,7 +154,8 @@ class InformationMap:
         """The map an :class:`~fisherview.config.InformationConfig` describes."""
         return cls(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
                    completeness_m=info.completeness_m, prior_sigma_m=info.prior_sigma_m,
-                   prior_sigma_h_m=info.prior_sigma_h_m, density_range_m=info.density_range_m)
+                   prior_sigma_h_m=info.prior_sigma_h_m,
+                   density_range_m=None if info.density_range_m == math.inf else info.density_range_m)
 
     # ------------------------------------------------- read-only views for planners
     @property

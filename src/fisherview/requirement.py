@@ -31,7 +31,7 @@ import math
 
 from .errors import InputError
 
-__all__ = ["SIGMA_MAX_FACTOR", "COMPLETE_FACTOR", "ACTIVE_CEILING_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
+__all__ = ["SIGMA_MAX_FACTOR", "COMPLETE_FACTOR", "ACTIVE_CEILING_FACTOR", "DENSITY_FACTOR", "stereo_depth_error", "height_for_accuracy", "height_for_gsd",
            "requirement_settings", "resolve_requirement"]
 
 #: The active planner's clamp of the bound (``information.sigma_max``) is this multiple
@@ -55,6 +55,16 @@ COMPLETE_FACTOR = 0.25
 #: 0.5 m: no ceiling 232 s to 95 %, 1.5x 194 s, 1.25x 182 s; 1.5x keeps room for the
 #: loiter circles' terrain relief). The start height is at most the requirement's.
 ACTIVE_CEILING_FACTOR = 1.5
+
+#: The information map's feature-density reference distance (``information.density_range_m``)
+#: is this multiple of the requirement's height: a view from farther carries
+#: ``(d_ref / d)²`` of its information, as the cell yields fewer features at a pixel
+#: footprint coarser than the requirement's GSD (:func:`fisherview.kernels.cell_info`).
+#: 1.0 by the rule itself (the GSD at which the lawnmower meets the requirement), not
+#: fitted; on the calibration seeds 100 and 101 at 0.5 m (fast judge) it brought the time
+#: to 95 % from 194 / 206 s to 172 / 160 s on the valley and from 440 / 382 s to
+#: 320 / 426 s on the slope (0.75 gave 174 / 152 and 302 / 390 s).
+DENSITY_FACTOR = 1.0
 
 
 def stereo_depth_error(agl_m: float, focal_px: float, height_px: float, sigma_px: float,
@@ -154,6 +164,7 @@ def resolve_requirement(cfg, explicit=frozenset()):
       :data:`SIGMA_MAX_FACTOR` x the accuracy;
     * ``active.max_agl_m``: :data:`ACTIVE_CEILING_FACTOR` x the height (at most the
       safety limit); ``start.agl_m``: at most the height;
+    * ``information.density_range_m``: :data:`DENSITY_FACTOR` x the height;
     * ``evaluation.e_max``: ``(accuracy,)``.
 
     Without a requirement ``cfg`` is returned as it is. An explicit ``coverage.agl_m``
@@ -173,7 +184,8 @@ def resolve_requirement(cfg, explicit=frozenset()):
     ceiling = min(ACTIVE_CEILING_FACTOR * h, cfg.safety.max_agl_m)
     parts = {"coverage": {"agl_m": h}, "complete": {"bound_m": round(COMPLETE_FACTOR * acc, 6)},
              "active": {"max_agl_m": round(ceiling, 3)}, "start": {"agl_m": min(cfg.start.agl_m, h)},
-             "information": {"sigma_max": SIGMA_MAX_FACTOR * acc}, "evaluation": {"e_max": (acc,)}}
+             "information": {"sigma_max": SIGMA_MAX_FACTOR * acc, "density_range_m": round(DENSITY_FACTOR * h, 3)},
+             "evaluation": {"e_max": (acc,)}}
     changes = {}
     for part, fields in parts.items():
         keep = {k: v for k, v in fields.items() if f"{part}.{k}" not in explicit}
