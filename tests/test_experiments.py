@@ -19,6 +19,28 @@ def finished(out):
     return sorted(p.parent for p in Path(out).glob("nbv/*/*/*/progress.csv"))
 
 
+def _refuse_odd(task):
+    """A worker's task runner for the test below: refuses the odd tasks' input."""
+    from fisherview.errors import InputError
+    d = Path(task["dir"])
+    if int(d.name) % 2:
+        raise InputError(f"task {d.name} is odd")
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "timing.json").write_text("{}")
+    return str(d)
+
+
+def test_a_refused_task_does_not_stop_the_sweep(tmp_path):
+    import pytest
+    from fisherview.config import ExperimentConfig
+    from fisherview.errors import InputError
+    from fisherview.jobs.sweep import run_tasks
+    tasks = [{"kind": "timing", "cfg": None, "dir": str(tmp_path / str(k))} for k in range(6)]
+    with pytest.raises(InputError, match=r"3 of 6 tasks were refused .* first, .*/1: task 1 is odd"):
+        run_tasks(tasks, ExperimentConfig(workers=2), "test sweep", show_progress=False, runner=_refuse_odd)
+    assert sorted(p.parent.name for p in tmp_path.glob("*/timing.json")) == ["0", "2", "4"]
+
+
 def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):
     out = tmp_path / "exp"
     proc = subprocess.Popen([sys.executable, "-m", "fisherview.cli", "experiment", "nbv", "--preset", "quick",

@@ -3,7 +3,10 @@
 A task is ``{"kind": nbv | survey | timing | evaluate, "cfg": a stage configuration,
 "dir": its folder}`` (``evaluate``: judge the finished run in ``dir``); its finishing file (``progress.csv``, ``summary.json``, ``timing.json``) is
 written last and atomically, so a killed sweep started again neither loses nor
-duplicates results (:mod:`fisherview.jobs.experiment_job`).
+duplicates results (:mod:`fisherview.jobs.experiment_job`). A task whose input is refused
+(an :class:`~fisherview.errors.InputError`, e.g. a sweep height from which one image
+covers the ROI) does not stop the others: the sweep finishes them, then refuses with one
+line naming how many failed and the first, and a rerun retries only those.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from ..config import ExperimentConfig, TimingConfig
+from ..errors import InputError
 from ..io.runs import atomic_write_text, write_config
 
 __all__ = ["task_done", "run_task", "run_tasks"]
@@ -64,9 +68,11 @@ def _timing_task(cfg: TimingConfig, d: Path):
     atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
 
 
-def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True) -> None:
+def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True, runner=run_task) -> None:
     """Run the unfinished ``tasks`` on Dask (``cfg.scheduler`` or a local cluster of
-    ``cfg.workers`` single-threaded processes); finished ones are skipped."""
+    ``cfg.workers`` single-threaded processes); finished ones are skipped. Tasks refused
+    with an InputError are collected, the rest run to the end, then one InputError names
+    them (``runner``: the function a worker calls per task, :func:`run_task`)."""
     todo = [t for t in tasks if not task_done(t)]
     if not todo:
         return
@@ -80,13 +86,22 @@ def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True) -> N
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     try:
-        futures = client.map(run_task, [{k: t[k] for k in ("kind", "cfg", "dir")} for t in todo], pure=False)
+        futures = client.map(runner, [{k: t[k] for k in ("kind", "cfg", "dir")} for t in todo], pure=False)
+        where = {f.key: t["dir"] for f, t in zip(futures, todo)}
+        failed = []
         with progress(label, len(tasks), show_progress) as adv:
             adv(len(tasks) - len(todo))
             for fut in as_completed(futures):
-                fut.result()
+                try:
+                    fut.result()
+                except InputError as e:
+                    failed.append((where[fut.key], str(e)))
                 adv()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+    if failed:
+        failed.sort()
+        raise InputError(f"{label}: {len(failed)} of {len(todo)} tasks were refused (the others finished; a rerun "
+                         f"retries only these); first, {failed[0][0]}: {failed[0][1]}")
