@@ -207,6 +207,73 @@ def test_budget_model_and_ladder():
     assert budget.format_bytes(0.31 * budget.GIB) == "~0.31 GiB"
 
 
+def test_judge_memory_is_the_largest_of_its_phases_and_the_images_bound_the_surface():
+    """budget.truth_bytes: building the truth, building the landmarks, one evaluation (the
+    Delaunay surface of the reconstructed landmarks) and the error-map picture; a short
+    flight cannot reconstruct every landmark of a large ROI, a long one can."""
+    e = budget.GridExtent((3120.0, 3120.0), (2000.0, 2000.0))      # the 4 km² benchmark window
+    n, w = e.cells(1.0)
+    marks = 2 * w
+    detected = lambda h: 2.0 * min(1.0, (31.0 / h) ** 1.75)  # noqa: E731 - per m², saturated below 31 m
+    def images(n_img, path):
+        return budget.JudgedImages(n_img, 1440 * 1080, (2.0, 1.5), (30.0, 400.0), detected, path)
+    short, long_ = images(61, 1800.0), images(2801, 84_000.0)
+    assert 0 < short.surface_points(2.0) < 0.05 * marks            # a 60 m strip 1.8 km long, at most
+    assert long_.surface_points(2.0) >= marks                       # every landmark
+    # a hand check: the strip at the saturation height holds 2 landmarks per m²
+    assert short.surface_points(2.0) == pytest.approx(2.0 * (1800.0 * 2 * 31.0 + 3 * 31.0 ** 2), rel=0.05)
+    worst = budget.truth_bytes(e, 1.0)                              # no bound: every landmark reconstructed
+    assert worst >= (n * budget.TRUTH_KEPT_BYTES_PER_CELL + marks * (budget.LANDMARK_BYTES
+                     + budget.EVAL_BYTES_PER_LANDMARK + budget.SURFACE_BYTES_PER_POINT))
+    assert budget.truth_bytes(e, 1.0, short) < worst < budget.truth_bytes(e, 1.0, long_)   # + the z-buffers
+    pictures = n * (budget.TRUTH_KEPT_BYTES_PER_CELL + 8 + budget.PICTURE_BYTES_PER_CELL) + marks * budget.LANDMARK_BYTES
+    assert budget.truth_bytes(e, 1.0, images(0, 0.0)) == pictures  # no image: the picture is the peak
+    # a small ROI in a large window: the picture of the whole window, more than building it
+    small = budget.GridExtent((1520.0, 1520.0), (400.0, 400.0), 1.0)
+    ns, ws = small.cells(1.0)
+    assert budget.truth_bytes(small, 1.0, images(0, 0.0)) == (ns * (budget.TRUTH_KEPT_BYTES_PER_CELL + 8 +
+                                                                   budget.PICTURE_BYTES_PER_CELL)
+                                                             + 2 * ws * budget.LANDMARK_BYTES)
+    assert budget.truth_bytes(small, 1.0, images(0, 0.0)) > ns * budget.TERRAIN_BYTES_PER_CELL
+
+
+def test_survey_images_bound_the_judge_from_the_configuration():
+    from fisherview.config import SurveyConfig
+    from fisherview.scenario import check_budget, judged_images
+    d = SurveyConfig().to_dict()                                    # valley, 400 s, 15 m/s, images every 2 s
+    im = judged_images(d)
+    assert im.n_images == 201 and im.path_m == pytest.approx(6000.0) and im.heights_m == (30.0, 400.0)
+    assert im.footprint_per_m == pytest.approx((2.0, 1.5))
+    assert im.detected_per_m2(100.0) < im.detected_per_m2(30.0)     # finer pixels, more features
+    assert judged_images({**d, "wind": "5"}).path_m == pytest.approx(8000.0)
+    assert judged_images({k: v for k, v in d.items() if k != "command"}) is None
+    short = {**d, "duration_s": 20.0}
+    assert check_budget(short) < check_budget(d)                    # fewer z-buffers, fewer landmarks
+
+
+@pytest.mark.parametrize("key,value", [("eval", 0.1), ("resolution", 0.5)])
+def test_refusals_name_a_setting_that_fits(monkeypatch, key, value):
+    """The nearest setting a refusal names is one the same check accepts (the judge's
+    phases and the images' bound included), with the memory the message says."""
+    import re
+    from fisherview.config import SurveyConfig
+    from fisherview.scenario import check_budget
+    monkeypatch.setenv("FISHERVIEW_MEMORY_GIB", "1.0")
+    d = SurveyConfig().to_dict()
+    def at(r):
+        if key == "eval":
+            return {**d, "evaluation": {**d["evaluation"], "resolution": r}}
+        return {**d, "resolution": r}
+    with pytest.raises(InputError) as ei:
+        check_budget(at(value))
+    msg = str(ei.value)
+    m = re.search(r"; ([0-9.]+) m needs (~[0-9.]+ GiB)$", msg)
+    assert m and msg.startswith(("evaluation resolution" if key == "eval" else "resolution") + f" {value:g} m needs"), msg
+    r = float(m.group(1))
+    need = check_budget(at(r))                                      # accepted
+    assert need <= budget.GIB and budget.format_bytes(need) == m.group(2)
+
+
 def test_memory_limit_from_the_machine_or_the_environment(monkeypatch):
     monkeypatch.delenv("FISHERVIEW_MEMORY_GIB", raising=False)
     total = budget.machine_memory_bytes()

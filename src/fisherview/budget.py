@@ -16,8 +16,14 @@ code (float64 = 8 bytes) and checked against measured peaks (``benchmarks/big_de
   the ROI's bounding window: 6 information entries, counts, cached bounds, areas, two
   uint16 horizon tables of 8 sectors, the min/max elevation blocks; the planner's
   per-thread working copies (information and bounds) and the safety checker's grids.
-* **evaluation truth** (``evaluation/fast.py``): a terrain grid at the evaluation
-  resolution, plus 2 landmarks per ROI cell (position, normal, cell index).
+* **evaluation truth and judge** (``scenario.truth_terrain``, ``evaluation/fast.py``,
+  ``surface.py``), the largest of its phases (:func:`truth_bytes`): building the truth
+  grid; building the landmarks (2 per ROI cell); one evaluation (the reconstructed
+  positions and counts per landmark, the surface raster, its error map and the previous
+  one per truth cell, the Delaunay mesh per reconstructed landmark, the z-buffers per
+  image); the error-map picture (a hillshade of the truth grid and matplotlib's copies).
+  How many landmarks can be reconstructed is bounded by the images
+  (:class:`JudgedImages`); without that bound, all of them.
 
 Limit: ``SAFETY_FRACTION`` of the machine's physical memory (``os.sysconf`` page counts),
 or ``FISHERVIEW_MEMORY_GIB`` when set (for shared machines and for tests).
@@ -30,8 +36,9 @@ import os
 
 from .errors import InputError
 
-__all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW_CELL", "TRUTH_BYTES_PER_ROI_CELL",
-           "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes",
+__all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW_CELL", "TRUTH_KEPT_BYTES_PER_CELL",
+           "LANDMARK_BYTES", "LANDMARK_BUILD_BYTES", "EVAL_BYTES_PER_LANDMARK", "EVAL_BYTES_PER_CELL",
+           "SURFACE_BYTES_PER_POINT", "DEPTH_BYTES_PER_PIXEL", "PICTURE_BYTES_PER_CELL", "JudgedImages", "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes",
            "planning_bytes", "truth_bytes", "format_bytes", "check_fits", "GridExtent", "TimeEstimate",
            "planning_cycle_s", "evaluations_s", "survey_time", "nbv_time", "active_footprint_agl", "format_duration",
            "long_run_note", "LONG_RUN_S"]
@@ -48,8 +55,35 @@ MAP_BYTES_PER_CELL = 110
 #: areas (8), ROI (1), horizons (2 x 8 x 2 = 32), elevation blocks (16); the planner's
 #: working copies for 2 threads (2 x 56) and the replayed map of the survey job (~120)
 MAP_BYTES_PER_WINDOW_CELL = 360
-#: the fast evaluator: 2 landmarks per ROI cell of the truth grid (~100 bytes each)
-TRUTH_BYTES_PER_ROI_CELL = 200
+#: what the judge keeps of the truth grid while it works: elevation (8), normals (24),
+#: area (8), ROI mask (1); measured 42 (tracemalloc, 9.7 M cells)
+TRUTH_KEPT_BYTES_PER_CELL = 42
+#: the fast evaluator's landmarks (``FastEvaluator.__init__``), kept: position (24), normal
+#: (24), cell (j, i: 16), tangent basis (2 x 24), surface density (8), detection footprint
+#: (8); measured 128 for 8.0 M landmarks
+LANDMARK_BYTES = 128
+#: ... and while they are built: the repeated cell indices before the finite filter (16),
+#: the seeded x, y, z (24), the unfiltered column stack (24) and the tangent basis's helper
+#: axis and norms (~32) besides the kept arrays; measured peak 233 for 8.0 M landmarks
+LANDMARK_BUILD_BYTES = 235
+#: one evaluation (``FastEvaluator.evaluate``), per landmark: the reconstructed positions
+#: (24), visible observations and track lengths (2 x 8) of ``reconstruct_landmarks``
+EVAL_BYTES_PER_LANDMARK = 40
+#: ... per truth cell: the surface raster, its difference to the truth and the error map
+#: (3 x 8, ``error_map``), and the previous evaluation's error map the survey still holds (8)
+EVAL_BYTES_PER_CELL = 32
+#: ... per reconstructed landmark, the surface (``surface.rasterize_points``): the finite
+#: and de-duplicated copies (~150), qhull's Delaunay triangulation (simplices, neighbours,
+#: equations ~110, plus its own facets and vertices), the triangles' corners and edge
+#: lengths (~130); measured 733-759 on 1 M and 4 M points
+SURFACE_BYTES_PER_POINT = 760
+#: ... per image pixel: the z-buffers kept for every view (float32 at 1/4 of the image's
+#: resolution: ``depth_buffer_scale`` 0.25, so 4 / 16 bytes)
+DEPTH_BYTES_PER_PIXEL = 0.25
+#: the error-map picture (``viz.plot_error_map``) per truth cell: the hillshade's
+#: gradients and temporaries (~64), the masked error map (9), matplotlib's scaled copies
+#: of the two images (~16); measured 85 (9.7 M cells)
+PICTURE_BYTES_PER_CELL = 90
 
 #: the process itself: Python, NumPy, rasterio/GDAL, the loaded Numba kernels (measured
 #: ~0.2 GiB after import, ~0.35 GiB once the planner's and the evaluator's kernels are in)
@@ -116,10 +150,60 @@ def planning_bytes(extent: GridExtent, resolution: float) -> int:
     return RUNTIME_BYTES + n * (TERRAIN_BYTES_PER_CELL + MAP_BYTES_PER_CELL) + w * MAP_BYTES_PER_WINDOW_CELL
 
 
-def truth_bytes(extent: GridExtent, resolution: float) -> int:
-    """Estimated peak bytes of the evaluation truth and the fast evaluator's landmarks."""
+class JudgedImages:
+    """The images a run's judge evaluates, as far as its memory goes: ``n_images`` of
+    ``image_px`` pixels (their z-buffers), and what bounds the landmarks it can
+    reconstruct (the surface's Delaunay mesh, :data:`SURFACE_BYTES_PER_POINT`).
+
+    A landmark no image detects is not reconstructed. An image taken from ``h`` metres
+    above the ground (``heights_m``: the lowest, the clearance, to the highest) covers at
+    most ``footprint_per_m[0] h x footprint_per_m[1] h`` m² (across, along; nadir), the
+    images along a path of ``path_m`` metres at most a strip ``footprint_per_m[0] h``
+    wide and one footprint, and the judge detects at most ``detected_per_m2(h)``
+    landmarks per m² there (its features per m² at the pixel footprint of a distance
+    ``h``: no landmark is nearer). The bound is the largest over the heights."""
+
+    def __init__(self, n_images: int, image_px: int, footprint_per_m, heights_m, detected_per_m2,
+                 path_m: float | None = None):
+        self.n_images, self.image_px = max(0, int(n_images)), int(image_px)
+        self.footprint_per_m = (float(footprint_per_m[0]), float(footprint_per_m[1]))
+        lo, hi = float(min(heights_m)), float(max(heights_m))
+        self.heights_m = (max(lo, 1e-3), max(hi, lo, 1e-3))
+        self.detected_per_m2 = detected_per_m2
+        self.path_m = None if path_m is None else float(path_m)
+
+    def surface_points(self, landmarks_per_m2: float) -> float:
+        """The most landmarks these images let the judge reconstruct, at
+        ``landmarks_per_m2`` landmarks per m² of ground."""
+        lo, hi = self.heights_m
+        best = 0.0
+        for k in range(65):                     # the product is smooth in h: log-spaced samples
+            h = lo * (hi / lo) ** (k / 64)
+            w, l = self.footprint_per_m[0] * h, self.footprint_per_m[1] * h
+            area = self.n_images * w * l
+            if self.path_m is not None:
+                area = min(area, self.path_m * w + w * l)
+            best = max(best, area * min(float(landmarks_per_m2), float(self.detected_per_m2(h))))
+        return best
+
+
+def truth_bytes(extent: GridExtent, resolution: float, images: JudgedImages | None = None,
+                landmarks_per_cell: int = 2) -> int:
+    """Estimated peak bytes of the evaluation truth and the fast judge: the largest of
+    building the truth grid, building its landmarks (``landmarks_per_cell`` per ROI
+    cell), one evaluation (every landmark reconstructed unless ``images`` bounds them,
+    :meth:`JudgedImages.surface_points`) and the error-map picture."""
     n, w = extent.cells(resolution)
-    return n * TERRAIN_BYTES_PER_CELL + int(w * extent.roi_fraction) * TRUTH_BYTES_PER_ROI_CELL
+    marks = int(landmarks_per_cell) * int(w * extent.roi_fraction)
+    points, depth = float(marks), 0
+    if images is not None:
+        points = min(points, images.surface_points(landmarks_per_cell / float(resolution) ** 2))
+        depth = int(images.n_images * images.image_px * DEPTH_BYTES_PER_PIXEL)
+    kept = n * TRUTH_KEPT_BYTES_PER_CELL + marks * LANDMARK_BYTES + depth
+    return max(n * TERRAIN_BYTES_PER_CELL,
+               n * TRUTH_KEPT_BYTES_PER_CELL + marks * LANDMARK_BUILD_BYTES,
+               kept + marks * EVAL_BYTES_PER_LANDMARK + n * EVAL_BYTES_PER_CELL + int(points * SURFACE_BYTES_PER_POINT),
+               kept + n * (8 + PICTURE_BYTES_PER_CELL))
 
 
 def format_bytes(b: float) -> str:

@@ -9,7 +9,7 @@ from .io.geotiff import DEFAULT_GEOFENCE_MARGIN_M
 from .terrain import DEFAULT_SYNTHETIC_ORIGIN, SYNTHETIC_KINDS, Terrain, _check_resolution, synthetic_shape
 
 __all__ = ["terrain_from_spec", "terrain_from_config", "truth_terrain", "truth_relief", "TRUTH_RELIEF", "check_budget",
-           "camera_from_config", "FLAT_SPEC", "DEFAULT_GEOFENCE_MARGIN_M"]
+           "judged_images", "camera_from_config", "FLAT_SPEC", "DEFAULT_GEOFENCE_MARGIN_M"]
 
 #: the built-in "flat" scenario: a level 1200 m map with a 400 m square ROI in its centre
 FLAT_SPEC = dict(size=1200.0, roi=400.0, elevation=1500.0)
@@ -37,11 +37,48 @@ def _planning_check(extent, resolution):
     budget.check_fits(lambda r: budget.planning_bytes(extent, r), resolution, "resolution")
 
 
-def _truth_check(planning_resolution):
+def judged_images(cfg: dict) -> budget.JudgedImages | None:
+    """What a survey's images bound of the fast judge's memory
+    (:class:`~fisherview.budget.JudgedImages`): one image per ``active.view_interval_s``
+    (the lawnmower triggers less often), taken between the clearance and the height limit
+    above the ground along ``duration x (airspeed + wind)`` metres, and the judge's
+    detected features per m² (``fast_evaluator_calibration.yaml``); None for other runs
+    (every landmark may then be reconstructed)."""
+    if cfg.get("command") != "survey" or "duration_s" not in cfg:
+        return None
+    import math
+    from .config import wind_vector
+    from .evaluation.fast import FP_REF_M, calibration
+    from .evaluation.render import DETAIL_BETA, DETAIL_MIN_M
+    cam = camera_from_config(cfg["camera"])
+    duration = float(cfg["duration_s"])
+    interval = float(cfg.get("active", {}).get("view_interval_s", 2.0))
+    safety = cfg.get("safety", {})
+    speed = float(cfg.get("vehicle", {}).get("airspeed_mps", 15.0)) + math.hypot(*wind_vector(cfg.get("wind")))
+    kappa = calibration()["parameters"]["features_per_mpx"] * 1e-6 * FP_REF_M ** -DETAIL_BETA
+
+    def detected(h):
+        return kappa * max(h / cam.focal_px, DETAIL_MIN_M / 2) ** (DETAIL_BETA - 2.0)
+    return budget.JudgedImages(int(duration / interval) + 1, cam.width * cam.height,
+                               (cam.width / cam.focal_px, cam.height / cam.focal_px),
+                               (float(safety.get("clearance_m", 30.0)), float(safety.get("max_agl_m", 400.0))),
+                               detected, duration * speed)
+
+
+def _truth_bytes(cfg: dict):
+    """``f(extent, resolution)``: :func:`fisherview.budget.truth_bytes` for this run."""
+    images = judged_images(cfg)
+    k = int(cfg.get("evaluation", {}).get("landmarks_per_cell", 2))
+    return lambda extent, r: budget.truth_bytes(extent, r, images, k)
+
+
+def _truth_check(cfg: dict):
+    planning_resolution = cfg.get("resolution")
+    truth = _truth_bytes(cfg)
+
     def check(extent, resolution):
         base = budget.planning_bytes(extent, planning_resolution) if planning_resolution else 0
-        budget.check_fits(lambda r: budget.truth_bytes(extent, r), resolution, "evaluation resolution",
-                          base_bytes=base)
+        budget.check_fits(lambda r: truth(extent, r), resolution, "evaluation resolution", base_bytes=base)
     return check
 
 
@@ -196,7 +233,7 @@ def truth_terrain(cfg: dict) -> Terrain:
     memory (:func:`fisherview.budget.truth_bytes`)."""
     ev = cfg.get("evaluation", {})
     spec = cfg["terrain"]
-    check = _truth_check(cfg.get("resolution"))
+    check = _truth_check(cfg)
     if spec in SYNTHETIC_KINDS or spec == "flat":
         res = float(ev.get("resolution", 1.0))
         seed = int(cfg.get("terrain_seed", 0))
@@ -213,8 +250,10 @@ def truth_terrain(cfg: dict) -> Terrain:
 
 def check_budget(cfg: dict) -> int:
     """Refuse, before any work, a run configuration whose planning grid and evaluation
-    truth would not fit in memory together (:class:`InputError` naming the nearest
-    resolution that fits); from the DEM's metadata only. Returns the estimate (bytes)."""
+    truth (with the fast judge's phases, :func:`fisherview.budget.truth_bytes`, bounded
+    by a survey's images, :func:`judged_images`) would not fit in memory together
+    (:class:`InputError` naming the nearest resolution that fits, the other one kept);
+    from the DEM's metadata only. Returns the estimate (bytes)."""
     spec = cfg["terrain"]
     ev = cfg.get("evaluation", {})
     if spec in SYNTHETIC_KINDS or spec == "flat":
@@ -225,11 +264,16 @@ def check_budget(cfg: dict) -> int:
         from .io.geotiff import window_extent
         ext_p, res = window_extent(spec, cfg.get("resolution"), cfg.get("roi"), _margin(cfg))
         ext_t, ev_res = window_extent(spec, ev.get("resolution"), cfg.get("roi"), _margin(cfg))
-    _planning_check(ext_p, res)
+    judged = ev.get("evaluator", "fast") not in (None, "none")
+    truth = _truth_bytes(cfg)(ext_t, ev_res) if judged else 0
+    # a planning resolution named on refusal leaves room for the judge at its resolution
+    # (unless the judge does not fit at all: its own check then names an evaluation resolution)
+    fits = truth + budget.planning_bytes(ext_p, budget.RESOLUTION_LADDER[-1]) <= budget.memory_limit_bytes()
+    budget.check_fits(lambda r: budget.planning_bytes(ext_p, r), res, "resolution", base_bytes=truth if fits else 0)
     need = budget.planning_bytes(ext_p, res)
-    if ev.get("evaluator", "fast") not in (None, "none"):
-        _truth_check(res)(ext_t, ev_res)
-        need += budget.truth_bytes(ext_t, ev_res)
+    if judged:
+        _truth_check({**cfg, "resolution": res})(ext_t, ev_res)
+        need += truth
     return need
 
 
