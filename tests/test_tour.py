@@ -266,3 +266,61 @@ def test_a_dem_with_a_compound_crs_declares_amsl(tmp_path, capsys):
     assert main(["export", str(out), "--format", "qgc-plan", "--out", str(tmp_path / "plan")]) == 0
     man = json.loads((tmp_path / "plan" / "missions.json").read_text())
     assert man["vertical_datum_declared"] and "EGM2008" in man["vertical_datum_source"]
+
+
+class _EveryGain:
+    """The Fisher utility without its locality: every step recomputes every gain."""
+
+    def __init__(self, u):
+        self.u, self.imap = u, u.imap
+
+    def gains(self, obs):
+        return self.u.gains(obs)
+
+    def commit(self, obs, idx):
+        self.u.commit(obs, idx)
+
+
+def test_selection_recomputing_only_the_gains_a_commit_changes_is_exact():
+    from fisherview.camera import PAPER_CAMERA
+    from fisherview.information import InformationMap
+    from fisherview.planners.tour import gimbal_candidates
+    from fisherview.jobs.tour_job import takeoff_point
+    from fisherview.utilities import make_utility
+    terrain = Terrain.synthetic("valley", resolution=20.0)
+    v = Multirotor(battery_s=900.0)
+    checker = SafetyChecker(terrain, SafetyLimits())
+    home = takeoff_point(terrain, v, checker)
+    P, R, heading, _, _ = gimbal_candidates(terrain, v, 150, 3, (60.0, 100.0), 30.0)
+    runs = []
+    for local in (True, False):
+        imap = InformationMap(terrain, PAPER_CAMERA, sigma_max=2.0)
+        obs = imap.observations((P, R))
+        u = make_utility("fisher", imap, 0)
+        legs = TourLegs(v, checker, home, P, heading)
+        runs.append(select_views(u if local else _EveryGain(u), obs, legs, 2, 0.5, 0.99, max_views=25))
+    a, b = runs
+    assert a.batteries == b.batteries and sum(map(len, a.batteries)) == 25
+    assert [r["gain"] for r in a.rows] == [r["gain"] for r in b.rows]      # bit for bit
+    # a view shares cells with itself and with overlapping views, not with far ones
+    s = obs.sharing(a.batteries[0][0])
+    assert s[a.batteries[0][0]] and 1 < s.sum() < len(obs)
+
+
+def test_observation_subsets_keep_each_views_entries():
+    from fisherview.camera import PAPER_CAMERA
+    from fisherview.information import InformationMap
+    from fisherview.planners.tour import gimbal_candidates
+    terrain = Terrain.synthetic("valley", resolution=20.0)
+    P, R, _, _, _ = gimbal_candidates(terrain, Multirotor(), 30, 1, (60.0, 100.0), 30.0)
+    imap = InformationMap(terrain, PAPER_CAMERA)
+    obs = imap.observations((P, R))
+    idx = [7, 2, 29, 2]
+    sub = obs.subset(idx)
+    for q, k in enumerate(idx):
+        a, b = obs.offsets[k], obs.offsets[k + 1]
+        c, d = sub.offsets[q], sub.offsets[q + 1]
+        np.testing.assert_array_equal(sub.cells[c:d], obs.cells[a:b])
+        np.testing.assert_array_equal(sub.info6[c:d], obs.info6[a:b])
+        np.testing.assert_array_equal(sub.dirs[c:d], obs.dirs[a:b])
+    np.testing.assert_array_equal(imap.gains_observed(sub), imap.gains_observed(obs)[idx])

@@ -41,6 +41,28 @@ class Observations:
         """Number of observed cells per view."""
         return np.diff(self.offsets)
 
+    def subset(self, idx) -> "Observations":
+        """The observations of views ``idx`` (in that order) as their own list."""
+        idx = np.asarray(idx, dtype=np.int64)
+        lens = np.diff(self.offsets)[idx]
+        offsets = np.zeros(len(idx) + 1, dtype=np.int64)
+        np.cumsum(lens, out=offsets[1:])
+        take = np.repeat(self.offsets[idx] - offsets[:-1], lens) + np.arange(offsets[-1], dtype=np.int64)
+        return Observations(self.P[idx], self.R[idx], offsets, self.cells[take], self.weights[take],
+                            self.info6[take], self.dirs[take], self.dists[take])
+
+    def sharing(self, k: int) -> np.ndarray:
+        """Bool per view: it observes at least one cell view ``k`` observes (``k`` included)."""
+        n = len(self)
+        if not hasattr(self, "_owner"):
+            self._owner = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.offsets))
+        mark = np.zeros(int(self.cells.max()) + 1 if len(self.cells) else 1, dtype=bool)
+        mark[self.cells[self.offsets[k]:self.offsets[k + 1]]] = True
+        out = np.zeros(n, dtype=bool)
+        out[self._owner[mark[self.cells]]] = True
+        out[k] = True
+        return out
+
 #: Bound criteria: name -> kernel code. All are lengths in metres.
 CRITERIA = K.CRITERIA
 

@@ -312,6 +312,7 @@ class MatchedFisherUtility:
 
     name = "fisher-matched"
     commits_to_map = False
+    local_gains = True      # as the paper's utility's
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
                  max_scale_ratio: float = MAX_SCALE_RATIO):

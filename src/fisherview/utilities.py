@@ -144,6 +144,9 @@ class FisherUtility(_Base):
 
     name = "fisher"
     commits_to_map = True
+    #: a view's gain depends only on the cells it observes (a commit changes the gains of
+    #: the views sharing a cell with it, no others)
+    local_gains = True
 
     def __init__(self, imap: InformationMap):
         super().__init__(imap)

@@ -222,11 +222,19 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
+    known, dirty = None, np.zeros(len(obs), dtype=bool)    # gains of the current map, stale ones
+    local = getattr(utility, "local_gains", False)
     while True:
         if max_views is not None and sum(map(len, sel.batteries)) >= max_views:
             sel.stop = "views"
             break
-        g = np.asarray(utility.gains(obs), dtype=np.float64)
+        if known is None or not local:
+            known = np.asarray(utility.gains(obs), dtype=np.float64)
+        elif dirty.any():     # a commit changes only the gains of views sharing a cell with it
+            idx = np.flatnonzero(dirty)
+            known[idx] = np.asarray(utility.gains(obs.subset(idx)), dtype=np.float64)
+        dirty[:] = False
+        g = known
         if not sel.rows and imap.n_views == 0 and not (g[avail] > 0).any():
             g = coverage          # the first Fisher step: no single view lowers a bound (see docstring)
         cost = (legs.out_s if cur is None else legs.from_view(cur)) + cap
@@ -252,6 +260,8 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
         avail[best] = False
         sel.batteries[-1].append(best)
         utility.commit(obs, [best])
+        if local:
+            dirty |= obs.sharing(best) & avail
         row = {"n_views": sum(map(len, sel.batteries)), "battery": len(sel.batteries), "candidate": best,
                "gain": float(g[best]), "cost_s": float(cost[best]), "gain_per_s": float(rate[best]),
                "battery_s": t + float(legs.back_s[best]), "uncertainty": imap.uncertainty(),
