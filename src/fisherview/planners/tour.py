@@ -222,7 +222,7 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
-    known, dirty = None, np.zeros(len(obs), dtype=bool)    # gains of the current map, stale ones
+    known, dirty = None, np.zeros(len(avail), dtype=bool)    # gains of the current map, stale ones
     local = getattr(utility, "local_gains", False)
     while True:
         if max_views is not None and sum(map(len, sel.batteries)) >= max_views:
