@@ -11,11 +11,13 @@ ordering. Not timed: the information map and the safety checker, which every pla
 builds. A warm-up on a small terrain first compiles (or loads) every Numba kernel and
 imports OR-Tools.
 
-Reference, measured in the same run: the same selection with every step's gains
-recomputed from scratch (visibility included: ``InformationMap.gains_arrays`` on all
-candidates, checked equal to the cached gains), timed over a few steps at the final
-map and extrapolated to the run's number of gain evaluations:
-reference = total + steps x (from-scratch step - cached step).
+The selection recomputes, after each commit, only the gains of the candidates that share
+a cell with the committed view (``select_views``). References, measured in the same run
+at the final map and extrapolated to the run's number of steps: every step's gains of
+all candidates recomputed from scratch (visibility included: ``InformationMap.gains_arrays``,
+checked equal to the cached gains), reference = set-up + ordering + steps x from-scratch
+step; and every step's gains of all candidates from the cached visibility (the selection
+before it recomputed only the changed ones), set-up + ordering + steps x cached step.
 
 ``python benchmarks/tour_bench.py [--quick]`` runs it alone.
 """
@@ -107,17 +109,21 @@ def bench_tour(results: dict, repeats: int = 3, terrain_of_area=None, ref_steps:
         imap.gains_arrays(P, R)
         ts.append(time.perf_counter() - t0)
     step_fast, step_slow = statistics.median(tf), statistics.median(ts)
-    ref = med + last["steps"] * (step_slow - step_fast)
+    fixed = stages["setup"] + stages["order"]
+    ref = fixed + last["steps"] * step_slow
+    ref_all = fixed + last["steps"] * step_fast
     state = "ok" if med <= TARGET_S else "OVER TARGET"
     name = f"tour: select + order {n} of 2000 views, 1 km² at 5 m"
     print(f"{name:58s} {med:10.2f} s  (min {min(tot):.2f}, max {max(tot):.2f}; target <= {TARGET_S:g} s: {state})"
-          f"; gains from scratch each step {ref:.1f} s -> x{ref / med:.1f}")
+          f"; gains from scratch each step {ref:.1f} s -> x{ref / med:.1f}; all cached gains each step "
+          f"{ref_all:.1f} s -> x{ref_all / med:.1f}")
     print(f"  median run: candidates + visibility + legs {stages['setup']:.2f} s, selection {stages['select']:.2f} s "
-          f"({last['steps']} gain evaluations, {step_fast * 1e3:.1f} ms cached / {step_slow * 1e3:.0f} ms from "
+          f"({last['steps']} steps; all gains {step_fast * 1e3:.1f} ms cached / {step_slow * 1e3:.0f} ms from "
           f"scratch at the end), ordering ({last['solver']}) {stages['order']:.2f} s; "
           f"{len(last['routes'])} batteries, {', '.join(f'{t:.0f} s' for t in last['times'])}")
     results.update({"tour_200_of_2000_1km2_5m_s": med, "tour_200_of_2000_1km2_5m_s_min": min(tot),
                     "tour_200_of_2000_1km2_5m_s_max": max(tot), "tour_ratio_vs_gains_from_scratch": ref / med,
+                    "tour_ratio_vs_all_cached_gains": ref_all / med,
                     "tour_select_s": stages["select"], "tour_order_s": stages["order"],
                     "tour_setup_s": stages["setup"], "tour_views": n, "tour_solver": last["solver"]})
     return results
