@@ -80,9 +80,33 @@ def test_survey_job_estimate_matches_the_config():
     est = survey_time_estimate(cfg, t, cfg.camera.camera())
     assert budget.active_footprint_agl(100.0, 400.0) == 250.0
     fp = fv.PAPER_CAMERA.footprint_m(250.0)
+    from fisherview.scenario import judged_images
     direct = budget.survey_time(t.roi_mask.sum() * 25.0, fp, 400.0, 5.0, 1.0, maneuvers=7,
-                                map_area_m2=t.shape[0] * t.shape[1] * 25.0, eval_footprint_m=FOOTPRINT)
+                                map_area_m2=t.shape[0] * t.shape[1] * 25.0, eval_footprint_m=FOOTPRINT,
+                                surface_points=judged_images(cfg.to_dict()).surface_points)
     assert est.total_s == pytest.approx(direct.total_s, rel=1e-3)
+    assert est.setup_s > 0 and est.replay_s > 0 and est.pictures_s > 0
+
+
+def test_survey_estimate_counts_setup_replay_and_pictures():
+    """The parts besides planning and judging, fitted to the 400 s valley survey (process
+    CPU time, median of 3): set-up 2.5 s, replay 0.2 s, pictures 2.6 s; the whole
+    estimate then reproduces that survey's 52.6 s (median of 3, the machine to itself)."""
+    from fisherview.jobs.survey_job import survey_time_estimate
+    from fisherview.scenario import terrain_from_spec
+    cfg = survey_cfg("--terrain", "valley", "--duration", "400")
+    est = survey_time_estimate(cfg, terrain_from_spec("valley", 5.0), cfg.camera.camera())
+    assert est.setup_s == pytest.approx(2.5, abs=0.2) and est.pictures_s == pytest.approx(2.6, abs=0.2)
+    assert est.replay_s == pytest.approx(0.2, abs=0.05)
+    assert est.total_s == pytest.approx(52.6, rel=0.1)
+    d = est.to_dict()
+    assert d["estimated_wall_time_s"] == pytest.approx(est.total_s, abs=0.05)
+    assert {"estimated_setup_s", "estimated_replay_s", "estimated_pictures_s"} <= set(d)
+    base = dict(roi_area_m2=VALLEY_ROI_M2, footprint_m=FOOTPRINT, duration_s=400.0, resolution=5.0)
+    fine, coarse = (budget.survey_time(**base, eval_resolution=r) for r in (0.5, 2.0))
+    assert fine.pictures_s > coarse.pictures_s > budget.survey_time(**base, eval_resolution=None).pictures_s
+    pts = budget.survey_time(**base, eval_resolution=1.0, surface_points=lambda rho: 1e5)
+    assert pts.evaluation_s > budget.survey_time(**base, eval_resolution=1.0).evaluation_s   # the surfaces
 
 
 def test_long_survey_prints_one_note_and_records_the_estimate(tmp_path, monkeypatch, capsys):
@@ -91,6 +115,8 @@ def test_long_survey_prints_one_note_and_records_the_estimate(tmp_path, monkeypa
     from fisherview.jobs.survey_job import run_survey
     cfg = survey_cfg("--terrain", "valley", "--resolution", "10", "--width", "360", "--height", "270",
                      "--eval-resolution", "4", "--duration", "30", "--depth", "1", "--quiet")
+    monkeypatch.setattr(budget, "SETUP_S", 0.0)       # without the fixed parts the judging dominates this tiny run
+    monkeypatch.setattr(budget, "PICTURES_S", 0.0)
     run_survey(cfg, tmp_path / "quiet", show_progress=False)
     assert "note: this survey" not in capsys.readouterr().err          # short: no note
     monkeypatch.setattr(budget, "LONG_RUN_S", 0.0)

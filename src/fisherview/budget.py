@@ -41,7 +41,8 @@ __all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW
            "SURFACE_BYTES_PER_POINT", "DEPTH_BYTES_PER_PIXEL", "PICTURE_BYTES_PER_CELL", "JudgedImages", "SAFETY_FRACTION", "RUNTIME_BYTES", "RESOLUTION_LADDER", "machine_memory_bytes", "memory_limit_bytes",
            "planning_bytes", "truth_bytes", "format_bytes", "check_fits", "GridExtent", "TimeEstimate",
            "planning_cycle_s", "evaluations_s", "survey_time", "nbv_time", "active_footprint_agl", "format_duration",
-           "long_run_note", "LONG_RUN_S"]
+           "long_run_note", "LONG_RUN_S", "SETUP_S", "SETUP_S_PER_MAP_CELL", "REPLAY_S_PER_IMAGE", "PICTURES_S",
+           "PICTURE_S_PER_CELL", "EVAL_S_PER_LANDMARK_VIEW", "SURFACE_S_PER_POINT"]
 
 #: peak bytes per terrain cell while a Terrain is built from a read window: the source
 #: window (float32 read + float64 copy + mask, ~21), elevation (8), normals (24), area
@@ -251,10 +252,36 @@ CYCLE_S_PER_SEGMENT = 13e-6
 #: the ROI and evaluation: 1.1 s for 100 views at 1 m (2 landmarks per cell, 200 x 150 m
 #: footprints) on the 16 ha valley; 0.7 s for 10 views and 1.5 s for 60 over 4 km²
 EVAL_S_PER_LANDMARK = 0.1e-6
-EVAL_S_PER_VIEW_LANDMARK = (1.1 - EVAL_S_PER_LANDMARK * 2 * 157_000) / (100 * 2 * 30_000)
+EVAL_S_PER_VIEW_LANDMARK = (1.1 - EVAL_S_PER_LANDMARK * 2 * 157_000 - 100 * 1.9e-9 * 2 * 157_000) / (100 * 2 * 30_000)
 #: building the evaluation truth or the fast evaluator, per cell of the truth grid: 3.6 s
 #: each for the 3120 x 3120 cells of the 4 km² benchmark window at 1 m
 TRUTH_S_PER_CELL = 0.37e-6
+#: the judge's projection test of every landmark in every view of an evaluation (the view
+#: loop of ``reconstruct_landmarks``, before the footprint): 3.5-3.7 ns of CPU per
+#: (landmark, view) on the valley with views that see nothing, on 2 threads
+EVAL_S_PER_LANDMARK_VIEW = 1.9e-9
+#: an evaluation's surface (``surface.rasterize_points``: de-duplication, Delaunay, raster;
+#: single-threaded), per landmark the images can have detected (:class:`JudgedImages`;
+#: the valley reconstructs about a sixth of them): 8.3 s of CPU for the 20 evaluations of
+#: the 400 s valley survey (0.31 M landmarks)
+SURFACE_S_PER_POINT = 1.32e-6
+#: the survey's set-up besides the truth (:data:`TRUTH_S_PER_CELL`) and the planning: the
+#: interpreter and imports (1.2 s), loading the cached kernels, the command line, the
+#: memory check, the terrain and the safety checker; and per planning map cell, the two
+#: information maps (the planner's and the replay's: 0.19 s of CPU for the valley's 57,600
+#: cells at 5 m). The process CPU time of the 400 s valley survey, median of 3 (these
+#: parts are single-threaded, so their CPU time is their wall time on an idle machine)
+SETUP_S = 2.3
+SETUP_S_PER_MAP_CELL = 3.3e-6
+#: replaying the flown images on a fresh map and its statistics at every evaluated mark,
+#: per image: 0.19 s of CPU for the valley survey's 200 images
+REPLAY_S_PER_IMAGE = 1e-3
+#: the pictures (``viz``: the bound map with the path, the progress curves, the error map;
+#: matplotlib's import included): 1.97 s of CPU on the valley, plus, per cell drawn, the
+#: hillshade and image of the truth's error map and of the planning map: 0.40 us (the
+#: valley's error map at 2, 1 and 0.5 m: 0.47 s + 0.40 us per cell)
+PICTURES_S = 1.97
+PICTURE_S_PER_CELL = 0.40e-6
 #: one greedy next-best-view step, per (candidate, cell under its footprint): 2.3 ms at
 #: 5 m and 70 ms at 1 m for 100 candidates on the valley
 NBV_S_PER_CANDIDATE_CELL = 23e-9
@@ -263,21 +290,26 @@ LONG_RUN_S = 600.0
 
 
 class TimeEstimate:
-    """Estimated wall time (seconds) of a run's long part, by component."""
+    """Estimated wall time (seconds) of a run, by component: ``setup_s`` (before the first
+    planning cycle, besides the truth), ``planning_s``, ``evaluation_s`` (the truth, the
+    judge's set-up and evaluations), ``replay_s`` and ``pictures_s``."""
 
     def __init__(self, planning_s: float = 0.0, evaluation_s: float = 0.0, n_cycles: int = 0,
-                 n_evaluations: int = 0, cycle_s: float = 0.0):
+                 n_evaluations: int = 0, cycle_s: float = 0.0, setup_s: float = 0.0, replay_s: float = 0.0,
+                 pictures_s: float = 0.0):
         self.planning_s, self.evaluation_s = float(planning_s), float(evaluation_s)
         self.n_cycles, self.n_evaluations, self.cycle_s = int(n_cycles), int(n_evaluations), float(cycle_s)
+        self.setup_s, self.replay_s, self.pictures_s = float(setup_s), float(replay_s), float(pictures_s)
 
     @property
     def total_s(self) -> float:
-        return self.planning_s + self.evaluation_s
+        return self.setup_s + self.planning_s + self.evaluation_s + self.replay_s + self.pictures_s
 
     def to_dict(self) -> dict:
         return {"estimated_wall_time_s": round(self.total_s, 1), "estimated_planning_s": round(self.planning_s, 1),
                 "estimated_evaluation_s": round(self.evaluation_s, 1), "estimated_planning_cycles": self.n_cycles,
-                "estimated_evaluations": self.n_evaluations}
+                "estimated_evaluations": self.n_evaluations, "estimated_setup_s": round(self.setup_s, 1),
+                "estimated_replay_s": round(self.replay_s, 1), "estimated_pictures_s": round(self.pictures_s, 1)}
 
 
 def _footprint_cells(footprint_m, roi_area_m2: float, resolution: float) -> float:
@@ -310,16 +342,19 @@ def planning_cycle_s(roi_area_m2: float, footprint_m, resolution: float, maneuve
 
 
 def evaluations_s(n_images: int, every: int, roi_area_m2: float, footprint_m, resolution: float,
-                  landmarks_per_cell: int = 2) -> tuple[float, int]:
+                  landmarks_per_cell: int = 2, surface_points: float = 0.0) -> tuple[float, int]:
     """(seconds, count) of the fast evaluator run on every ``every``-th image prefix and
     on the whole flight, each evaluation costing in proportion to its views x landmarks
-    under a footprint."""
+    under a footprint, its views x all landmarks (the projection test) and, with
+    ``surface_points`` (the landmarks the images can have detected), its surface."""
     n_images, every = max(0, int(n_images)), max(1, int(every))
     marks = list(range(every, n_images + 1, every))
     if n_images and (not marks or marks[-1] != n_images):
         marks.append(n_images)
-    per_view = EVAL_S_PER_VIEW_LANDMARK * landmarks_per_cell * _footprint_cells(footprint_m, roi_area_m2, resolution)
-    per_eval = EVAL_S_PER_LANDMARK * landmarks_per_cell * float(roi_area_m2) / float(resolution) ** 2
+    landmarks = landmarks_per_cell * float(roi_area_m2) / float(resolution) ** 2
+    per_view = (EVAL_S_PER_VIEW_LANDMARK * landmarks_per_cell * _footprint_cells(footprint_m, roi_area_m2, resolution)
+                + EVAL_S_PER_LANDMARK_VIEW * landmarks)
+    per_eval = EVAL_S_PER_LANDMARK * landmarks + SURFACE_S_PER_POINT * min(landmarks, float(surface_points))
     return per_view * sum(marks) + per_eval * len(marks), len(marks)
 
 
@@ -327,25 +362,33 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
                 planner: str = "active", maneuvers: int = 9, depth: int = 3, segment_s: float = 10.0,
                 view_interval_s: float = 2.0, airspeed_mps: float = 15.0, every: int = 10,
                 landmarks_per_cell: int = 2, n_images: int | None = None,
-                map_area_m2: float | None = None, eval_footprint_m=None) -> TimeEstimate:
-    """Estimated wall time of a survey: ``duration / segment`` planning cycles
-    (:func:`planning_cycle_s`; none for the coverage planner) and the progress
-    evaluations (:func:`evaluations_s`, plus building the truth and the evaluator over
-    the ``map_area_m2`` window, default
-    the ROI; none when ``eval_resolution`` is None, i.e. ``--evaluator none``).
-    ``n_images`` defaults to one image per ``view_interval_s``; ``eval_footprint_m`` (the
-    flown images' footprint; default ``footprint_m``, the planning tree's) counts the
-    evaluations' landmarks."""
+                map_area_m2: float | None = None, eval_footprint_m=None, surface_points=None) -> TimeEstimate:
+    """Estimated wall time of a survey: the set-up (:data:`SETUP_S`, the information maps
+    per cell of the ``map_area_m2`` window at ``resolution``, default the ROI),
+    ``duration / segment`` planning cycles (:func:`planning_cycle_s`; none for the
+    coverage planner), the progress evaluations (:func:`evaluations_s`, plus building the
+    truth and the evaluator over the window; none when ``eval_resolution`` is None, i.e.
+    ``--evaluator none``), the replay of the images and the pictures (the bound map, and
+    the error map of the truth when judged). ``n_images`` defaults to one image per
+    ``view_interval_s``; ``eval_footprint_m`` (the flown images' footprint; default
+    ``footprint_m``, the planning tree's) counts the evaluations' landmarks;
+    ``surface_points(landmarks_per_m2)`` (:meth:`JudgedImages.surface_points`) bounds the
+    landmarks their surfaces hold (default: none counted)."""
     n_cycles = int(math.ceil(duration_s / segment_s)) if planner == "active" else 0
     cyc = planning_cycle_s(roi_area_m2, footprint_m, resolution, maneuvers, depth, segment_s, view_interval_s,
                            airspeed_mps) if n_cycles else 0.0
     n_img = int(duration_s / view_interval_s) if n_images is None else int(n_images)
-    ev_s, n_ev = (0.0, 0)
+    window = float(map_area_m2 or roi_area_m2)
+    map_cells = window / float(resolution) ** 2
+    ev_s, n_ev, drawn = 0.0, 0, map_cells
     if eval_resolution is not None:
+        points = 0.0 if surface_points is None else surface_points(landmarks_per_cell / float(eval_resolution) ** 2)
         ev_s, n_ev = evaluations_s(n_img, every, roi_area_m2, footprint_m if eval_footprint_m is None else
-                                   eval_footprint_m, eval_resolution, landmarks_per_cell)
-        ev_s += 2 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
-    return TimeEstimate(n_cycles * cyc, ev_s, n_cycles, n_ev, cyc)
+                                   eval_footprint_m, eval_resolution, landmarks_per_cell, points)
+        ev_s += 2 * TRUTH_S_PER_CELL * window / float(eval_resolution) ** 2
+        drawn += window / float(eval_resolution) ** 2
+    return TimeEstimate(n_cycles * cyc, ev_s, n_cycles, n_ev, cyc, SETUP_S + SETUP_S_PER_MAP_CELL * map_cells,
+                        REPLAY_S_PER_IMAGE * n_img, PICTURES_S + PICTURE_S_PER_CELL * drawn)
 
 
 def nbv_time(roi_area_m2: float, footprint_m, resolution: float, eval_resolution: float | None, candidates: int,

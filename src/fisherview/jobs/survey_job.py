@@ -21,7 +21,7 @@ from ..information import InformationMap
 from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, save_npz, write_config, write_csv
 from ..plausibility import check_roi_larger_than_footprint, check_time_budget, check_wind, lawnmower_estimate
 from ..safety import SafetyChecker, SafetyLimits
-from ..scenario import check_budget, terrain_from_spec
+from ..scenario import check_budget, judged_images, terrain_from_spec
 from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start
 from ..utilities import SURVEY_UTILITIES, make_utility
 from ..vehicle import FixedWing
@@ -177,11 +177,13 @@ def survey_time_estimate(cfg: SurveyConfig, terrain, camera):
     if cfg.planner == "coverage":   # one image per forward-overlap spacing of the footprint
         n_images = int(cfg.duration_s * cfg.vehicle.airspeed_mps / (fp[1] * (1 - cfg.coverage.forward_overlap)))
 
+    images = judged_images(cfg.to_dict())
+
     def at(res, ev_res):
         return budget.survey_time(roi_area, fp, cfg.duration_s, res, ev_res, cfg.planner, int(a.maneuvers), a.depth,
                                   a.segment_s, a.view_interval_s,
                                   cfg.vehicle.airspeed_mps, ev.every, ev.landmarks_per_cell, n_images, map_area,
-                                  fp_flown)
+                                  fp_flown, images.surface_points if images is not None else None)
     ev_res = (ev.resolution or terrain.resolution) if ev.evaluator == "fast" else None
     return announce_long_run("survey", at, terrain.resolution, ev_res)
 
