@@ -236,14 +236,70 @@ def test_wind_at_or_above_airspeed_is_named():
         check_wind((0.0, -15.0), 15.0)
 
 
-def test_lawnmower_estimate_matches_the_planned_lawnmower():
-    from fisherview.planners.coverage import plan_coverage
+def _plan_images(plan) -> int:
+    """The images the coverage flight triggers along the plan (simulate.fly_coverage's
+    rule: every trigger spacing, each triggered stretch starting with one)."""
+    n, last = 0, None
+    for s, on in zip(plan.s, plan.trigger if plan.trigger is not None else plan.on_lane):
+        if on and (last is None or s - last >= plan.trigger_spacing_m):
+            n, last = n + 1, s
+        elif not on:
+            last = None
+    return n
+
+
+def _l_shaped(t):
+    """The valley with an L-shaped ROI (its north-east quarter cut away)."""
+    import numpy as np
+    m = np.array(t.roi_mask)
+    jj, ii = np.nonzero(m)
+    m[(jj.min() + jj.max()) // 2:, (ii.min() + ii.max()) // 2:] = False
+    return t.with_roi(m)
+
+
+@pytest.mark.parametrize("terrain,options", [
+    ("valley", {}),
+    ("valley", {"lane_order": "alternate", "lane_direction": "contour"}),
+    ("valley", {"lane_order": "shortest", "agl_m": 60.0}),
+    ("slope", {"lane_direction": "contour", "crosshatch": True}),
+    ("slope", {"lane_order": "alternate", "lane_direction": "fastest", "turn_images": True}),
+    ("L-shaped", {"lane_order": "shortest", "turn_images": True}),
+    ("L-shaped", {"crosshatch": True, "agl_m": 150.0}),
+])
+def test_lawnmower_estimate_matches_the_planned_lawnmower(terrain, options):
+    """plausibility.lawnmower_estimate takes the lawnmower's options (order, direction,
+    crosshatch, images in the turns) and is within 10 % of the planned path (measured:
+    within 4 %), its image count within 10 % of the images the plan triggers."""
+    from fisherview.planners.coverage import CoverageConfig, plan_coverage
     from fisherview.plausibility import lawnmower_estimate
-    t = fv.Terrain.synthetic("valley", resolution=5.0)
-    plan = plan_coverage(t, fv.PAPER_CAMERA, FixedWing())
-    est = lawnmower_estimate(t, fv.PAPER_CAMERA, 15.0, 60.0, 100.0, 0.75)
+    t = fv.Terrain.synthetic("valley" if terrain == "L-shaped" else terrain, resolution=5.0)
+    if terrain == "L-shaped":
+        t = _l_shaped(t)
+    cfg = CoverageConfig(**options)
+    plan = plan_coverage(t, fv.PAPER_CAMERA, FixedWing(), cfg)
+    est = lawnmower_estimate(t, fv.PAPER_CAMERA, 15.0, 60.0, cfg.agl_m, cfg.side_overlap, cfg.grid_angle_deg,
+                             cfg.lane_order, cfg.lane_direction, cfg.crosshatch, cfg.turn_images, cfg.forward_overlap)
     assert est.n_lanes == plan.n_lanes and est.lane_spacing_m == pytest.approx(plan.lane_spacing_m)
-    assert est.flight_time_s == pytest.approx(plan.s[-1] / 15.0, rel=0.15)
+    assert est.grid_angle_deg == pytest.approx(plan.grid_angle_deg, abs=1e-6)
+    assert est.length_m == pytest.approx(plan.s[-1], rel=0.10)
+    assert est.flight_time_s == pytest.approx(plan.s[-1] / 15.0, rel=0.10)
+    assert est.n_images == pytest.approx(_plan_images(plan), rel=0.10)
+
+
+def test_lawnmower_estimate_follows_the_options():
+    from fisherview.plausibility import lawnmower_estimate, uturn_length
+    t = fv.Terrain.synthetic("valley", resolution=5.0)
+    def est(**kw):
+        return lawnmower_estimate(t, fv.PAPER_CAMERA, 15.0, 60.0, 100.0, 0.75, **kw)
+    base = est()
+    assert est(lane_order="alternate").length_m < base.length_m      # 50 m lanes, 120 m turns: skip a lane
+    assert est(lane_order="shortest").length_m <= est(lane_order="alternate").length_m
+    assert est(crosshatch=True).n_lanes > base.n_lanes and est(crosshatch=True).length_m > 1.8 * base.length_m
+    assert est(turn_images=True).length_m == base.length_m and est(turn_images=True).n_images > base.n_images
+    assert est(lane_direction="fastest").length_m <= min(est(grid_angle_deg=a).length_m for a in (0.0, 90.0)) + 1e-6
+    assert uturn_length(120.0, 60.0) == pytest.approx(60.0 * 3.141592653589793)   # two quarter circles
+    with pytest.raises(InputError, match="unknown coverage lane order"):
+        est(lane_order="spiral")
 
 
 def run_cli(*args):
@@ -260,7 +316,7 @@ SMALL = ["--terrain", "valley", "--resolution", "10", "--width", "360", "--heigh
                                            "headway"),
     (["--wind", "15,180", "--duration", "60", "--planner", "coverage"], "at or above the airspeed"),
     (["--hfov", "170", "--duration", "60"], "fits inside one image footprint"),
-    (["--duration", "5"], "too large for the time budget: a lawnmower over it needs about 339 s (8 lanes"),
+    (["--duration", "5"], "too large for the time budget: a lawnmower over it needs about 394 s (8 lanes"),
 ])
 def test_implausible_surveys_are_refused_before_anything_is_written(tmp_path, args, words):
     out = tmp_path / "run"

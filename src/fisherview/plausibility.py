@@ -16,8 +16,10 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_wind", "roi_rectangle", "check_roi_larger_than_footprint", "LawnmowerEstimate",
+__all__ = ["check_wind", "roi_rectangle", "check_roi_larger_than_footprint", "LawnmowerEstimate", "uturn_length",
            "lawnmower_estimate", "check_time_budget", "BUDGET_FACTOR"]
+
+_ORDERS = ("boustrophedon", "alternate", "shortest")
 
 #: A survey is refused when the lawnmower would need more than this many times the time
 #: budget: the active planner reaches 95 % completeness up to ~9x sooner than the
@@ -93,25 +95,144 @@ def check_roi_larger_than_footprint(terrain, camera, agl_m: float) -> None:
 class LawnmowerEstimate:
     """The lawnmower's flight over the ROI, estimated from its lanes and turns."""
 
-    n_lanes: int
-    lane_length_m: float
+    n_lanes: int                # lanes flown (both grids of a crosshatch)
+    lane_length_m: float        # the mean lane length
     lane_spacing_m: float
-    turn_length_m: float        # one turn between neighbouring lanes (Dubins, minimum radius)
+    turn_length_m: float        # the mean turn between consecutive lanes (Dubins, minimum radius)
     flight_time_s: float        # at the airspeed, no wind
+    length_m: float = 0.0       # the whole path: lanes, turns (and the crosshatch's transit)
+    n_images: int = 0           # images triggered over the whole path
+    grid_angle_deg: float = 0.0  # the (first) grid's lane direction, degrees from east
+
+
+def uturn_length(offset_m: float, radius_m: float) -> float:
+    """The shortest Dubins turn from the end of a lane onto a parallel lane ``offset_m``
+    across, flown back: two quarter circles and the straight between them when the
+    offset is at least the turn's diameter, else a bulb turn (out by a, back by pi + 2a,
+    out by a, with cos a = (offset / 2 + radius) / (2 radius)).
+
+    >>> round(uturn_length(200.0, 60.0), 1), round(uturn_length(0.0, 60.0) / 60.0, 4)
+    (268.5, 7.3304)
+    """
+    d, r = abs(float(offset_m)), float(radius_m)
+    if d >= 2 * r:
+        return math.pi * r + d - 2 * r
+    return r * (math.pi + 4 * math.acos(min(1.0, (0.5 * d + r) / (2 * r))))
+
+
+def _lanes(terrain, angle_deg: float, spacing: float):
+    """The lanes as the lawnmower lays them at ``angle_deg``: lines ``spacing`` apart
+    across the ROI, the first half a spacing inside it, each spanning the ROI cells it
+    crosses (lanes crossing none are dropped). Returns their offsets across and their
+    first and last positions along ``angle_deg`` (metres), arrays (n,)."""
+    jj, ii = np.nonzero(np.asarray(terrain.roi_mask, bool))
+    if len(jj) == 0:
+        raise InputError("the region of interest is empty")
+    r = terrain.resolution
+    a = math.radians(angle_deg)
+    c, s_ = math.cos(a), math.sin(a)
+    x, y = terrain.x0 + (ii + 0.5) * r, terrain.y0 + (jj + 0.5) * r
+    u, v = x * c + y * s_, -x * s_ + y * c
+    half = 0.5 * r * (abs(c) + abs(s_))          # half a cell's extent along and across the lanes
+    v0 = float(v.min()) - half
+    n = max(1, int(math.ceil((float(v.max()) + half - v0) / spacing - 0.5)))
+    first, last = np.full(n, np.inf), np.full(n, -np.inf)
+    k_lo = np.ceil((v - half - v0) / spacing - 0.5).astype(int)
+    for t in range(int(math.ceil(2 * half / spacing)) + 1):    # the lanes each cell touches
+        k = k_lo + t
+        ok = (k >= 0) & (k < n) & (np.abs(v0 + (k + 0.5) * spacing - v) <= half)
+        np.minimum.at(first, k[ok], u[ok] - half)
+        np.maximum.at(last, k[ok], u[ok] + half)
+    keep = np.isfinite(first)
+    return (v0 + (np.flatnonzero(keep) + 0.5) * spacing), first[keep], last[keep]
+
+
+def _order(n: int, rule: str) -> list[int]:
+    """The lanes in the order ``rule`` flies them (:mod:`fisherview.planners.lanes`)."""
+    if rule == "alternate":
+        return list(range(0, n, 2)) + list(range(n - 1, -1, -1))[n % 2::2]
+    return list(range(n))
+
+
+def _turns(offsets, first, last, order, radius: float) -> float:
+    """The turns of lanes flown in ``order``, each the other way round from the last:
+    a U-turn across the lanes' offset plus the difference of their ends along them."""
+    total = 0.0
+    for m in range(len(order) - 1):
+        i, j = order[m], order[m + 1]
+        along = last[j] - last[i] if m % 2 == 0 else first[i] - first[j]
+        total += uturn_length(offsets[j] - offsets[i], radius) + abs(along)
+    return total
+
+
+def _grid(terrain, angle: float, spacing: float, radius: float, rule: str):
+    """(lane lengths, turns' length) of one grid flown by ``rule``. ``shortest`` is the
+    least of the boustrophedon, the alternate order and, for evenly spaced lanes, every
+    turn across the cheapest whole number of spacings (what the planner's ordering
+    approaches: its turns go as many lanes across as make one U-turn shortest)."""
+    offsets, first, last = _lanes(terrain, angle, spacing)
+    lengths = last - first
+    n = len(lengths)
+    if rule != "shortest":
+        return lengths, _turns(offsets, first, last, _order(n, rule), radius)
+    cands = [_turns(offsets, first, last, _order(n, o), radius) for o in ("boustrophedon", "alternate")]
+    if n > 2:
+        along = float(np.mean(np.abs(np.diff(last))) + np.mean(np.abs(np.diff(first)))) / 2
+        best = min(uturn_length(k * spacing, radius) for k in range(1, n))
+        cands.append((n - 1) * (best + along))
+    return lengths, min(cands)
 
 
 def lawnmower_estimate(terrain, camera, airspeed_mps: float, turn_radius_m: float, agl_m: float,
-                       side_overlap: float, grid_angle_deg: float | None = None) -> LawnmowerEstimate:
-    """Lanes ``footprint width x (1 - side_overlap)`` apart across the ROI rectangle,
-    each as long as the ROI along them, joined by turns of the minimum radius: a half
-    circle plus the rest of the lane spacing when the spacing exceeds the turn diameter,
-    else about a half circle plus the missing offset."""
-    length, width, _ = roi_rectangle(terrain, grid_angle_deg)
-    spacing = camera.footprint_m(agl_m)[0] * (1 - side_overlap)
-    n = max(1, int(math.ceil(width / spacing)))
-    turn = math.pi * turn_radius_m + abs(spacing - 2 * turn_radius_m)
-    total = n * length + (n - 1) * turn
-    return LawnmowerEstimate(n, length, spacing, turn, total / airspeed_mps)
+                       side_overlap: float, grid_angle_deg: float | None = None, lane_order: str = "boustrophedon",
+                       lane_direction: str = "long-side", crosshatch: bool = False, turn_images: bool = False,
+                       forward_overlap: float = 0.8) -> LawnmowerEstimate:
+    """The lawnmower of these options (:class:`~fisherview.config.CoverageConfig`) in
+    closed form: lanes ``footprint width x (1 - side_overlap)`` apart across the ROI at
+    the lane direction (``grid_angle_deg``, else ``lane_direction``: ``long-side`` of the
+    ROI's minimum rotated rectangle, ``contour``, or ``fastest``: the direction of
+    0, 10, ..., 170°, the long side and the contour with the shortest path), each lane as
+    long as the ROI cells it crosses; Dubins turns of the minimum radius between the
+    lanes in ``lane_order`` (:func:`uturn_length` plus the offset of the lanes' ends);
+    with ``crosshatch`` a second grid at +90° after a transit of about a turn;
+    ``turn_images`` changes the image count only (one image every footprint length x
+    (1 - forward_overlap) from the start of each lane, or along the whole path). No
+    wind, and no transit from the aircraft's start (``fly_from_start``). Within 4 % of
+    the planned path on the built-in terrains, 6 % on an L-shaped ROI
+    (``tests/test_config.py``), in milliseconds where the planner's ``shortest`` and
+    ``fastest`` take seconds."""
+    from .terrain import contour_angle
+    if lane_order not in _ORDERS:
+        raise InputError(f"unknown coverage lane order {lane_order!r}; choose {', '.join(_ORDERS)}")
+    across, along = camera.footprint_m(agl_m)
+    spacing = across * (1 - side_overlap)
+    trigger = along * (1 - forward_overlap)
+    radius = float(turn_radius_m)
+    if grid_angle_deg is not None:
+        angles = [float(grid_angle_deg) % 180.0]
+    else:
+        long_side = roi_rectangle(terrain)[2]
+        contour = contour_angle(terrain) if lane_direction in ("contour", "fastest") else None
+        if lane_direction == "fastest":
+            angles = [10.0 * k for k in range(18)] + [long_side] + ([contour] if contour is not None else [])
+        else:
+            angles = [contour if lane_direction == "contour" and contour is not None else long_side]
+
+    def plan(angle):
+        grids = [_grid(terrain, angle, spacing, radius, lane_order)]
+        if crosshatch:
+            grids.append(_grid(terrain, (angle + 90.0) % 180.0, spacing, radius, lane_order))
+        lanes = np.concatenate([g[0] for g in grids])
+        turns = sum(g[1] for g in grids) + (1.5 * math.pi * radius if crosshatch else 0.0)
+        return angle, lanes, turns
+
+    angle, lanes, turns = min((plan(a) for a in angles), key=lambda p: p[1].sum() + p[2])
+    length = float(lanes.sum() + turns)
+    n = len(lanes)
+    # each triggered stretch starts with an image: every lane, or (images in the turns too) the whole path
+    images = int(length / trigger) + 1 if turn_images else int(np.sum(np.floor(lanes / trigger) + 1))
+    return LawnmowerEstimate(n, float(lanes.mean()), spacing, float(turns) / max(1, n - 1), length / airspeed_mps, length,
+                             images, float(angle))
 
 
 def check_time_budget(estimate: LawnmowerEstimate, duration_s: float, airspeed_mps: float) -> None:

@@ -13,13 +13,14 @@ Conventions
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Terrain", "SourceWindow", "normals_from_elevation", "synthetic_shape", "SYNTHETIC_KINDS",
+__all__ = ["Terrain", "SourceWindow", "normals_from_elevation", "contour_angle", "synthetic_shape", "SYNTHETIC_KINDS",
            "DEFAULT_SYNTHETIC_ORIGIN"]
 
 #: Built-in procedural terrains and the size (x, y) of their ROI in metres.
@@ -52,6 +53,26 @@ def normals_from_elevation(elevation: np.ndarray, resolution: float) -> np.ndarr
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     n[np.isnan(h)] = np.nan
     return n
+
+
+def contour_angle(terrain: "Terrain") -> float | None:
+    """Direction (degrees in [0, 180)) of the ROI's contours: perpendicular to the
+    principal axis of the area-weighted mean of g gᵀ over the ROI cells (g the terrain
+    gradient, weights the cells' surface areas). On a single slope this is perpendicular
+    to the mean gradient; unlike the mean gradient it does not cancel on a valley's two
+    opposite faces (it gives lanes along the valley). None on flat terrain."""
+    n = normals_from_elevation(terrain.elevation, terrain.resolution)[terrain.roi_mask]
+    n = n[np.all(np.isfinite(n), axis=1)]
+    if len(n) == 0:
+        return None
+    w = 1.0 / n[:, 2]                         # surface area per unit of map area
+    g = -n[:, :2] * w[:, None]                # (dh/dx, dh/dy)
+    T = (g * w[:, None]).T @ g / w.sum()
+    vals, vecs = np.linalg.eigh(T)
+    if vals[1] < 1e-8:
+        return None
+    v = vecs[:, 1]
+    return (math.degrees(math.atan2(v[1], v[0])) + 90.0) % 180.0
 
 
 def _nan_gradient(h: np.ndarray, axis: int, spacing: float) -> np.ndarray:

@@ -157,8 +157,10 @@ def check_survey(cfg: SurveyConfig, terrain, camera) -> None:
     """The plausibility checks that need the terrain (before any long work)."""
     agl = cfg.coverage.agl_m if cfg.planner == "coverage" else cfg.start.agl_m
     check_roi_larger_than_footprint(terrain, camera, agl)
-    est = lawnmower_estimate(terrain, camera, cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m,
-                             cfg.coverage.agl_m, cfg.coverage.side_overlap, cfg.coverage.grid_angle_deg)
+    c = cfg.coverage
+    est = lawnmower_estimate(terrain, camera, cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, c.agl_m,
+                             c.side_overlap, c.grid_angle_deg, c.lane_order, c.lane_direction, c.crosshatch,
+                             c.turn_images, c.forward_overlap)
     check_time_budget(est, cfg.duration_s, cfg.vehicle.airspeed_mps)
 
 

@@ -8,7 +8,7 @@ and in which order they are flown.
 * :class:`LaneGrid`: parallel lanes over the ROI at one angle; lane ``k`` flown in
   direction ``d`` (0: the grid's angle, 1: against it) is the node ``2 k + d``, with its
   entry and exit poses ``(x, y, heading_rad)``.
-* direction rules: :func:`long_side_angle` and :func:`contour_angle`.
+* direction rules: :func:`long_side_angle` and :func:`contour_angle` (of :mod:`fisherview.terrain`).
 * :func:`order_lanes`: ``boustrophedon`` (lane after lane, alternating directions),
   ``alternate`` (QGroundControl's "fly alternate transects": lanes 0, 2, 4, ..., then the
   others back, so turns are two lanes apart) or ``shortest``: the order and directions of
@@ -34,7 +34,7 @@ from shapely import affinity
 from shapely.geometry import LineString
 
 from ..errors import InputError
-from ..terrain import Terrain, normals_from_elevation
+from ..terrain import contour_angle  # noqa: F401 - moved to the terrain (the survey checks use it); kept here
 
 __all__ = ["dubins_length", "LaneGrid", "lane_grid", "long_side_angle", "contour_angle", "order_lanes",
            "tour_cost", "ORDERS"]
@@ -181,26 +181,6 @@ def long_side_angle(poly) -> float:
     e1, e2 = c[1] - c[0], c[2] - c[1]
     long_edge = e1 if np.linalg.norm(e1) >= np.linalg.norm(e2) else e2
     return math.degrees(math.atan2(long_edge[1], long_edge[0])) % 180.0
-
-
-def contour_angle(terrain: Terrain) -> float | None:
-    """Direction (degrees in [0, 180)) of the ROI's contours: perpendicular to the
-    principal axis of the area-weighted mean of g gᵀ over the ROI cells (g the terrain
-    gradient, weights the cells' surface areas). On a single slope this is perpendicular
-    to the mean gradient; unlike the mean gradient it does not cancel on a valley's two
-    opposite faces (it gives lanes along the valley). None on flat terrain."""
-    n = normals_from_elevation(terrain.elevation, terrain.resolution)[terrain.roi_mask]
-    n = n[np.all(np.isfinite(n), axis=1)]
-    if len(n) == 0:
-        return None
-    w = 1.0 / n[:, 2]                         # surface area per unit of map area
-    g = -n[:, :2] * w[:, None]                # (dh/dx, dh/dy)
-    T = (g * w[:, None]).T @ g / w.sum()
-    vals, vecs = np.linalg.eigh(T)
-    if vals[1] < 1e-8:
-        return None
-    v = vecs[:, 1]
-    return (math.degrees(math.atan2(v[1], v[0])) + 90.0) % 180.0
 
 
 # ---------------------------------------------------------------------- lane order
