@@ -89,7 +89,7 @@ class Params(NamedTuple):
     wpoly: bool             #: evaluate the incidence weight by the polynomial ``wc`` (else acos/exp)
     wc: np.ndarray          #: (W_DEG + 1,) power-basis coefficients in cos α of the weight
     phi_a: float            #: 0: gains are decreases of the bound (eq. 15); > 0: of erfc(phi_a / bound)
-    dref2: float            #: 0: off; > 0: d_ref², m², of the feature-density factor min(1, d_ref² / d²)
+    dref2: float            #: d_ref², m², of the feature-density factor min(1, d_ref² / d²); inf: off
 
 
 class MapState(NamedTuple):
@@ -114,4 +114,4 @@ def make_params(x0, y0, res, zlo, zhi, tan_half_h, tan_half_v, sigma_bearing_rad
                   float(np.inf if max_range is None else max_range), float(sigma_max), int(CRITERIA[criterion]
                   if isinstance(criterion, str) else criterion), weight_coef is not None, wc,
                   0.0 if completeness_m is None else float(completeness_m) / math.sqrt(2.0),
-                  0.0 if density_range_m is None else float(density_range_m) ** 2)
+                  math.inf if density_range_m is None else float(density_range_m) ** 2)

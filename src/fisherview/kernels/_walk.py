@@ -107,7 +107,7 @@ def _row_pass(erow, n0, n1, n2, rrow, wi0, x0, res, dy, px, pz, R, tanh, tanv, r
 def cell_info(sc, prm, j, i, px, py, pz, w, idist):
     """The 6 unique entries of w / (σ² d²) (I - u uᵀ) of grid cell (j, i) seen from P.
 
-    With a density reference distance ``d_ref`` (``prm.dref2 = d_ref² > 0``) the entries are
+    With a density reference distance ``d_ref`` (``prm.dref2 = d_ref²``; inf: off) the entries are
     multiplied by ``min(1, d_ref² / d²)``: the cell stands for the features in it, whose
     number falls as 1/d² (the pixels it covers) beyond ``d_ref``, where one pixel's ground
     size becomes coarser than the one the requirement asks for; nearer views add no more,
@@ -116,9 +116,7 @@ def cell_info(sc, prm, j, i, px, py, pz, w, idist):
     dx = (prm.x0 + (i + 0.5) * res) - px
     dy = (prm.y0 + (j + 0.5) * res) - py
     dz = sc.elev[j, i] - pz
-    s = w * prm.invs2 * idist * idist
-    if prm.dref2 > 0.0:
-        s *= min(1.0, prm.dref2 * idist * idist)
+    s = w * prm.invs2 * idist * idist * min(1.0, prm.dref2 * idist * idist)   # dref2 = inf: off (x 1.0 exactly)
     ux = dx * idist
     uy = dy * idist
     uz = dz * idist
