@@ -36,9 +36,12 @@ def test_a_refused_task_does_not_stop_the_sweep(tmp_path):
     from fisherview.errors import InputError
     from fisherview.jobs.sweep import run_tasks
     tasks = [{"kind": "timing", "cfg": None, "dir": str(tmp_path / str(k))} for k in range(6)]
+    before = os.environ.get("NUMBA_NUM_THREADS")
     with pytest.raises(InputError, match=r"3 of 6 tasks were refused .* first, .*/1: task 1 is odd"):
         run_tasks(tasks, ExperimentConfig(workers=2), "test sweep", show_progress=False, runner=_refuse_odd)
     assert sorted(p.parent.name for p in tmp_path.glob("*/timing.json")) == ["0", "2", "4"]
+    # the workers' single thread is not left in this process's environment (Numba here keeps its own)
+    assert os.environ.get("NUMBA_NUM_THREADS") == before
 
 
 def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):

@@ -78,7 +78,8 @@ def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True, runn
         return
     from dask.distributed import Client, LocalCluster, as_completed
     from .common import progress
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by local worker processes
+    saved = os.environ.get("NUMBA_NUM_THREADS")
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by local worker processes (put back below)
     if cfg.scheduler:
         client, cluster = Client(cfg.scheduler), None
     else:
@@ -101,6 +102,10 @@ def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True, runn
         client.close()
         if cluster is not None:
             cluster.close()
+        if saved is None:        # this process's Numba keeps its own thread count
+            os.environ.pop("NUMBA_NUM_THREADS", None)
+        else:
+            os.environ["NUMBA_NUM_THREADS"] = saved
     if failed:
         failed.sort()
         raise InputError(f"{label}: {len(failed)} of {len(todo)} tasks were refused (the others finished; a rerun "
