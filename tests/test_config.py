@@ -371,3 +371,25 @@ def test_a_run_folder_of_the_earlier_version_is_recognised_as_complete(tmp_path)
     assert sorted(x.name for x in run.iterdir()) == ["config.yaml", "summary.json"]   # nothing was flown
     q = run_cli(*args, "--seed", "1", "--out", run)                                     # another configuration
     assert q.returncode == 2 and "--overwrite" in q.stderr
+
+
+@pytest.mark.parametrize("corner,options", [("sw", {}), ("ne", {"lane_order": "shortest"}),
+                                            ("se", {"lane_order": "alternate", "agl_m": 150.0})])
+def test_lawnmower_estimate_counts_the_transit_from_the_start(corner, options):
+    """With the aircraft's start (``fly_from_start``) the estimate adds the transit to the
+    nearest lane entry; it stays within 10 % of the planned path flown from that start."""
+    from fisherview.planners.coverage import CoverageConfig, plan_coverage
+    from fisherview.plausibility import lawnmower_estimate
+    from fisherview.simulate import start_state
+    t = fv.Terrain.synthetic("valley", resolution=5.0)
+    cfg = CoverageConfig(fly_from_start=True, **options)
+    start = start_state(t, corner, 100.0)
+    plan = plan_coverage(t, fv.PAPER_CAMERA, FixedWing(), cfg, start=start[[0, 1, 3]])
+    args = (t, fv.PAPER_CAMERA, 15.0, 60.0, cfg.agl_m, cfg.side_overlap, cfg.grid_angle_deg, cfg.lane_order,
+            cfg.lane_direction, cfg.crosshatch, cfg.turn_images, cfg.forward_overlap)
+    without, with_start = lawnmower_estimate(*args), lawnmower_estimate(*args, start_xy=start[:2])
+    assert with_start.length_m > without.length_m
+    assert with_start.length_m == pytest.approx(plan.s[-1], rel=0.10)
+    x0, y0 = t.roi_bounds[:2]
+    far = lawnmower_estimate(*args, start_xy=(x0 - 1000.0, y0 - 1000.0))
+    assert far.length_m - without.length_m > 1414.0          # at least the straight line to the ROI

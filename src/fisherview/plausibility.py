@@ -165,6 +165,16 @@ def _turns(offsets, first, last, order, radius: float) -> float:
     return total
 
 
+def _entry_m(offsets, first, last, angle: float, rule: str, start_xy) -> float:
+    """The straight distance from ``start_xy`` to the nearest lane end the lawnmower can
+    enter by (either end of the first or the last lane; any lane's with ``shortest``)."""
+    a = math.radians(angle)
+    c, s_ = math.cos(a), math.sin(a)
+    lanes = range(len(offsets)) if rule == "shortest" else sorted({0, len(offsets) - 1})
+    ends = [(u * c - v * s_, u * s_ + v * c) for k in lanes for v in (offsets[k],) for u in (first[k], last[k])]
+    return min(math.hypot(x - start_xy[0], y - start_xy[1]) for x, y in ends)
+
+
 def _grid(terrain, angle: float, spacing: float, radius: float, rule: str):
     """(lane lengths, turns' length) of one grid flown by ``rule``. ``shortest`` is the
     least of the boustrophedon, the alternate order and, for evenly spaced lanes, every
@@ -174,19 +184,19 @@ def _grid(terrain, angle: float, spacing: float, radius: float, rule: str):
     lengths = last - first
     n = len(lengths)
     if rule != "shortest":
-        return lengths, _turns(offsets, first, last, _order(n, rule), radius)
+        return lengths, _turns(offsets, first, last, _order(n, rule), radius), (offsets, first, last)
     cands = [_turns(offsets, first, last, _order(n, o), radius) for o in ("boustrophedon", "alternate")]
     if n > 2:
         along = float(np.mean(np.abs(np.diff(last))) + np.mean(np.abs(np.diff(first)))) / 2
         best = min(uturn_length(k * spacing, radius) for k in range(1, n))
         cands.append((n - 1) * (best + along))
-    return lengths, min(cands)
+    return lengths, min(cands), (offsets, first, last)
 
 
 def lawnmower_estimate(terrain, camera, airspeed_mps: float, turn_radius_m: float, agl_m: float,
                        side_overlap: float, grid_angle_deg: float | None = None, lane_order: str = "boustrophedon",
                        lane_direction: str = "long-side", crosshatch: bool = False, turn_images: bool = False,
-                       forward_overlap: float = 0.8) -> LawnmowerEstimate:
+                       forward_overlap: float = 0.8, start_xy=None) -> LawnmowerEstimate:
     """The lawnmower of these options (:class:`~fisherview.config.CoverageConfig`) in
     closed form: lanes ``footprint width x (1 - side_overlap)`` apart across the ROI at
     the lane direction (``grid_angle_deg``, else ``lane_direction``: ``long-side`` of the
@@ -197,7 +207,9 @@ def lawnmower_estimate(terrain, camera, airspeed_mps: float, turn_radius_m: floa
     with ``crosshatch`` a second grid at +90° after a transit of about a turn;
     ``turn_images`` changes the image count only (one image every footprint length x
     (1 - forward_overlap) from the start of each lane, or along the whole path). No
-    wind, and no transit from the aircraft's start (``fly_from_start``). Within 4 % of
+    wind. With ``start_xy`` (the aircraft's start, ``fly_from_start``) the transit to the
+    nearest lane entry is added: the straight distance plus a quarter turn (the heading
+    change; a climb from below the plan is not counted). Within 4 % of
     the planned path on the built-in terrains, 6 % on an L-shaped ROI
     (``tests/test_config.py``), in milliseconds where the planner's ``shortest`` and
     ``fastest`` take seconds."""
@@ -224,6 +236,8 @@ def lawnmower_estimate(terrain, camera, airspeed_mps: float, turn_radius_m: floa
             grids.append(_grid(terrain, (angle + 90.0) % 180.0, spacing, radius, lane_order))
         lanes = np.concatenate([g[0] for g in grids])
         turns = sum(g[1] for g in grids) + (1.5 * math.pi * radius if crosshatch else 0.0)
+        if start_xy is not None:
+            turns += _entry_m(*grids[0][2], angle, lane_order, start_xy) + 0.5 * math.pi * radius
         return angle, lanes, turns
 
     angle, lanes, turns = min((plan(a) for a in angles), key=lambda p: p[1].sum() + p[2])

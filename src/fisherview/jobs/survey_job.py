@@ -22,7 +22,7 @@ from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, save_
 from ..plausibility import check_roi_larger_than_footprint, check_time_budget, check_wind, lawnmower_estimate
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import check_budget, judged_images, terrain_from_spec
-from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start
+from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start, start_state
 from ..utilities import SURVEY_UTILITIES, make_utility
 from ..vehicle import FixedWing
 from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
@@ -65,7 +65,6 @@ def _fly_active(cfg: SurveyConfig, terrain, imap, vehicle, safety, wind, checkpo
 
 def _fly_coverage(cfg: SurveyConfig, terrain, camera, imap, vehicle, wind, show_progress: bool):
     from ..planners.coverage import CoverageConfig, plan_coverage
-    from ..simulate import start_state
     start = start_state(terrain, cfg.start.corner, cfg.start.agl_m) if cfg.coverage.fly_from_start else None
     plan = plan_coverage(terrain, camera, vehicle, CoverageConfig(**cfg.coverage.to_dict()),
                          wind_speed=math.hypot(*wind), start=None if start is None else start[[0, 1, 3]],
@@ -160,7 +159,8 @@ def check_survey(cfg: SurveyConfig, terrain, camera) -> None:
     c = cfg.coverage
     est = lawnmower_estimate(terrain, camera, cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, c.agl_m,
                              c.side_overlap, c.grid_angle_deg, c.lane_order, c.lane_direction, c.crosshatch,
-                             c.turn_images, c.forward_overlap)
+                             c.turn_images, c.forward_overlap,
+                             start_xy=start_state(terrain, cfg.start.corner, agl)[:2] if c.fly_from_start else None)
     check_time_budget(est, cfg.duration_s, cfg.vehicle.airspeed_mps)
 
 
