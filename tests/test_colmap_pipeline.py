@@ -150,6 +150,27 @@ def test_evaluate_and_validate_cli(nbv_run):
     assert "Spearman" in v.stdout and (nbv_run / "validate_fast.csv").is_file()
 
 
+def test_validate_a_prefix_of_the_flight(nbv_run):
+    """--images N bounds and judges the first N images only, into files of their own:
+    the whole flight's are untouched, and the prefix's judge equals evaluate --max-images N."""
+    import json
+    run_cli("validate", nbv_run, "--evaluator", "fast", "--quiet")
+    whole = (nbv_run / "validate_fast.json").read_text()
+    err_whole = np.load(nbv_run / "error_fast.npy")
+    v = run_cli("validate", nbv_run, "--evaluator", "fast", "--images", "4", "--quiet")
+    assert v.returncode == 0, v.stderr
+    assert "first 4 images" in v.stdout
+    r = json.loads((nbv_run / "validate_fast_n4.json").read_text())
+    assert r["n_images"] == 4 and (nbv_run / "validate_fast_n4.csv").is_file()
+    assert (nbv_run / "validate_fast.json").read_text() == whole
+    np.testing.assert_array_equal(np.load(nbv_run / "error_fast.npy"), err_whole)
+    err4 = np.load(nbv_run / "error_fast_n4.npy")
+    assert np.isfinite(err4).sum() < np.isfinite(err_whole).sum()     # 4 of 8 views reconstruct less
+    for bad, words in ((["--images", "1"], "at least 2"), (["--images", "99"], "only 8 images")):
+        b = run_cli("validate", nbv_run, "--evaluator", "fast", *bad, "--quiet")
+        assert b.returncode == 2 and b.stderr.startswith("error:") and words in b.stderr, b.stderr
+
+
 def test_evaluate_colmap_cli_small(nbv_run):
     p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "6", "--every", "6",
                 "--poses", "known", "--quiet")

@@ -61,6 +61,18 @@ class ValidateConfig(Config):
     """Cells with a bound below this (metres) are called complete."""
     e_max: float = 1.0
     """... and count as reconstructed within this error, metres."""
+    images: int | None = None
+    """Bound and judge the first ... images only (a moment of the flight, when the planner
+    decides); None: all of them."""
+    image_scale: float = 1.0
+    """COLMAP: render at this fraction of the camera's resolution (when the run folder
+    has no judged error map for these images yet)."""
+
+    def validate(self):
+        if self.images is not None and self.images < 2:
+            raise InputError(f"--images must be at least 2, got {self.images}")
+        if not (0 < self.image_scale <= 1):
+            raise InputError(f"--image-scale must be in (0, 1], got {self.image_scale}")
 
 
 @dataclass(frozen=True)

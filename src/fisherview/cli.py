@@ -132,11 +132,12 @@ def cmd_validate(args):
 
     from .cli_options import VALIDATE, config_from_args
     from .config import ValidateConfig
-    from .jobs.evaluate_job import run_validate
+    from .jobs.evaluate_job import run_validate, validate_suffix
     cfg = config_from_args(ValidateConfig, args, VALIDATE)
     run_dir = run_validate(cfg, Path(args.run_dir), show_progress=not args.quiet)
-    r = json.loads((run_dir / f"validate_{cfg.evaluator}.json").read_text())
-    print(f"{cfg.evaluator}: Spearman correlation of bound and RMS error over {r['n_cells']} cells: "
+    r = json.loads((run_dir / f"validate_{cfg.evaluator}{validate_suffix(cfg)}.json").read_text())
+    print(f"{cfg.evaluator}, first {r['n_images']} images: Spearman correlation of bound and RMS error over "
+          f"{r['n_cells']} cells: "
           f"{r['spearman']:.3f}")
     print(f"cells the bound calls complete (< {cfg.complete_bound:g} m) reconstructed within {cfg.e_max:g} m: "
           f"{r['complete_fraction_reconstructed']:.1%}")

@@ -134,6 +134,8 @@ VALIDATE = [
     Opt("--evaluator", "evaluator", dict(choices=["fast", "colmap"], help="judge")),
     Opt("--complete-bound", "complete_bound", dict(type=float, help="bound (m) that calls a cell complete")),
     Opt("--emax", "e_max", dict(type=float, help="error (m) that counts as reconstructed")),
+    Opt("--images", "images", dict(type=int, help="bound and judge the first N images only (default: all)")),
+    Opt("--image-scale", "image_scale", dict(type=float, help="COLMAP: render at this fraction of the resolution")),
 ]
 
 EXPERIMENT = [

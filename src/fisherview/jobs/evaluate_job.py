@@ -80,11 +80,11 @@ def _ortho_for(cfg, truth):
     return img, truth.bounds
 
 
-def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = True) -> Path:
+def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = True, suffix: str = "") -> Path:
     """Judge the views of the run folder ``run_dir`` with ``cfg_eval.evaluator`` every
-    ``cfg_eval.every`` images; writes ``eval_<evaluator>.csv`` (one row per image count
-    and e_max), ``error_map_<evaluator>.png`` and ``error_<evaluator>.npy`` (the final
-    error map on the evaluation grid) into ``run_dir`` and returns it."""
+    ``cfg_eval.every`` images; writes ``eval_<evaluator><suffix>.csv`` (one row per image
+    count and e_max), ``error_map_<evaluator><suffix>.png`` and ``error_<evaluator><suffix>.npy``
+    (the final error map on the evaluation grid) into ``run_dir`` and returns it."""
     run_dir = Path(run_dir)
     evaluator, every, max_images = cfg_eval.evaluator, cfg_eval.every, cfg_eval.max_images
     image_scale, e_max = cfg_eval.image_scale, tuple(cfg_eval.e_max)
@@ -136,15 +136,15 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
     cols = ["n_images", "e_max", "precision", "completeness", "fscore", "n_reconstructed", "n_roi"]
     if evaluator == "colmap":
         cols += ["n_points", "poses", "registered_fraction", "align_rms_m", "camera_rms_m"]
-    write_csv(run_dir / f"eval_{evaluator}.csv", cols, rows)
+    write_csv(run_dir / f"eval_{evaluator}{suffix}.csv", cols, rows)
     from ..viz import plot_error_map
-    plot_error_map(truth, err, run_dir / f"error_map_{evaluator}.png", e_max=max(e_max))
-    _save_error(run_dir, evaluator, err)
+    plot_error_map(truth, err, run_dir / f"error_map_{evaluator}{suffix}.png", e_max=max(e_max))
+    _save_error(run_dir, evaluator, err, suffix)
     return run_dir
 
 
-def _save_error(run_dir, evaluator, err):
-    save_npy(Path(run_dir) / f"error_{evaluator}.npy", err)
+def _save_error(run_dir, evaluator, err, suffix=""):
+    save_npy(Path(run_dir) / f"error_{evaluator}{suffix}.npy", err)
 
 
 def _row(n, m):
@@ -181,22 +181,33 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     observed RMS error), and the fraction of cells the bound calls complete
     (bound < ``complete_bound``) that the evaluator reconstructs within ``e_max``.
 
+    With ``images`` N, the bound and the judge see the first N images only (a moment of
+    the flight); the files then end in ``_n<N>``.
+
     Writes ``validate_<evaluator>.csv`` (the calibration table), ``.png`` and ``.json``
-    (``spearman``, ``complete_fraction_reconstructed``, ``n_cells``, ``calibration``)
-    into ``run_dir`` (evaluating it first when its error map is missing) and returns it.
+    (``spearman``, ``complete_fraction_reconstructed``, ``n_cells``, ``n_images``,
+    ``calibration``) into ``run_dir`` (evaluating it first when its error map is
+    missing) and returns it.
     """
     evaluator, complete_bound, e_max = cfg_val.evaluator, cfg_val.complete_bound, cfg_val.e_max
+    suffix = validate_suffix(cfg_val)
     from scipy.stats import spearmanr
 
     from ..information import InformationMap
     from ..scenario import terrain_from_spec
     run_dir = Path(run_dir)
     cfg = read_config(run_dir)
-    err_file = run_dir / f"error_{evaluator}.npy"
-    if not err_file.is_file():
-        run_evaluate(EvaluateConfig(evaluator=evaluator, every=10 ** 9), run_dir, show_progress=show_progress)
-    err = np.load(err_file)
     P, R = load_views(run_dir)
+    if cfg_val.images is not None:
+        if cfg_val.images > len(P):
+            raise InputError(f"--images {cfg_val.images}: the run has only {len(P)} images")
+        P, R = P[:cfg_val.images], R[:cfg_val.images]
+    err_file = run_dir / f"error_{evaluator}{suffix}.npy"
+    if not err_file.is_file():
+        run_evaluate(EvaluateConfig(evaluator=evaluator, every=10 ** 9, max_images=cfg_val.images,
+                                    image_scale=cfg_val.image_scale), run_dir, show_progress=show_progress,
+                     suffix=suffix)
+    err = np.load(err_file)
     camera = camera_from_config(cfg["camera"])
     info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
@@ -231,11 +242,16 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
         if m.any():
             calib.append({"bound_lo": float(lo), "bound_hi": float(hi), "bound_mean": float(b[m].mean()),
                           "rms_error": float(np.sqrt(np.mean(rms[m] ** 2))), "cells": int(m.sum())})
-    write_csv(run_dir / f"validate_{evaluator}.csv", ["bound_lo", "bound_hi", "bound_mean", "rms_error", "cells"],
-              calib)
+    write_csv(run_dir / f"validate_{evaluator}{suffix}.csv", ["bound_lo", "bound_hi", "bound_mean", "rms_error",
+                                                               "cells"], calib)
     from ..viz import plot_calibration
-    plot_calibration(calib, run_dir / f"validate_{evaluator}.png", rho, frac, evaluator)
+    plot_calibration(calib, run_dir / f"validate_{evaluator}{suffix}.png", rho, frac, evaluator)
     summary = {"spearman": rho, "complete_fraction_reconstructed": frac, "n_cells": int(sel.sum()),
-               "calibration": calib}
-    atomic_write_text(run_dir / f"validate_{evaluator}.json", json.dumps(summary, indent=2))
+               "n_images": len(P), "calibration": calib}
+    atomic_write_text(run_dir / f"validate_{evaluator}{suffix}.json", json.dumps(summary, indent=2))
     return run_dir
+
+
+def validate_suffix(cfg_val: ValidateConfig) -> str:
+    """The ending of validate's (and its judge's) files: ``_n<N>`` for the first N images."""
+    return "" if cfg_val.images is None else f"_n{cfg_val.images}"
