@@ -51,6 +51,11 @@ def test_survey_estimate_is_monotone():
     assert budget.survey_time(**base, planner="coverage").planning_s == 0.0
     e = budget.survey_time(**base)
     assert e.n_cycles == 40 and e.n_evaluations == 20     # 400 s / 10 s; 200 images, every 10
+    r = budget.survey_time(**base, every=20, refine_levels=2)
+    plain = budget.survey_time(**base, every=20)
+    assert r.n_evaluations == plain.n_evaluations + 2 * 5   # each level's bisection: ceil(log2 20) = 5
+    assert plain.evaluation_s < r.evaluation_s < plain.evaluation_s * r.n_evaluations / plain.n_evaluations
+    assert budget.survey_time(**base, every=1, refine_levels=2).n_evaluations == 200   # nothing to bisect
     n = lambda **kw: budget.nbv_time(VALLEY_ROI_M2, FOOTPRINT, **{**dict(resolution=5.0, eval_resolution=1.0,
                                                                    candidates=100, select=30), **kw}).total_s
     assert n(candidates=400) > n() > n(candidates=50)

@@ -362,7 +362,8 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
                 planner: str = "active", maneuvers: int = 9, depth: int = 3, segment_s: float = 10.0,
                 view_interval_s: float = 2.0, airspeed_mps: float = 15.0, every: int = 10,
                 landmarks_per_cell: int = 2, n_images: int | None = None,
-                map_area_m2: float | None = None, eval_footprint_m=None, surface_points=None) -> TimeEstimate:
+                map_area_m2: float | None = None, eval_footprint_m=None, surface_points=None,
+                refine_levels: int = 0) -> TimeEstimate:
     """Estimated wall time of a survey: the set-up (:data:`SETUP_S`, the information maps
     per cell of the ``map_area_m2`` window at ``resolution``, default the ROI),
     ``duration / segment`` planning cycles (:func:`planning_cycle_s`; none for the
@@ -373,7 +374,9 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
     ``view_interval_s``; ``eval_footprint_m`` (the flown images' footprint; default
     ``footprint_m``, the planning tree's) counts the evaluations' landmarks;
     ``surface_points(landmarks_per_m2)`` (:meth:`JudgedImages.surface_points`) bounds the
-    landmarks their surfaces hold (default: none counted)."""
+    landmarks their surfaces hold (default: none counted). Each of ``refine_levels``
+    completeness levels found to one image (``evaluation.refine``) adds the bisection's
+    ceil(log2(every)) evaluations, each costing the progress evaluations' mean."""
     n_cycles = int(math.ceil(duration_s / segment_s)) if planner == "active" else 0
     cyc = planning_cycle_s(roi_area_m2, footprint_m, resolution, maneuvers, depth, segment_s, view_interval_s,
                            airspeed_mps) if n_cycles else 0.0
@@ -385,6 +388,9 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
         points = 0.0 if surface_points is None else surface_points(landmarks_per_cell / float(eval_resolution) ** 2)
         ev_s, n_ev = evaluations_s(n_img, every, roi_area_m2, footprint_m if eval_footprint_m is None else
                                    eval_footprint_m, eval_resolution, landmarks_per_cell, points)
+        if refine_levels and n_ev and every > 1:
+            extra = int(refine_levels) * int(math.ceil(math.log2(every)))
+            ev_s, n_ev = ev_s * (n_ev + extra) / n_ev, n_ev + extra
         ev_s += 2 * TRUTH_S_PER_CELL * window / float(eval_resolution) ** 2
         drawn += window / float(eval_resolution) ** 2
     return TimeEstimate(n_cycles * cyc, ev_s, n_cycles, n_ev, cyc, SETUP_S + SETUP_S_PER_MAP_CELL * map_cells,

@@ -185,7 +185,8 @@ def survey_time_estimate(cfg: SurveyConfig, terrain, camera):
         return budget.survey_time(roi_area, fp, cfg.duration_s, res, ev_res, cfg.planner, int(a.maneuvers), a.depth,
                                   a.segment_s, a.view_interval_s,
                                   cfg.vehicle.airspeed_mps, ev.every, ev.landmarks_per_cell, n_images, map_area,
-                                  fp_flown, images.surface_points if images is not None else None)
+                                  fp_flown, images.surface_points if images is not None else None,
+                                  len(ev.refine or ()))
     ev_res = (ev.resolution or terrain.resolution) if ev.evaluator == "fast" else None
     return announce_long_run("survey", at, terrain.resolution, ev_res)
 
