@@ -131,19 +131,28 @@ def test_no_oversized_modules():
 
 
 def test_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path):
-    """Numba keys a cached kernel on its own file only; the package drops all its cached
-    kernels when any of its sources changes (a helper inlined from another module)."""
-    from fisherview.kernels._cache import invalidate_stale_cache
-    (tmp_path / "_a.py").write_text("x = 1\n")
-    (tmp_path / "_b.py").write_text("y = 1\n")
-    cache = tmp_path / "__pycache__"
+    """Numba keys a cached kernel on its own file only but compiles its callees into it;
+    the package drops all its cached kernels, in every sub-package, when any source that
+    defines kernels changes (a helper called from another module or sub-package), and
+    keeps them when a file without kernels changes."""
+    from fisherview.kernels._cache import invalidate_stale_cache, kernel_sources
+    (tmp_path / "kernels").mkdir()
+    (tmp_path / "_a.py").write_text("@nb.njit(cache=True)\ndef f(): return 1\n")
+    (tmp_path / "kernels" / "_b.py").write_text("@nb.njit(cache=True)\ndef g(): return 1\n")
+    (tmp_path / "cli.py").write_text("print('no kernels here')\n")
+    assert [p.name for p in kernel_sources(tmp_path)] == ["_a.py", "_b.py"]
+    cache, sub = tmp_path / "__pycache__", tmp_path / "kernels" / "__pycache__"
     cache.mkdir()
+    sub.mkdir()
     (cache / "_a.f-1.py311.nbi").write_text("stale")
     assert invalidate_stale_cache(tmp_path)            # first sight: no stamp, drop
     assert not (cache / "_a.f-1.py311.nbi").exists()
     (cache / "_a.f-1.py311.nbc").write_text("fresh")
+    (sub / "_b.g-1.py311.nbc").write_text("fresh")
     assert not invalidate_stale_cache(tmp_path)        # unchanged sources keep the cache
-    assert (cache / "_a.f-1.py311.nbc").exists()
-    (tmp_path / "_b.py").write_text("y = 2\n")           # another module changed
+    (tmp_path / "cli.py").write_text("print('changed, still no kernels')\n")
+    assert not invalidate_stale_cache(tmp_path)        # a file without kernels: kept
+    assert (cache / "_a.f-1.py311.nbc").exists() and (sub / "_b.g-1.py311.nbc").exists()
+    (tmp_path / "kernels" / "_b.py").write_text("@nb.njit(cache=True)\ndef g(): return 2\n")   # a callee changed
     assert invalidate_stale_cache(tmp_path)
-    assert not (cache / "_a.f-1.py311.nbc").exists()
+    assert not (cache / "_a.f-1.py311.nbc").exists() and not (sub / "_b.g-1.py311.nbc").exists()
