@@ -61,6 +61,16 @@ def test_survey_estimate_is_monotone():
     assert n(candidates=400) > n() > n(candidates=50)
     assert n(select=60) > n() > n(select=10)
     assert n(resolution=1.0) > n() > n(eval_resolution=None)
+    full = budget.nbv_time(VALLEY_ROI_M2, FOOTPRINT, 5.0, 1.0, 100, 30)
+    # the set-up (interpreter, maps, the candidates' visibility) and the picture are counted
+    assert full.setup_s > budget.SETUP_S and full.pictures_s == budget.PICTURES_S
+    two = budget.nbv_time(VALLEY_ROI_M2, FOOTPRINT, 5.0, 1.0, 100, 30, maps=2)
+    assert two.setup_s > full.setup_s and two.planning_s == full.planning_s
+    more = budget.nbv_time(VALLEY_ROI_M2, FOOTPRINT, 5.0, 1.0, 400, 30)
+    assert more.setup_s > full.setup_s                    # more candidates to cache
+    # each evaluation counts its surface over every landmark of the ROI
+    bare, _ = budget.evaluations_s(30, 5, VALLEY_ROI_M2, FOOTPRINT, 1.0, 2)
+    assert full.evaluation_s > bare + 6 * budget.SURFACE_S_PER_POINT * 2 * VALLEY_ROI_M2 * 0.99
 
 
 def test_note_only_when_long_and_names_shorter_settings():

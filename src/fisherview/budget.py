@@ -42,7 +42,7 @@ __all__ = ["TERRAIN_BYTES_PER_CELL", "MAP_BYTES_PER_CELL", "MAP_BYTES_PER_WINDOW
            "planning_bytes", "truth_bytes", "format_bytes", "check_fits", "GridExtent", "TimeEstimate",
            "planning_cycle_s", "evaluations_s", "survey_time", "nbv_time", "active_footprint_agl", "format_duration",
            "long_run_note", "LONG_RUN_S", "SETUP_S", "SETUP_S_PER_MAP_CELL", "REPLAY_S_PER_IMAGE", "PICTURES_S",
-           "PICTURE_S_PER_CELL", "EVAL_S_PER_LANDMARK_VIEW", "SURFACE_S_PER_POINT"]
+           "PICTURE_S_PER_CELL", "EVAL_S_PER_LANDMARK_VIEW", "SURFACE_S_PER_POINT", "NBV_OBS_S_PER_CANDIDATE_CELL"]
 
 #: peak bytes per terrain cell while a Terrain is built from a read window: the source
 #: window (float32 read + float64 copy + mask, ~21), elevation (8), normals (24), area
@@ -285,6 +285,10 @@ PICTURE_S_PER_CELL = 0.40e-6
 #: one greedy next-best-view step, per (candidate, cell under its footprint): 2.3 ms at
 #: 5 m and 70 ms at 1 m for 100 candidates on the valley
 NBV_S_PER_CANDIDATE_CELL = 23e-9
+#: a next-best-view run's cached visibility of its candidates (``InformationMap.observations``),
+#: per (candidate, cell under its footprint): 0.11 s of CPU for 100 candidates on the
+#: valley at 5 m (the footprint at their mean height, 100 m: 1,200 cells)
+NBV_OBS_S_PER_CANDIDATE_CELL = 0.9e-6
 #: runs estimated above this many seconds get a ``note:`` line with shorter settings
 LONG_RUN_S = 600.0
 
@@ -399,17 +403,27 @@ def survey_time(roi_area_m2: float, footprint_m, duration_s: float, resolution: 
 
 def nbv_time(roi_area_m2: float, footprint_m, resolution: float, eval_resolution: float | None, candidates: int,
              select: int, every: int = 5, landmarks_per_cell: int = 2,
-             map_area_m2: float | None = None) -> TimeEstimate:
-    """Estimated wall time of a next-best-view run: ``select`` greedy steps over
-    ``candidates`` (each in proportion to candidates x cells under a footprint) and the
-    evaluations of every ``every``-th selected prefix (and building the truth and the
-    evaluator over the ``map_area_m2`` window)."""
-    step = NBV_S_PER_CANDIDATE_CELL * candidates * _footprint_cells(footprint_m, roi_area_m2, resolution)
+             map_area_m2: float | None = None, maps: int = 1) -> TimeEstimate:
+    """Estimated wall time of a next-best-view run: the set-up (:data:`SETUP_S`, ``maps``
+    information maps over the ``map_area_m2`` window, each half of
+    :data:`SETUP_S_PER_MAP_CELL`, and the candidates' cached visibility,
+    :data:`NBV_OBS_S_PER_CANDIDATE_CELL`), ``select`` greedy steps over ``candidates``
+    (each in proportion to candidates x cells under a footprint), the evaluations of every
+    ``every``-th selected prefix (building the truth and the evaluator over the window,
+    and each evaluation's surface counted for every landmark of the ROI: candidates of
+    every height see all of it) and the progress picture (:data:`PICTURES_S`)."""
+    window = float(map_area_m2 or roi_area_m2)
+    fp_cells = _footprint_cells(footprint_m, roi_area_m2, resolution)
+    step = NBV_S_PER_CANDIDATE_CELL * candidates * fp_cells
+    setup = (SETUP_S + 0.5 * SETUP_S_PER_MAP_CELL * max(1, int(maps)) * window / float(resolution) ** 2
+             + NBV_OBS_S_PER_CANDIDATE_CELL * candidates * fp_cells)
     ev_s, n_ev = (0.0, 0)
     if eval_resolution is not None:
-        ev_s, n_ev = evaluations_s(select, every, roi_area_m2, footprint_m, eval_resolution, landmarks_per_cell)
-        ev_s += 2 * TRUTH_S_PER_CELL * float(map_area_m2 or roi_area_m2) / float(eval_resolution) ** 2
-    return TimeEstimate(select * step, ev_s, select, n_ev, step)
+        landmarks = landmarks_per_cell * float(roi_area_m2) / float(eval_resolution) ** 2
+        ev_s, n_ev = evaluations_s(select, every, roi_area_m2, footprint_m, eval_resolution, landmarks_per_cell,
+                                   landmarks)
+        ev_s += 2 * TRUTH_S_PER_CELL * window / float(eval_resolution) ** 2
+    return TimeEstimate(select * step, ev_s, select, n_ev, step, setup, 0.0, PICTURES_S)
 
 
 def format_duration(s: float) -> str:

@@ -28,8 +28,8 @@ def nbv_is_complete(cfg: NBVConfig, out: Path) -> bool:
 
 
 def nbv_time_estimate(cfg: NBVConfig, terrain, camera):
-    """The run's estimated wall time (:func:`fisherview.budget.nbv_time`: greedy steps and
-    evaluations) and its ``note:`` line when long."""
+    """The run's estimated wall time (:func:`fisherview.budget.nbv_time`: set-up, greedy
+    steps, evaluations, picture) and its ``note:`` line when long."""
     from .. import budget
     roi_area = float(np.count_nonzero(terrain.roi_mask)) * terrain.resolution ** 2
     map_area = float(terrain.shape[0] * terrain.shape[1]) * terrain.resolution ** 2
@@ -38,7 +38,7 @@ def nbv_time_estimate(cfg: NBVConfig, terrain, camera):
 
     def at(res, ev_res):
         return budget.nbv_time(roi_area, fp, res, ev_res, cfg.candidates, cfg.select, ev.every,
-                               ev.landmarks_per_cell, map_area)
+                               ev.landmarks_per_cell, map_area, 1 if cfg.metric in ("fisher", "random") else 2)
     ev_res = (ev.resolution or terrain.resolution) if ev.evaluator == "fast" else None
     return announce_long_run("next-best-view run", at, terrain.resolution, ev_res)
 
