@@ -96,7 +96,7 @@ def test_settings_follow_the_requirement():
     off.information.validate()
     t = fv.Terrain.synthetic("valley", resolution=20.0)
     assert fv.InformationMap.from_config(t, fv.PAPER_CAMERA, off.information).density_range_m is None
-    assert fv.InformationMap.from_config(t, fv.PAPER_CAMERA, cfg.information).density_range_m == pytest.approx(DENSITY_FACTOR * 54.0)
+    assert fv.InformationMap.from_config(t, fv.PAPER_CAMERA, cfg.information).density_range_m == pytest.approx(54.0)
     # a GSD alone: its height, and the accuracy reached there
     g = resolve_requirement(C.merge(C.SurveyConfig(), {"gsd_cm": 10.0}))
     assert g.coverage.agl_m == pytest.approx(72.0)

@@ -58,8 +58,8 @@ SCENARIO = [
         dict(type=float, help="horizontal accuracy (1 sigma, m) of the prior DEM, with --prior-sigma")),
     Opt("--density-range", "information.density_range_m",
         dict(type=float, help="metres: views farther than this give (range / distance)^2 of their information, "
-                              "as a cell yields fewer features at a coarser GSD (default: 0.75 x the requirement's "
-                              "height with --accuracy/--gsd, else off as in the paper; inf: off)")),
+                              "as a cell yields fewer features at a coarser GSD (default: the requirement's height with "
+                              "--accuracy/--gsd, else off as in the paper; inf: off)")),
     Opt("--no-occlusion", "information.occlusion", _store_true("ignore terrain occlusion (the paper's model)"),
         to_cfg=lambda v: not v, from_cfg=lambda d: not d),
     Opt("--evaluator", "evaluation.evaluator", dict(choices=["fast", "none"], help="progress evaluator")),

@@ -59,16 +59,17 @@ ACTIVE_CEILING_FACTOR = 1.5
 #: The information map's feature-density reference distance (``information.density_range_m``)
 #: is this multiple of the requirement's height: a view from farther carries
 #: ``(d_ref / d)²`` of its information, as the cell yields fewer features at a pixel
-#: footprint coarser than the GSD the judge needs (:func:`fisherview.kernels.cell_info`).
-#: Calibrated, never on result seeds: the stereo rule's height (1.0) is where the
-#: lawnmower's *bound* meets the requirement, but the judge's completeness also needs the
-#: point density to resolve relief between landmarks, and the tuned lawnmower's sweep
-#: chose 0.75x that height on the valley and the slope. On the calibration seeds 100-104
-#: at 0.5 m (fast judge, time to 95 %), 1.0 -> 0.75: valley 172, 160, 178, 186, 174 s ->
-#: 174, 152, 160, 168, 174 s (mean -8.4 s), slope 320, 426, 336, 350, 362 s -> 302, 390,
-#: 332, 366, 298 s (mean -21.2 s, faster on 4 of 5). Against no factor (seeds 100 / 101)
-#: 1.0 had brought valley 194 / 206 s and slope 440 / 382 s to 172 / 160 and 320 / 426 s.
-DENSITY_FACTOR = 0.75
+#: footprint coarser than the requirement's GSD (:func:`fisherview.kernels.cell_info`).
+#: 1.0 by the rule itself (the GSD at which the lawnmower meets the requirement), not
+#: fitted; on the calibration seeds 100 and 101 at 0.5 m (fast judge) it brought the time
+#: to 95 % from 194 / 206 s to 172 / 160 s on the valley and from 440 / 382 s to
+#: 320 / 426 s on the slope (0.75 gave 174 / 152 and 302 / 390 s). Session 8 tried
+#: 0.75 on the calibration seeds of all four terrains (valley and slope 100-104, Sertig
+#: and Hinwil 100-101): the effect depends on the terrain, -8.4 and -21.2 s (-4.8 %,
+#: -5.9 %) on the synthetic valley and slope, +3 and +7 s (+1.3 %, +7.9 %) on the real
+#: DEMs, about nothing on average; the result seeds agreed (-6.8, -21.6, +4.8, +7.2 s), so
+#: the rule's 1.0 stays (``--density-range`` sets another distance).
+DENSITY_FACTOR = 1.0
 
 
 def stereo_depth_error(agl_m: float, focal_px: float, height_px: float, sigma_px: float,
