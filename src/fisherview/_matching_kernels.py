@@ -8,7 +8,7 @@ single-loop gain kernels, which the ones here equal bit for bit.
 The gain kernels (issue 15) work per view in passes over buffers: the observations a
 pair shares, compacted branch-free; their direction cosines; the match probability
 (acos, log) only where the cosine passes; the information; then the bound of every
-buffered cell at once (:func:`bound_e_select`, the E bound without branches, which LLVM
+buffered cell at once (:func:`fisherview.kernels._bound.bound_e_select`, the E bound without branches, which LLVM
 vectorises), summed in the observations' order. Views go to threads by estimated cost,
 costliest first (:func:`thread_bins`), each thread with its own buffers. The slot memory
 is stored slot by slot, ``slots[m, c]`` (slots, cells, 11), so a view's neighbouring cells
@@ -43,32 +43,6 @@ def _p_match(ax, ay, az, da, bx, by, bz, db, cos_max, th_max, ln_rmax):
     return (1.0 - u * u) * (1.0 - v * v)
 
 
-@nb.njit(inline="always", **_JIT)
-def bound_e_select(a, b, c, d, e, f, smax):
-    """``K.bound_from_info(a, ..., f, 0, smax)`` (the E bound) with every branch turned
-    into a select: the same operations in the same order, so the same bits (tested),
-    and a loop over it vectorises. A clamped or singular matrix computes the eigenvalue
-    anyway and discards it."""
-    c00 = d * f - e * e
-    c11 = a * f - c * c
-    c22 = a * d - b * b
-    det = a * c00 + b * (c * e - b * f) + c * (b * e - c * d)
-    q = (a + d + f) / 3.0
-    p1 = b * b + c * c + e * e
-    aq = a - q
-    dq = d - q
-    fq = f - q
-    p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
-    p = math.sqrt(p2 / 6.0)
-    ip = 1.0 / p
-    r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
-    lam = q - 2.0 * p * K._g_of_r(min(max(r, -1.0), 1.0))
-    lam = q if p2 <= 0.0 else lam
-    val = 1.0 / math.sqrt(lam)
-    ok = (3.0 * det * smax * smax >= c00 + c11 + c22) and (lam > 0.0) and (val < smax)
-    return val if ok else smax
-
-
 @nb.njit(**_JIT)
 def bounds_of_columns(X, m, crit, smax, out):
     """out[j] = the bound of the matrix X[0:6, j] for j < m (X: (>= 6, >= m), rows the
@@ -76,7 +50,7 @@ def bounds_of_columns(X, m, crit, smax, out):
     x0, x1, x2, x3, x4, x5 = X[0], X[1], X[2], X[3], X[4], X[5]
     if crit == 0:
         for j in range(m):
-            out[j] = bound_e_select(x0[j], x1[j], x2[j], x3[j], x4[j], x5[j], smax)
+            out[j] = K.bound_e_select(x0[j], x1[j], x2[j], x3[j], x4[j], x5[j], smax)
     else:
         for j in range(m):
             out[j] = K.bound_from_info(x0[j], x1[j], x2[j], x3[j], x4[j], x5[j], crit, smax)

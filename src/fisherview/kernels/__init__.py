@@ -20,7 +20,7 @@ from ._cache import invalidate_stale_cache
 
 invalidate_stale_cache()  # before the kernels below load their compiled code
 
-from ._bound import _G, _eig_series, _g_of_r, bound_from_info  # noqa: E402
+from ._bound import _G, _eig_series, _g_of_r, bound_e_select, bound_from_info  # noqa: E402
 from ._footprint import ZBLOCK, build_roi_elevation_blocks, footprint, row_span, segment_boxes  # noqa: E402
 from ._horizons import FAR_RADIUS_M, HORIZON_RADIUS, HQ, N_SECTORS, build_occlusion_tables, horizon_tables  # noqa: E402
 from ._los import (cell_clear, clear_from_tables, ladder_clear, line_of_sight_clear, ray_sector, relief_of,  # noqa: E402
@@ -38,7 +38,7 @@ __all__ = [
     "W_DEG", "ZBLOCK", "FAR_RADIUS_M", "HORIZON_RADIUS", "HQ", "N_SECTORS",
     "build_occlusion_tables", "horizon_tables", "build_roi_elevation_blocks",
     "ray_sector", "relief_of", "clear_from_tables", "line_of_sight_clear", "ladder_clear", "segment_clear", "cell_clear", "view_zclear",
-    "bound_from_info", "weight_series", "footprint", "row_span", "segment_boxes",
+    "bound_from_info", "bound_e_select", "weight_series", "footprint", "row_span", "segment_boxes",
     "observe_row", "cell_info", "walk_buffers", "view_begin", "visible_row",
     "gains_single", "gains_sets", "add_views", "observation_weights", "count_observations", "collect_observations",
     "gains_from_observations", "pair_gains_from_observations", "view_boxes", "boxes_disjoint", "add_from_observations", "tree_gains", "tree_gains_by_sequences", "balance_units", "leaf_segment_ids",

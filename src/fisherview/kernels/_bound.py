@@ -100,3 +100,29 @@ def bound_from_info(a, b, c, d, e, f, crit, smax):
     if not (val < smax):
         return smax
     return val
+
+
+@nb.njit(inline="always", **_JIT)
+def bound_e_select(a, b, c, d, e, f, smax):
+    """:func:`bound_from_info` ``(a, ..., f, 0, smax)`` (the E bound) with every branch turned
+    into a select: the same operations in the same order, so the same bits (tested),
+    and a loop over it vectorises. A clamped or singular matrix computes the eigenvalue
+    anyway and discards it. Kept beside its twin: a change to one is a change to both."""
+    c00 = d * f - e * e
+    c11 = a * f - c * c
+    c22 = a * d - b * b
+    det = a * c00 + b * (c * e - b * f) + c * (b * e - c * d)
+    q = (a + d + f) / 3.0
+    p1 = b * b + c * c + e * e
+    aq = a - q
+    dq = d - q
+    fq = f - q
+    p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    ip = 1.0 / p
+    r = 0.5 * ip * ip * ip * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
+    lam = q - 2.0 * p * _g_of_r(min(max(r, -1.0), 1.0))
+    lam = q if p2 <= 0.0 else lam
+    val = 1.0 / math.sqrt(lam)
+    ok = (3.0 * det * smax * smax >= c00 + c11 + c22) and (lam > 0.0) and (val < smax)
+    return val if ok else smax
