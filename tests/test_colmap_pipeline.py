@@ -8,7 +8,7 @@ import pytest
 
 import fisherview as fv
 from fisherview.evaluation.colmap import ColmapPipeline
-from fisherview.evaluation.render import TerrainRenderer, rendering_available
+from fisherview.evaluation.render import Orthophoto, TerrainRenderer, rendering_available
 
 
 def test_rendering_is_available_on_this_machine():
@@ -250,9 +250,12 @@ def test_orthophoto_in_another_crs_is_reprojected_to_the_dem_grid(tmp_path):
     with rasterio.open(p, "w", driver="GTiff", width=w, height=h, count=3, dtype="uint8", crs="EPSG:4326",
                        transform=from_origin(lon0, lat0, (lon1 - lon0) / w, (lat0 - lat1) / h)) as dst:
         dst.write(rgb)
-    img, bounds = _ortho_for({"terrain": "x.tif", "ortho": str(p)}, truth)
-    assert img.shape == truth.shape + (3,) and bounds == truth.bounds
+    o = _ortho_for({"terrain": "x.tif", "ortho": str(p)}, truth)
+    img = o.rgb
+    assert img.shape == truth.shape + (3,) and o.bounds == truth.bounds
     assert np.all(img[..., 0] == 200) and np.all(img[..., 1] == 0)
+    # the source's pixel (1200 m / 200 px = 6 m), not the 10 m grid it was resampled to
+    assert 5.0 < o.pixel_m < 7.0
     bad = tmp_path / "gray.tif"
     with rasterio.open(bad, "w", driver="GTiff", width=4, height=4, count=1, dtype="uint8", crs="EPSG:4326",
                        transform=from_origin(lon0, lat0, 0.01, 0.01)) as dst:
@@ -311,3 +314,26 @@ def test_rendering_is_band_limited_noisy_and_blurred_as_stated():
     assert abs(gy0 - gx0) < 0.1 * gx0  # the texture itself is isotropic
     assert gy < 0.8 * gx and gy < 0.6 * gy0
     r.release()
+
+
+def test_detail_layer_starts_at_the_source_orthophotos_pixel_not_the_grids():
+    """A 5 m orthophoto resampled to a 1 m grid carries nothing between 1 m and 10 m: the
+    fine-detail layer must supply those wavelengths (it did not when it started at the
+    grid's 1 m), and nothing changes where the source is as fine as the grid."""
+    from scipy.ndimage import gaussian_filter
+    t = fv.Terrain.flat((0, 0, 600, 600), 1.0, elevation=100.0)
+    cam = fv.Camera(320, 240, 60.0)
+    flat = np.full(t.shape + (3,), 120, dtype=np.uint8)  # a uniform photo: all detail is the layer's
+    R = fv.Viewpoint.nadir((0, 0, 0), 90).world_from_camera
+    agl = 150.0  # ~0.55 m pixels: octaves from ~2 m up are resolved
+
+    def band_energy(pixel_m):
+        r = TerrainRenderer(t, cam, Orthophoto(flat, t.bounds, pixel_m), crop_m=None)
+        g = r.render((300, 300, 100 + agl), R).astype(float).mean(axis=2)
+        r.release()
+        gsd = agl / cam.focal_px
+        # wavelengths of ~2.5-10 m: difference of Gaussians at 1 m and 4 m on the ground
+        return float(np.var(gaussian_filter(g, 1.0 / gsd) - gaussian_filter(g, 4.0 / gsd)))
+    assert band_energy(5.0) > 3.0 * band_energy(1.0)
+    with pytest.raises(fv.InputError, match="pixel size"):
+        TerrainRenderer(t, cam, Orthophoto(flat, t.bounds, float("nan")), crop_m=None)

@@ -118,7 +118,7 @@ def plot_survey_progress(rows, path, title=""):
     return save_figure(fig, path)
 
 
-def plot_error_map(truth, err, path, e_max=1.0):
+def plot_error_map(truth, err, path, e_max=1.0, judge="fast evaluator"):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 6))
     xmin, ymin, xmax, ymax = truth.bounds
@@ -129,7 +129,7 @@ def plot_error_map(truth, err, path, e_max=1.0):
     rx0, ry0, rx1, ry1 = truth.roi_bounds
     ax.set_xlim(rx0 - 20, rx1 + 20)
     ax.set_ylim(ry0 - 20, ry1 + 20)
-    ax.set_title("reconstruction error (fast evaluator)")
+    ax.set_title(f"reconstruction error ({judge})")
     ax.ticklabel_format(useOffset=False, style="plain")
     ax.tick_params(axis="x", labelrotation=30)
     return save_figure(fig, path)

@@ -71,7 +71,7 @@ class ColmapPipeline:
     images; with ``poses="estimated"`` the reconstruction sees only the images and the
     noisy position priors)."""
 
-    def __init__(self, work_dir: Path, truth: Terrain, camera: Camera, ortho=None, ortho_bounds=None,
+    def __init__(self, work_dir: Path, truth: Terrain, camera: Camera, ortho=None,
                  exhaustive_max: int = 40, max_edge_m: float = 8.0, quiet: bool = True, poses: str = "estimated",
                  gnss_sigma_m: float = GNSS_SIGMA_M, seed: int = 0, spatial_neighbors: int = 30):
         ok, why = colmap_available()
@@ -88,7 +88,7 @@ class ColmapPipeline:
         self.dir = Path(work_dir)
         self.truth = truth
         self.camera = camera
-        self.ortho, self.ortho_bounds = ortho, ortho_bounds
+        self.ortho = ortho  # render.Orthophoto or None
         self.exhaustive_max = exhaustive_max
         self.max_edge_m = max_edge_m
         self.origin = np.array([(truth.bounds[0] + truth.bounds[2]) / 2, (truth.bounds[1] + truth.bounds[3]) / 2, 0.0])
@@ -118,7 +118,7 @@ class ColmapPipeline:
         todo = [k for k in range(len(P)) if not (self.images / self.name(k)).is_file()]
         if not todo:
             return 0
-        r = TerrainRenderer(self.truth, self.camera, self.ortho, self.ortho_bounds)
+        r = TerrainRenderer(self.truth, self.camera, self.ortho)
         try:
             for k in todo:
                 img = r.render(P[k], R[k], None if velocities is None else velocities[k], noise_seed=[self.seed, k])

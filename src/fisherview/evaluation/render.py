@@ -7,8 +7,9 @@ camera would take:
 * texture: on the built-in terrains, value-noise octaves with a 1/f-like spectrum (an
   octave's amplitude ~ wavelength^0.25, :data:`DETAIL_BETA`) from 64 m down to 3 cm on
   the ground (grass, gravel: :data:`DETAIL_MIN_M`); on real DEMs their orthophoto
-  (mipmapped) plus, as the fine-detail layer, the octaves up to its pixel size (fading out
-  at twice it), normalised among themselves so they keep their contrast;
+  (mipmapped) plus, as the fine-detail layer, the octaves up to its pixel size on the
+  ground, :attr:`Orthophoto.pixel_m` (the source file's, not the grid it was resampled
+  to; fading out at twice it), normalised among themselves so they keep their contrast;
 * band-limited by the pixel footprint: octaves shorter than 2 pixels of the fragment's
   ground footprint (its longer axis, so foreshortening counts) fade out, so a view from
   300 m sees less detail than one from 100 m instead of aliasing;
@@ -20,13 +21,31 @@ Coordinates are taken relative to the map centre so float32 keeps millimetres.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
 
-__all__ = ["TerrainRenderer", "rendering_available"]
+__all__ = ["Orthophoto", "TerrainRenderer", "rendering_available"]
+
+
+class Orthophoto(NamedTuple):
+    """An orthophoto draped on the terrain.
+
+    ``rgb``: (ny, nx, 3) uint8, row 0 = south (the terrain grid's order); ``bounds``:
+    (xmin, ymin, xmax, ymax) of ``rgb`` in the terrain's CRS, metres; ``pixel_m``: the
+    ground size of one pixel of the *source* image, metres. ``rgb`` is usually the source
+    resampled to a finer grid, which adds no detail: the fine-detail layer must start at
+    ``pixel_m``, else the octaves between the grid's and the source's pixel size are
+    missing (a 5 m orthophoto resampled to 1 m would look blurred from 1 m to 10 m)."""
+
+    rgb: np.ndarray
+    bounds: tuple
+    pixel_m: float
+
 
 _VS = """
 #version 330
@@ -136,8 +155,8 @@ def rendering_available() -> tuple[bool, str]:
 class TerrainRenderer:
     """Renders RGB images (uint8, (H, W, 3), row 0 = image top) of a terrain."""
 
-    def __init__(self, terrain: Terrain, camera: Camera, ortho: np.ndarray | None = None,
-                 ortho_bounds=None, crop_m: float | None = 400.0, detail_min_m: float = DETAIL_MIN_M,
+    def __init__(self, terrain: Terrain, camera: Camera, ortho: Orthophoto | None = None,
+                 crop_m: float | None = 400.0, detail_min_m: float = DETAIL_MIN_M,
                  exposure_s: float = EXPOSURE_S, noise: bool = True):
         ok, why = rendering_available()
         if not ok:
@@ -180,16 +199,19 @@ class TerrainRenderer:
         self.exposure_s = float(exposure_s)
         self.noise = bool(noise)
         if ortho is not None:
-            o = np.ascontiguousarray(ortho[..., :3]).astype("u1")
+            o = np.ascontiguousarray(ortho.rgb[..., :3]).astype("u1")
             tex = ctx.texture((o.shape[1], o.shape[0]), 3, o.tobytes())
             tex.build_mipmaps()
             tex.use(0)
-            ox0, oy0, ox1, oy1 = ortho_bounds
+            ox0, oy0, ox1, oy1 = ortho.bounds
+            if not (np.isfinite(ortho.pixel_m) and ortho.pixel_m > 0):
+                raise InputError(f"orthophoto pixel size must be a positive number of metres, got {ortho.pixel_m}")
             self.prog["ortho_box"].value = (ox0 - self.origin[0], oy0 - self.origin[1], 1.0 / (ox1 - ox0),
                                             1.0 / (oy1 - oy0))
             self.prog["has_ortho"].value = 1
             self.prog["ortho"].value = 0
-            self.prog["ortho_res_m"].value = float((ox1 - ox0) / o.shape[1])
+            # the source's pixel, never finer than the texture's grid
+            self.prog["ortho_res_m"].value = float(max(ortho.pixel_m, (ox1 - ox0) / o.shape[1]))
         else:
             self.prog["has_ortho"].value = 0
             self.prog["ortho_box"].value = (0.0, 0.0, 1.0, 1.0)
