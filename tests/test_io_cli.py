@@ -142,3 +142,18 @@ def test_partly_nan_dem_works(tmp_path):
     p = write_tif(tmp_path / "part.tif", data, nodata=-9999.0)
     t = fv.read_terrain(p)
     assert np.isnan(t.elevation).sum() == 100 and t.roi_mask.sum() == 800
+
+
+def test_library_deprecation_notices_are_not_shown_to_users(tmp_path):
+    """rasterio's PendingDeprecationWarning (Affine products) is for developers: a run on a
+    real DEM prints no ``warning:`` line for it (our own warnings still are printed)."""
+    out = tmp_path / "run"
+    proc = run_cli("nbv", "--terrain", dem("sertig.tif"), "--roi", _sertig_roi(), "--candidates", 5, "--select", 2,
+                   "--evaluator", "none", "--quiet", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "matmul" not in proc.stderr and "Deprecat" not in proc.stderr, proc.stderr
+
+
+def _sertig_roi():
+    from importlib.resources import files
+    return files("fisherview") / "data" / "rois" / "sertig.geojson"

@@ -75,6 +75,9 @@ def cmd_nbv(args):
     complete = nbv_is_complete(cfg, out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        # libraries' deprecation notices (rasterio's Affine products) are for developers
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
         run_nbv(cfg, out, args.overwrite, show_progress=not args.quiet)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
