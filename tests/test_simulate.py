@@ -104,3 +104,37 @@ def test_attitude_and_camera_rotation_are_inverse(roll, pitch, yaw):
     np.testing.assert_allclose(back, (roll, pitch, yaw), atol=1e-9)
     v = fv.Viewpoint.from_rpy((0, 0, 0), math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
     np.testing.assert_allclose(v.rpy_deg(), np.degrees([roll, pitch, yaw]), atol=1e-7)
+
+
+def test_every_seed_starts_from_its_own_place():
+    """Seeds 0-3 start at the four corners (the rule before along-edge starts, so earlier
+    tables reproduce); seed 4 no longer repeats seed 0, nor calibration seeds 100-104 the
+    result seeds 0-4; the start lies on the ROI's edge, heading along it."""
+    from fisherview.simulate import seed_start, start_state
+    assert [seed_start(s) for s in range(4)] == [("sw", 0.0), ("se", 0.0), ("ne", 0.0), ("nw", 0.0)]
+    starts = {seed_start(s) for s in list(range(5)) + list(range(100, 105))}
+    assert len(starts) == 10
+    assert all(0.0 <= f < 1.0 for _, f in starts)
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    x0, y0, x1, y1 = t.roi_bounds
+    for corner, (ex, ey, psi) in {"sw": ((x0 + x1) / 2, y0, 0.0), "se": (x1, (y0 + y1) / 2, np.pi / 2),
+                                  "ne": ((x0 + x1) / 2, y1, np.pi), "nw": (x0, (y0 + y1) / 2, -np.pi / 2)}.items():
+        s = start_state(t, corner, 80.0, 0.5)
+        assert np.allclose(s[[0, 1, 3]], (ex, ey, psi), atol=1e-9)
+        assert abs(s[2] - (float(t.height_at(ex, ey)) + 80.0)) < 1e-9
+    assert np.allclose(start_state(t, "sw", 80.0, 0.0), start_state(t, "sw", 80.0))
+    with pytest.raises(fv.InputError, match="along the edge"):
+        start_state(t, "sw", 80.0, 1.0)
+
+
+def test_fair_protocol_seeds_fly_different_starts():
+    from fisherview.jobs.experiment_job import presets
+    from fisherview.jobs.fair_job import task_config
+    p = presets()["quick"]["survey-fair"]
+    a = task_config(p, "valley", None, 0, 0.5, 100.0, "active")
+    b = task_config(p, "valley", None, 4, 0.5, 100.0, "active")
+    c = task_config(p, "valley", None, 100, 0.5, 100.0, "active")
+    assert (a.start.corner, a.start.along_edge) == ("sw", 0.0)
+    assert b.start.corner == "sw" and b.start.along_edge > 0.0
+    assert (c.start.corner, c.start.along_edge) not in {(a.start.corner, a.start.along_edge),
+                                                          (b.start.corner, b.start.along_edge)}

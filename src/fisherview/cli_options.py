@@ -113,6 +113,8 @@ SURVEY = [
         _store_true("coverage: fly from the --start-corner at --start-agl to the cheapest lane entry")),
     Opt("--start-agl", "start.agl_m", dict(type=float, help="start height above ground, m")),
     Opt("--start-corner", "start.corner", dict(choices=["sw", "se", "ne", "nw"], help="start corner of the ROI")),
+    Opt("--start-along", "start.along_edge", dict(type=float, help="start this fraction of the way along the "
+                                                   "corner's edge, counter-clockwise, in [0, 1)")),
     Opt("--complete-bound", "complete.bound_m", dict(type=float, help="stop when this bound (m) ..."),
         derived="the --accuracy"),
     Opt("--complete-fraction", "complete.fraction", dict(type=float, help="... covers this ROI fraction")),

@@ -222,10 +222,20 @@ class StartConfig(Config):
     """Start height above ground, metres."""
     corner: str = "sw"
     """ROI corner: ``sw``, ``se``, ``ne`` or ``nw`` (heading counter-clockwise along the edge)."""
+    along_edge: float = 0.0
+    """Start this fraction of the way along that edge (counter-clockwise, in [0, 1)); 0: at the corner."""
+
+    def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
+        d = super().to_dict()
+        if d["along_edge"] == 0.0:
+            del d["along_edge"]
+        return d
 
     def validate(self):
         if self.corner not in ("sw", "se", "ne", "nw"):
             raise InputError(f"unknown start corner {self.corner!r}; choose sw, se, ne or nw")
+        if not (0.0 <= self.along_edge < 1.0):
+            raise InputError(f"the start's fraction along the edge must be in [0, 1), got {self.along_edge}")
 
 
 @dataclass(frozen=True)

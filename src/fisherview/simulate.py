@@ -26,7 +26,7 @@ from .camera import attitude_from_world_from_camera, quaternion_from_matrix, wor
 from .errors import InputError
 from .vehicle import Maneuver, sample_poses, sample_segment
 
-__all__ = ["start_state", "safe_start", "ActiveFlight", "Flight", "fly_coverage", "pose_rows", "L1_DISTANCE_M",
+__all__ = ["seed_start", "start_state", "safe_start", "ActiveFlight", "Flight", "fly_coverage", "pose_rows", "L1_DISTANCE_M",
            "GUIDANCE_STEP_S"]
 
 #: L1 guidance look-ahead distance, metres
@@ -46,26 +46,47 @@ class Flight:
     modes: list = field(default_factory=list)   # active: "plan" | "previous" | "loiter" per cycle
 
 
-def start_state(terrain, corner: str, agl: float) -> np.ndarray:
-    """A corner of the ROI (sw, se, ne, nw), ``agl`` metres above ground, heading along
-    its edge counter-clockwise around the ROI: (x, y, z, heading)."""
+#: the golden ratio's fractional part: consecutive multiples fill [0, 1) evenly
+_PHI = 0.6180339887498949
+CORNERS = ("sw", "se", "ne", "nw")
+
+
+def seed_start(seed: int) -> tuple[str, float]:
+    """The start an experiment's ``seed`` stands for: the corner ``seed mod 4`` and the
+    fraction ``frac((seed // 4) phi)`` of the way along its edge, so every seed flies from
+    its own place (seeds 0-3 start at the corners, as before this rule; seed 4 no longer
+    repeats seed 0, nor calibration seed 100 result seed 0)."""
+    seed = int(seed)
+    return CORNERS[seed % 4], round(((seed // 4) * _PHI) % 1.0, 6)
+
+
+def start_state(terrain, corner: str, agl: float, along_edge: float = 0.0) -> np.ndarray:
+    """A corner of the ROI (sw, se, ne, nw), or the point ``along_edge`` of the way from
+    it along its edge counter-clockwise around the ROI, ``agl`` metres above ground,
+    heading along that edge: (x, y, z, heading)."""
     x0, y0, x1, y1 = terrain.roi_bounds
     corners = {"sw": (x0, y0, 0.0), "se": (x1, y0, math.pi / 2), "ne": (x1, y1, math.pi),
                "nw": (x0, y1, -math.pi / 2)}
     if corner not in corners:
         raise InputError(f"unknown start corner {corner!r}; choose sw, se, ne or nw")
+    if not (0.0 <= along_edge < 1.0):
+        raise InputError(f"the start's fraction along the edge must be in [0, 1), got {along_edge}")
     x, y, psi = corners[corner]
+    edge = (x1 - x0) if corner in ("sw", "ne") else (y1 - y0)
+    x += along_edge * edge * math.cos(psi)
+    y += along_edge * edge * math.sin(psi)
     ground = float(terrain.height_at(x, y))
     if not math.isfinite(ground):
         ground = float(np.nanmax(terrain.elevation))
     return np.array([x, y, ground + agl, psi])
 
 
-def safe_start(loiter_is_safe, terrain, corner: str, agl: float, step_m: float) -> tuple[np.ndarray, float]:
-    """The requested ROI corner, or the first point inwards along the diagonal (steps of
-    ``step_m``, up to half the diagonal) from which a loiter circle is safe
-    (``loiter_is_safe(state) -> bool``). Returns (state, metres moved inwards)."""
-    state = start_state(terrain, corner, agl)
+def safe_start(loiter_is_safe, terrain, corner: str, agl: float, step_m: float,
+               along_edge: float = 0.0) -> tuple[np.ndarray, float]:
+    """The requested start (:func:`start_state`), or the first point inwards towards the
+    ROI's centre (steps of ``step_m``, up to half the distance) from which a loiter circle
+    is safe (``loiter_is_safe(state) -> bool``). Returns (state, metres moved inwards)."""
+    state = start_state(terrain, corner, agl, along_edge)
     x0, y0, x1, y1 = terrain.roi_bounds
     c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     d = c - state[:2]

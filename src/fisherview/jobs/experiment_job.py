@@ -63,10 +63,13 @@ def nbv_variant_config(spec, roi, label, seed, p) -> NBVConfig:
 
 def survey_task_config(terrain, planner, seed, p) -> SurveyConfig:
     """One survey task: the preset merged over the defaults; the seed also picks the start
-    corner, and the survey flies its whole budget (no early stop)."""
+    (:func:`~fisherview.simulate.seed_start`), and the survey flies its whole budget (no
+    early stop)."""
+    from ..simulate import seed_start
     o = preset_overrides(p, ("resolution", "wind", "width", "height", "depth", "eval_resolution"))
+    corner, along = seed_start(seed)
     o.update({"planner": planner, "scenario.terrain": terrain, "scenario.seed": seed,
-              "duration_s": p["duration"][terrain], "start.corner": ["sw", "se", "ne", "nw"][seed % 4],
+              "duration_s": p["duration"][terrain], "start.corner": corner, "start.along_edge": along,
               "complete.fraction": 2.0})
     return merge(SurveyConfig(), o)
 

@@ -11,8 +11,9 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    to measure a time to 95 %)
    (:func:`fisherview.requirement.requirement_settings`, side overlap 0.75).
 2. **Tuning** (calibration runs, kept apart from the results: their own folder and
-   seeds ``tune_seeds``, the choice being the best mean over them, so their start
-   corners, judge noise and landmarks are not one result seed's; the judge's grid
+   seeds ``tune_seeds``, the choice being the best mean over them, so their starts
+   (:func:`~fisherview.simulate.seed_start`: corner and place along its edge), judge
+   noise and landmarks are not a result seed's; the judge's grid
    ``tune_eval_resolution`` when set, to save time): a small
    staged sweep of the lawnmower, all with the shortest lane order. Stage 1: height
    (factors of the requirement's height) x side overlap x lane direction (fastest, or
@@ -21,10 +22,10 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    cross-hatch x images in turns. The chosen
    configuration is the one with the earliest time to 95 % completeness at ``a``
    (ties: shorter flight) and is written to ``tuned.yaml``.
-3. **Results** (seeds 0..n-1; the seed picks the start corner of every planner and the
-   judge's noise): ``active`` (the Fisher planner, planning and judged for ``a``),
+3. **Results** (seeds 0..n-1; the seed picks the start of every planner, corner and
+   place along the edge, and the judge's noise): ``active`` (the Fisher planner, planning and judged for ``a``),
    ``tuned`` (the chosen lawnmower) and ``paper`` (the paper's lawnmower: 100 m above
-   ground, boustrophedon along the long side). Every flight starts at the seed's corner
+   ground, boustrophedon along the long side). Every flight starts at the seed's start
    and flies its whole budget; the fast judge evaluates every ``eval_every`` images and
    the first image count reaching 90 / 95 % is found to one image (bisection).
 
@@ -47,6 +48,7 @@ import numpy as np
 from ..config import ExperimentConfig, SurveyConfig, merge
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
+from ..simulate import seed_start
 from ..stats import bootstrap_ratio, censored_mean, ratio_text
 from .survey_job import first_reaching, path_length
 
@@ -55,7 +57,6 @@ __all__ = ["run_fair", "fair_terrains", "FAIR_PLANNERS", "fair_table", "aggregat
 FAIR_PLANNERS = ("active", "tuned", "paper")
 #: the real DEMs of the protocol: file in the DEM folder, bundled ROI
 FAIR_DEMS = {"sertig": ("sertig.tif", "sertig.geojson"), "hinwil": ("hinwil.tif", "hinwil.geojson")}
-CORNERS = ("sw", "se", "ne", "nw")
 #: preset keys that set fields of every task
 _FIELDS = {"resolution": "scenario.resolution", "eval_resolution": "evaluation.resolution", "width": "camera.width",
            "height": "camera.height", "depth": "active.depth", "wind": "wind", "eval_every": "evaluation.every"}
@@ -87,7 +88,8 @@ def fair_terrains(names) -> tuple[list[tuple[str, str, str | None]], list[str]]:
 def _base_config(p: dict, spec: str, roi, seed: int, accuracy: float, duration: float) -> dict:
     o = _preset_fields(p)
     o.update({"scenario.terrain": spec, "scenario.roi": roi, "scenario.seed": int(seed),
-              "start.corner": CORNERS[int(seed) % 4], "complete.fraction": 2.0, "duration_s": float(duration),
+              "start.corner": seed_start(seed)[0], "start.along_edge": seed_start(seed)[1],
+              "complete.fraction": 2.0, "duration_s": float(duration),
               "accuracy_m": float(accuracy), "evaluation.refine": (0.9, 0.95)})
     return o
 

@@ -43,10 +43,11 @@ def _fly_active(cfg: SurveyConfig, terrain, imap, vehicle, safety, wind, checkpo
     utility = make_utility(cfg.metric, imap, cfg.scenario.seed)
     planner = ActivePlanner(utility, vehicle, safety, cfg.active, wind)
     start, moved = safe_start(planner.loiter_is_safe, terrain, cfg.start.corner, cfg.start.agl_m,
-                              vehicle.min_turn_radius_m)
+                              vehicle.min_turn_radius_m, cfg.start.along_edge)
     if moved:
-        print(f"note: the {cfg.start.corner} corner leaves no room for a safe loiter; starting {moved:.0f} m inwards",
-              file=sys.stderr)
+        where = (f"{cfg.start.corner} corner" if not cfg.start.along_edge
+                 else f"start {cfg.start.along_edge:g} along the {cfg.start.corner} corner's edge")
+        print(f"note: the {where} leaves no room for a safe loiter; starting {moved:.0f} m inwards", file=sys.stderr)
     flight = ActiveFlight(planner, imap, wind, cfg.duration_s, cfg.complete.bound_m, cfg.complete.fraction, start)
     with progress("active survey", flight.n_cycles, show_progress) as advance:
         if checkpoint.is_file():
@@ -65,7 +66,8 @@ def _fly_active(cfg: SurveyConfig, terrain, imap, vehicle, safety, wind, checkpo
 
 def _fly_coverage(cfg: SurveyConfig, terrain, camera, imap, vehicle, wind, show_progress: bool):
     from ..planners.coverage import CoverageConfig, plan_coverage
-    start = start_state(terrain, cfg.start.corner, cfg.start.agl_m) if cfg.coverage.fly_from_start else None
+    start = (start_state(terrain, cfg.start.corner, cfg.start.agl_m, cfg.start.along_edge)
+             if cfg.coverage.fly_from_start else None)
     plan = plan_coverage(terrain, camera, vehicle, CoverageConfig(**cfg.coverage.to_dict()),
                          wind_speed=math.hypot(*wind), start=None if start is None else start[[0, 1, 3]],
                          start_z=None if start is None else float(start[2]))
@@ -160,7 +162,8 @@ def check_survey(cfg: SurveyConfig, terrain, camera) -> None:
     est = lawnmower_estimate(terrain, camera, cfg.vehicle.airspeed_mps, cfg.vehicle.min_turn_radius_m, c.agl_m,
                              c.side_overlap, c.grid_angle_deg, c.lane_order, c.lane_direction, c.crosshatch,
                              c.turn_images, c.forward_overlap,
-                             start_xy=start_state(terrain, cfg.start.corner, agl)[:2] if c.fly_from_start else None)
+                             start_xy=(start_state(terrain, cfg.start.corner, agl, cfg.start.along_edge)[:2]
+                                       if c.fly_from_start else None))
     check_time_budget(est, cfg.duration_s, cfg.vehicle.airspeed_mps)
 
 
