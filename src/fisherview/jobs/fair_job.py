@@ -87,8 +87,9 @@ def fair_terrains(names) -> tuple[list[tuple[str, str, str | None]], list[str]]:
 
 def _base_config(p: dict, spec: str, roi, seed: int, accuracy: float, duration: float) -> dict:
     o = _preset_fields(p)
+    corner, along = seed_start(seed)
     o.update({"scenario.terrain": spec, "scenario.roi": roi, "scenario.seed": int(seed),
-              "start.corner": seed_start(seed)[0], "start.along_edge": seed_start(seed)[1],
+              "start.corner": corner, "start.along_edge": along,
               "complete.fraction": 2.0, "duration_s": float(duration),
               "accuracy_m": float(accuracy), "evaluation.refine": (0.9, 0.95)})
     return o
