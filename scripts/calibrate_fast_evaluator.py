@@ -10,7 +10,7 @@ absolute difference of the completeness and precision curves,
 
     J = mean over runs [ mean over evaluated steps (|c_fast - c_colmap| + |p_fast - p_colmap|) / 2 ],
 
-over ``features_per_mpx`` (log scale), ``max_view_angle_deg``, ``max_scale_ratio`` (log
+over ``detection_factor`` (log scale), ``max_view_angle_deg``, ``max_scale_ratio`` (log
 scale) and ``noise_growth`` (or the subset given by ``--fit``) with Nelder-Mead inside
 bounds (points outside are clipped to them). Each fast evaluation takes seconds; the
 fit costs ``--max-evals`` objective evaluations.
@@ -43,11 +43,12 @@ DEFAULT_OUT = ROOT / "src" / "fisherview" / "data" / "fast_evaluator_calibration
 
 #: name -> (lower bound, upper bound, log scale?, initial simplex step in the fitted variable)
 BOUNDS = {
-    "features_per_mpx": (100.0, 50000.0, True, math.log(1.6)),
+    "detection_factor": (0.05, 20.0, True, math.log(1.6)),
     # at most 55°: a pair 60° apart matches nothing (the model's stated limit, tested)
     "max_view_angle_deg": (15.0, 55.0, False, 8.0),
     "max_scale_ratio": (1.5, 8.0, True, math.log(1.4)),
     "noise_growth": (0.0, 3.0, False, 0.4),
+    "noise_scale": (0.1, 3.0, True, math.log(1.6)),
 }
 
 
@@ -190,20 +191,48 @@ def _describe(run: Run, errs, label):
             "colmap_poses": run.poses, f"mae_completeness_{label}": round(a, 4), f"mae_precision_{label}": round(b, 4)}
 
 
+def measure_builtin(path: Path, log=print):
+    """Measure the built-in terrains' texture (its SIFT features per megapixel against the
+    footprint, on the valley's truth) and store it as ``texture_builtin`` in ``path``,
+    keeping the parameters and provenance there."""
+    import yaml
+
+    from fisherview.evaluation.texture import measure_feature_density
+    from fisherview.io.runs import atomic_write_text
+    from fisherview.scenario import truth_terrain
+    t0 = time.perf_counter()
+    d = measure_feature_density(truth_terrain({"terrain": "valley", "resolution": 5.0}),
+                                source="built-in texture, measured on the valley's truth")
+    log(f"built-in texture: {d.to_dict()} ({time.perf_counter() - t0:.0f} s)")
+    old = yaml.safe_load(path.read_text()) if path.is_file() else {}
+    old = old or {}
+    old["texture_builtin"] = dict(d.to_dict(), date_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+                                  fisherview_commit=_git_commit())
+    body = yaml.safe_dump(old, sort_keys=False, allow_unicode=True)
+    atomic_write_text(path, _HEAD + body)
+
+
+_HEAD = ("# Parameters of the fast evaluator (fisherview.evaluation.fast) fitted to COLMAP, and the\n"
+         "# built-in texture's measured feature density (texture_builtin).\n"
+         "# Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.\n")
+
+
 def write_calibration(path: Path, params: dict, provenance: dict):
     import yaml
 
     from fisherview.io.runs import atomic_write_text
-    head = ("# Parameters of the fast evaluator (fisherview.evaluation.fast) fitted to COLMAP.\n"
-            "# Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.\n")
-    body = yaml.safe_dump({"parameters": {k: float(f"{v:.5g}") for k, v in params.items()}, "provenance": provenance},
-                          sort_keys=False, allow_unicode=True)
-    atomic_write_text(path, head + body)
+    keep = (yaml.safe_load(path.read_text()) or {}).get("texture_builtin") if path.is_file() else None
+    d = {"parameters": {k: float(f"{v:.5g}") for k, v in params.items()}, "provenance": provenance}
+    if keep:
+        d["texture_builtin"] = keep
+    atomic_write_text(path, _HEAD + yaml.safe_dump(d, sort_keys=False, allow_unicode=True))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("runs", nargs="+", type=Path, help="calibration run folders (with eval_colmap.csv)")
+    ap.add_argument("runs", nargs="*", type=Path, help="calibration run folders (with eval_colmap.csv)")
+    ap.add_argument("--measure-builtin", action="store_true",
+                    help="measure the built-in texture's feature density into --out, then fit if RUNs are given")
     ap.add_argument("--validate", nargs="*", type=Path, default=[], help="held-out run folders: scored, not fitted")
     ap.add_argument("--e-max", type=float, default=1.0, help="error threshold of the curves, metres (default 1)")
     ap.add_argument("--image-scale", type=float, default=None,
@@ -215,6 +244,12 @@ def main(argv=None):
     a = ap.parse_args(argv)
     from fisherview.errors import InputError
     try:
+        if a.measure_builtin:
+            measure_builtin(a.out)
+            if not a.runs:
+                return 0
+        if not a.runs:
+            raise InputError("give calibration run folders (or --measure-builtin)")
         names = [s.strip() for s in a.fit.split(",") if s.strip()]
         bad = [s for s in names if s not in BOUNDS]
         if bad or not names:

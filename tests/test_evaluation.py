@@ -9,6 +9,7 @@ import pytest
 import fisherview as fv
 from fisherview.evaluation import FastEvaluator, FastEvaluatorConfig, metrics_from_errors
 from fisherview.evaluation.fast import observation_sigma, render_depth, triangulate
+from fisherview.evaluation.texture import FeatureDensity
 from conftest import hills_terrain
 
 
@@ -93,8 +94,8 @@ def test_evaluator_errors_follow_its_own_bound():
     t = fv.Terrain.flat((-60, -60, 60, 60), 1.0)
     cam = fv.Camera(720, 540, 60.0, sigma_px=1.0)
     views = [fv.Viewpoint.from_rpy((-55, 0, 70), 0, 38, 0), fv.Viewpoint.from_rpy((-45, 25, 75), 0, 32, -15)]
-    cfg = FastEvaluatorConfig(landmarks_per_cell=1, max_reprojection_px=1e9, features_per_mpx=1e6,
-                              noise_growth=1.0)
+    cfg = FastEvaluatorConfig(landmarks_per_cell=1, max_reprojection_px=1e9, detection_factor=1e3,
+                              max_features_per_image=1e12, noise_growth=1.0, noise_scale=1.0)
     ev = FastEvaluator(t, cam, cfg)
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
@@ -166,7 +167,9 @@ def test_flat_two_views_reconstruct_the_overlap_only():
     t = fv.Terrain.flat((-150, -150, 150, 200), 1.0)
     cam = fv.Camera(1440, 1080, 90.0)
     # the feature density pinned (not the calibration file's): the counts below follow it
-    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1, features_per_mpx=2000.0))
+    flat_2000 = FeatureDensity((0.01, 10.0), (2000.0, 2000.0), "test: 2000 per megapixel")
+    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1, detection_factor=1.0, noise_scale=1.0),
+                       flat_2000)
     views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))]
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
@@ -232,7 +235,7 @@ def test_same_seed_same_result_any_thread_count():
     np.testing.assert_array_equal(ev.reconstruct(P, R, n_views=k)[0], ev.reconstruct(P[:k], R[:k])[0])
     assert np.isfinite(a[:, 0]).sum() > 100
     # another evaluator of the same truth with other parameters shares the landmarks
-    other = ev.with_config(FastEvaluatorConfig(features_per_mpx=ev.config.features_per_mpx * 4))
+    other = ev.with_config(FastEvaluatorConfig(detection_factor=ev.config.detection_factor * 4))
     assert other.landmarks is ev.landmarks
     assert np.isfinite(other.reconstruct(P, R)[0][:, 0]).sum() > np.isfinite(a[:, 0]).sum()
 
@@ -321,9 +324,9 @@ def test_a_pair_at_5x_scale_ratio_gives_under_a_tenth():
 
 
 def test_bad_parameters_are_input_errors():
-    for bad in (dict(features_per_mpx=0), dict(max_view_angle_deg=-1), dict(max_scale_ratio=1.0),
+    for bad in (dict(detection_factor=0), dict(max_view_angle_deg=-1), dict(max_scale_ratio=1.0),
                 dict(noise_growth=-0.5), dict(max_edge_m=float("nan")), dict(landmarks_per_cell=0),
-                dict(features_per_mpx="many")):
+                dict(detection_factor="many"), dict(noise_scale=0), dict(max_features_per_image=-1)):
         with pytest.raises(fv.InputError):
             FastEvaluatorConfig(**bad)
 
@@ -367,7 +370,7 @@ def _calibration_script():
     return mod
 
 
-def _fake_colmap_run(folder, features_per_mpx):
+def _fake_colmap_run(folder, detection_factor):
     """A run folder whose eval_colmap.csv is what a fast evaluator with other parameters
     says (a stand-in for COLMAP with a known answer)."""
     from fisherview.io.runs import write_config, write_csv
@@ -382,7 +385,7 @@ def _fake_colmap_run(folder, features_per_mpx):
     views = [fv.Viewpoint.nadir((ox + 600 + dx, oy + 600 + dy, 1600.0), 90) for dy in (-40, 0, 40) for dx in (-30, 30)]
     write_csv(folder / "views.csv", ["x", "y", "z", "qw", "qx", "qy", "qz"],
               [dict(zip("xyz", v.position), **dict(zip(["qw", "qx", "qy", "qz"], v.quaternion))) for v in views])
-    ev = make_fast_evaluator(cfg, camera_from_config(cfg["camera"]), features_per_mpx=features_per_mpx)
+    ev = make_fast_evaluator(cfg, camera_from_config(cfg["camera"]), detection_factor=detection_factor)
     P, R = _pair(views)
     rows = []
     for n in (2, 4, 6):
@@ -397,11 +400,11 @@ def _fake_colmap_run(folder, features_per_mpx):
 def test_calibration_script_fits_and_records_its_flights(tmp_path, capsys):
     import yaml
     cal = _calibration_script()
-    k0 = FastEvaluatorConfig().features_per_mpx
+    k0 = FastEvaluatorConfig().detection_factor
     a = _fake_colmap_run(tmp_path / "cal_a", 3 * k0)
     b = _fake_colmap_run(tmp_path / "val_b", 3 * k0)
     out = tmp_path / "calibration.yaml"
-    assert cal.main([str(a), "--validate", str(b), "--fit", "features_per_mpx", "--max-evals", "10",
+    assert cal.main([str(a), "--validate", str(b), "--fit", "detection_factor", "--max-evals", "10",
                      "--out", str(out)]) == 0
     d = yaml.safe_load(out.read_text())
     prov = d["provenance"]
@@ -409,8 +412,9 @@ def test_calibration_script_fits_and_records_its_flights(tmp_path, capsys):
     assert [r["run"] for r in prov["calibration_runs"]] == [str(a)]
     assert [r["run"] for r in prov["validation_runs"]] == [str(b)]
     assert prov["objective_fitted"] < prov["objective_start"]
-    assert d["parameters"]["features_per_mpx"] > 1.5 * k0
-    assert set(d["parameters"]) == {"features_per_mpx", "max_view_angle_deg", "max_scale_ratio", "noise_growth"}
+    assert d["parameters"]["detection_factor"] > 1.5 * k0
+    assert set(d["parameters"]) == {"detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth",
+                                    "noise_scale"}
     # the defaults can be built from what it wrote
     FastEvaluatorConfig(**d["parameters"])
     # calibration and validation flights apart; a folder without COLMAP results refused

@@ -42,23 +42,27 @@ def judged_images(cfg: dict) -> budget.JudgedImages | None:
     (:class:`~fisherview.budget.JudgedImages`): one image per ``active.view_interval_s``
     (the lawnmower triggers less often), taken between the clearance and the height limit
     above the ground along ``duration x (airspeed + wind)`` metres, and the judge's
-    detected features per m² (``fast_evaluator_calibration.yaml``); None for other runs
+    detected features per m² (at most COLMAP's cap per image, times the calibrated
+    ``detection_factor``); None for other runs
     (every landmark may then be reconstructed)."""
     if cfg.get("command") != "survey" or "duration_s" not in cfg:
         return None
     import math
     from .config import wind_vector
-    from .evaluation.fast import FP_REF_M, calibration
-    from .evaluation.render import DETAIL_BETA, DETAIL_MIN_M
+    from .evaluation.fast import calibration
+    from .evaluation.render import DETAIL_MIN_M
+    from .evaluation.texture import SIFT_MAX_LOCATIONS
     cam = camera_from_config(cfg["camera"])
     duration = float(cfg["duration_s"])
     interval = float(cfg.get("active", {}).get("view_interval_s", 2.0))
     safety = cfg.get("safety", {})
     speed = float(cfg.get("vehicle", {}).get("airspeed_mps", 15.0)) + math.hypot(*wind_vector(cfg.get("wind")))
-    kappa = calibration()["parameters"]["features_per_mpx"] * 1e-6 * FP_REF_M ** -DETAIL_BETA
+    # whatever the texture, a view keeps at most the detector's cap of features (times
+    # the share that make landmarks): per pixel at most that over the image's pixels
+    per_px = calibration()["parameters"]["detection_factor"] * SIFT_MAX_LOCATIONS / (cam.width * cam.height)
 
     def detected(h):
-        return kappa * max(h / cam.focal_px, DETAIL_MIN_M / 2) ** (DETAIL_BETA - 2.0)
+        return per_px * max(h / cam.focal_px, DETAIL_MIN_M / 2) ** -2.0
     return budget.JudgedImages(int(duration / interval) + 1, cam.width * cam.height,
                                (cam.width / cam.focal_px, cam.height / cam.focal_px),
                                (float(safety.get("clearance_m", 30.0)), float(safety.get("max_agl_m", 400.0))),

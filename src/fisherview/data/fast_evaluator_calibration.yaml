@@ -1,10 +1,12 @@
-# Parameters of the fast evaluator (fisherview.evaluation.fast) fitted to COLMAP.
+# Parameters of the fast evaluator (fisherview.evaluation.fast) fitted to COLMAP, and the
+# built-in texture's measured feature density (texture_builtin).
 # Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.
 parameters:
-  features_per_mpx: 4702.0
+  detection_factor: 1.0
   max_view_angle_deg: 55.0
   max_scale_ratio: 5.7771
   noise_growth: 0.0
+  noise_scale: 0.5
 provenance:
   fitted: true
   date_utc: '2026-12-16T14:36:56Z'
@@ -77,3 +79,19 @@ provenance:
   command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1
     benchmarks/calibration/coverage_slope_150m benchmarks/calibration/active_slope_s1
     --image-scale 0.5 --max-evals 40
+texture_builtin:
+  footprint_m:
+  - 0.035
+  - 0.07
+  - 0.14
+  - 0.28
+  - 0.56
+  features_per_mpx:
+  - 815.3
+  - 1980.5
+  - 3743.6
+  - 5294.5
+  - 6388.9
+  source: built-in texture, measured on the valley's truth
+  date_utc: '2026-12-18T14:19:21Z'
+  fisherview_commit: b3fd2caa279783f0dc15042df56ec994ea0b301e

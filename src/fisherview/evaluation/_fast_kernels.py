@@ -265,8 +265,6 @@ def triangulate(P, R, idx, m, uv, sig, f, cx0, cy0, iters, max_reproj, min_tri_c
     return True, X, Y, Z, n_used
 
 
-
-
 # ---------------------------------------------------------------------- detection
 #: salts of the counter-based streams (pixel noise uses the plain (seed, landmark, view))
 _SALT_SCALE = 0x5CA1E
@@ -274,18 +272,62 @@ _SALT_MATCH = 0x3A7C4
 
 
 @nb.njit(parallel=True, **_JIT)
-def landmark_max_footprint(seed, rho_landmarks, coef, expo):
-    """The coarsest pixel footprint (m) at which each landmark is detected.
-
-    Detectable features of ground density rho(fp) = coef * fp^-expo: landmark l, of
-    density ``rho_landmarks[l]``, is one of them while u_l * rho_landmarks[l] <= rho(fp),
-    u_l uniform from (seed, l) (its scale rank: the same in every view). Returns
-    (coef / (u_l * rho_l))^(1 / expo)."""
+def landmark_log_threshold(seed, rho_landmarks):
+    """log(u_l * rho_l) per landmark: landmark l (ground density ``rho_landmarks[l]``, per
+    m²) is detected in a view while the view's detected-feature density rho(fp) (per m²)
+    is at least u_l * rho_l, u_l uniform from (seed, l) -- its scale rank, the same in
+    every view, so coarser views keep the larger-scale features of finer ones."""
     n = rho_landmarks.shape[0]
     out = np.empty(n)
     for l in prange(n):
         u = _uniform(np.uint64(seed) ^ np.uint64(_SALT_SCALE), l, 0)
-        out[l] = (coef / (u * rho_landmarks[l])) ** (1.0 / expo)
+        out[l] = math.log(u * rho_landmarks[l])
+    return out
+
+
+@nb.njit(inline="always", **_JIT)
+def _interp(x, xs, ys):
+    """Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends."""
+    n = xs.shape[0]
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[n - 1]:
+        return ys[n - 1]
+    i = 1
+    while xs[i] < x:
+        i += 1
+    w = (x - xs[i - 1]) / (xs[i] - xs[i - 1])
+    return ys[i - 1] + w * (ys[i] - ys[i - 1])
+
+
+@nb.njit(inline="always", **_JIT)
+def _log_density(fp, lfp, lrho):
+    """log ground density (per m²) of detected features at pixel footprint ``fp`` (m):
+    the per-pixel rate interpolated in log-log, held constant beyond the measured
+    footprints (so the ground density goes on as fp^-2)."""
+    lf = math.log(fp)
+    if lf <= lfp[0]:
+        return lrho[0] - 2.0 * (lf - lfp[0])
+    if lf >= lfp[-1]:
+        return lrho[-1] - 2.0 * (lf - lfp[-1])
+    return _interp(lf, lfp, lrho)
+
+
+@nb.njit(parallel=True, **_JIT)
+def view_feature_counts(depth, f, scale, lfp, lk):
+    """Features the detector finds in each view (n,): over the z-buffer's ground pixels
+    (each 1 / scale² image pixels), the per-pixel rate exp(lk) at footprint depth / f."""
+    n, Hb, Wb = depth.shape
+    out = np.zeros(n)
+    w = 1.0 / (scale * scale)
+    for k in prange(n):
+        acc = 0.0
+        for a in range(Hb):
+            for b in range(Wb):
+                d = depth[k, a, b]
+                if d < np.inf and d > 0.0:
+                    acc += math.exp(_interp(math.log(d / f), lfp, lk))
+        out[k] = acc * w
     return out
 
 
@@ -336,8 +378,8 @@ def _matches(J, dirs, idx, q, s, l, seed, max_view_rad, log_max_scale):
 
 # ---------------------------------------------------------------------- the judge
 @nb.njit(parallel=True, **_JIT)
-def reconstruct_landmarks(LM, NRM, T1, T2, FPMAX, P, R, n_views, depth, f, W, H, scale, sigma_px, seed, cos_inc,
-                          fp_min, noise_growth, max_view_rad, log_max_scale, min_tri_cos, max_reproj, tol_abs,
+def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, P, R, n_views, depth, f, W, H, scale, sigma_px,
+                          seed, cos_inc, fp_min, noise_growth, max_view_rad, log_max_scale, min_tri_cos, max_reproj, tol_abs,
                           tol_rel, n_chunks):
     """Observe, detect, match and triangulate every landmark with the first ``n_views``
     views (the model of :mod:`.fast`).
@@ -401,8 +443,8 @@ def reconstruct_landmarks(LM, NRM, T1, T2, FPMAX, P, R, n_views, depth, f, W, H,
                     jc += jv * T1[l, r]
                     jd += jv * T2[l, r]
                 big, small = _sv2(ja, jb, jc, jd)
-                if small <= 0.0 or max(1.0 / small, fp_min) > FPMAX[l]:
-                    continue  # not detected: the texture at this landmark's scale is not resolved
+                if small <= 0.0 or _log_density(max(1.0 / small, fp_min), lfp, lrho) + logc[k] < TLOG[l]:
+                    continue  # not detected: this landmark's scale is finer than the view keeps
                 g1, g2 = _gauss_pair(seed, l, k)
                 s = sigma_px * ci ** (-noise_growth)
                 idx[m] = k

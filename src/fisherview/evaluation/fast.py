@@ -13,24 +13,27 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   within ``max_incidence_deg`` (hard limit) and is not hidden: each view renders a
   z-buffer of the terrain mesh (software rasteriser, 1/4 of the image resolution by
   default) and the landmark's depth must be within ``depth_tolerance`` of it.
-* **Detection** from the pixel's ground footprint against the texture's scale. With
+* **Detection** from the pixel's ground footprint against the scene's texture. With
   J the 2x2 Jacobian (px per m) from the ground's tangent plane to the image, the
   pixel's longer ground footprint is fp = 1 / σ_min(J) (= GSD / cos(incidence) on the
-  optical axis; exact off axis). The rendered texture has octaves down to
-  ``DETAIL_MIN_M`` whose amplitude grows as wavelength^β (β = ``DETAIL_BETA`` = 0.25)
-  and which fade out below 2 pixels of footprint; a scale-space detector then finds
-  about the same number of features per pixel at every resolution, slightly more
-  where the finest resolved octave is stronger: ``features_per_mpx`` κ per megapixel
-  at fp = 10 cm, κ (fp / 0.1 m)^β in general. On the ground that is a density
-  ρ(fp) = κ 1e-6 fp^-2 (fp / 0.1)^β per m² (fp clamped below at DETAIL_MIN_M / 2,
-  where the texture ends). Landmarks are features of a scale rank u_l (uniform,
-  seeded, the same in every view): landmark l is detected in a view while
-  u_l ρ_L <= ρ(fp) (ρ_L the landmarks' surface density), so a coarse or grazing view
-  detects fewer, and the features it detects are the large-scale ones that finer views
-  detect too.
+  optical axis; exact off axis). How many features SIFT finds per pixel at a footprint
+  is *measured* on the scene's own rendered images (:mod:`.texture`: a
+  :class:`~.texture.FeatureDensity`, e.g. 700 per megapixel at 7 cm on the Sertig
+  orthophoto, 2,700 on the built-in texture, 6,800 on Hinwil's), times
+  ``detection_factor`` (fitted: the share of them that make landmarks). On the ground
+  that is a density ρ(fp) = factor · κ(fp) 1e-6 / fp² per m² (fp clamped below at
+  DETAIL_MIN_M / 2, where the texture ends). COLMAP keeps at most 8,192 features per
+  image (the larger scales; ``max_features_per_image`` distinct locations,
+  :data:`~.texture.SIFT_MAX_LOCATIONS`): a view whose z-buffer says it would find E_k
+  features keeps the fraction c_k = min(1, max / E_k) of them, which on a rich texture
+  makes a 1440 x 1080 image see little more than a 720 x 540 one. Landmarks are
+  features of a scale rank u_l (uniform, seeded, the same in every view): landmark l is
+  detected in view k while u_l ρ_L <= c_k ρ(fp) (ρ_L the landmarks' surface density),
+  so a coarse or grazing view detects fewer, and the features it detects are the
+  large-scale ones that finer views detect too.
 * **Noise**: each detected observation's pixel coordinates get Gaussian noise of
-  σ = ``sigma_px`` / cos(incidence)^``noise_growth`` (foreshortened blobs localise
-  worse), from a counter-based generator keyed on (seed, landmark, view): the same for
+  σ = ``noise_scale`` ``sigma_px`` / cos(incidence)^``noise_growth`` (both fitted: how well
+  SIFT localises on the rendered images; foreshortened blobs localise worse), from a counter-based generator keyed on (seed, landmark, view): the same for
   every thread count and every prefix of the views. Triangulation weights by 1/σ².
 * **Matching** is pairwise: two observations of a landmark match with probability
   p = (1 - (Δθ / ``max_view_angle_deg``)²) (1 - (ln r / ln ``max_scale_ratio``)²),
@@ -64,26 +67,28 @@ import numpy as np
 from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
-from ._fast_kernels import landmark_max_footprint, reconstruct_landmarks, render_depth, triangulate
+from ._fast_kernels import (landmark_log_threshold, reconstruct_landmarks, render_depth, triangulate,
+                            view_feature_counts)
 from .metrics import metrics_from_errors
-from .render import DETAIL_BETA, DETAIL_MIN_M
+from .render import DETAIL_MIN_M
 from .surface import rasterize_points
+from .texture import SIFT_MAX_LOCATIONS, FeatureDensity
 
-__all__ = ["FastEvaluator", "FastEvaluatorConfig", "CALIBRATED", "calibration", "render_depth", "triangulate",
-           "observation_sigma"]
+__all__ = ["FastEvaluator", "FastEvaluatorConfig", "CALIBRATED", "calibration", "builtin_density", "render_depth",
+           "triangulate", "observation_sigma"]
 
 #: the parameters fitted to COLMAP (``fast_evaluator_calibration.yaml``)
-CALIBRATED = ("features_per_mpx", "max_view_angle_deg", "max_scale_ratio", "noise_growth")
+CALIBRATED = ("detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth", "noise_scale")
 #: physically motivated values, used where the calibration file gives none
-_PRIOR = {"features_per_mpx": 2000.0, "max_view_angle_deg": 50.0, "max_scale_ratio": 4.0, "noise_growth": 1.0}
-#: footprint (m) at which ``features_per_mpx`` is stated
-FP_REF_M = 0.1
+_PRIOR = {"detection_factor": 1.0, "max_view_angle_deg": 50.0, "max_scale_ratio": 4.0, "noise_growth": 1.0,
+          "noise_scale": 1.0}
 
 
 @lru_cache(maxsize=1)
 def calibration() -> dict:
-    """The calibration file's content: ``parameters`` (the values of :data:`CALIBRATED`)
-    and ``provenance`` (which flights, when, how well)."""
+    """The calibration file's content: ``parameters`` (the values of :data:`CALIBRATED`),
+    ``texture_builtin`` (the built-in texture's measured feature density, a
+    :meth:`FeatureDensity.to_dict`) and ``provenance`` (which flights, when, how well)."""
     from importlib.resources import files
 
     import yaml
@@ -99,7 +104,17 @@ def calibration() -> dict:
         par.update({k: float(v) for k, v in (d.get("parameters") or {}).items() if k in CALIBRATED})
     except (TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"{path}: the parameters must be numbers ({exc})") from None
-    return {"parameters": par, "provenance": d.get("provenance") or {}}
+    return {"parameters": par, "provenance": d.get("provenance") or {}, "texture_builtin": d.get("texture_builtin")}
+
+
+def builtin_density() -> FeatureDensity:
+    """The curve measured on the built-in terrains' procedural texture
+    (``fast_evaluator_calibration.yaml``, ``texture_builtin``)."""
+    d = calibration().get("texture_builtin")
+    if not d:
+        raise InputError("fast_evaluator_calibration.yaml has no texture_builtin: run "
+                         "scripts/calibrate_fast_evaluator.py --measure-builtin")
+    return FeatureDensity.from_dict(d, "built-in texture (fast_evaluator_calibration.yaml)")
 
 
 def _cal(name):
@@ -118,10 +133,12 @@ class FastEvaluatorConfig:
 
     landmarks_per_cell: int = 2
     max_incidence_deg: float = 75.0
-    features_per_mpx: float = _cal("features_per_mpx")
+    detection_factor: float = _cal("detection_factor")
+    max_features_per_image: float = SIFT_MAX_LOCATIONS
     max_view_angle_deg: float = _cal("max_view_angle_deg")
     max_scale_ratio: float = _cal("max_scale_ratio")
     noise_growth: float = _cal("noise_growth")
+    noise_scale: float = _cal("noise_scale")
     min_triangulation_deg: float = 1.5
     max_reprojection_px: float = 4.0
     depth_buffer_scale: float = 0.25
@@ -146,8 +163,9 @@ class FastEvaluatorConfig:
             raise InputError("max_incidence_deg must be in (0, 90]")
         if not (0 < num("depth_buffer_scale") <= 1):
             raise InputError("depth_buffer_scale must be in (0, 1]")
-        if not num("features_per_mpx") > 0:
-            raise InputError(f"features_per_mpx must be positive, got {self.features_per_mpx}")
+        for name in ("detection_factor", "max_features_per_image", "noise_scale"):
+            if not num(name) > 0:
+                raise InputError(f"{name} must be positive, got {getattr(self, name)}")
         if not (0 < num("max_view_angle_deg") <= 180):
             raise InputError(f"max_view_angle_deg must be in (0, 180], got {self.max_view_angle_deg}")
         if not num("max_scale_ratio") > 1:
@@ -174,12 +192,16 @@ class FastEvaluator:
     truth : Terrain at the evaluation resolution (default use: 1 m), with its ROI
     camera : Camera (its ``sigma_px`` is the pixel noise)
     config : FastEvaluatorConfig
+    texture : FeatureDensity of the scene (:func:`~.texture.measure_feature_density`);
+        default: the built-in texture's, :func:`builtin_density`
     """
 
-    def __init__(self, truth: Terrain, camera: Camera, config: FastEvaluatorConfig | None = None):
+    def __init__(self, truth: Terrain, camera: Camera, config: FastEvaluatorConfig | None = None,
+                 texture: FeatureDensity | None = None):
         self.truth = truth
         self.camera = camera
         self.config = config or FastEvaluatorConfig()
+        self.texture = (texture or builtin_density()).validate()
         cfg = self.config
         rng = np.random.default_rng([cfg.seed, 0xE7A1])
         jj, ii = np.nonzero(truth.roi_mask)
@@ -203,28 +225,43 @@ class FastEvaluator:
         self._t2 = np.ascontiguousarray(np.cross(nrm, t1))
         # surface density of the landmarks (per m² of ground, not of map)
         self._rho_landmarks = np.ascontiguousarray(k * np.abs(nrm[:, 2]) / res ** 2)
-        self.max_footprint = self._max_footprint()
+        self._threshold = landmark_log_threshold(np.uint64(cfg.seed), self._rho_landmarks)
+        self._tables()
         self._depth = None
         self._depth_views = None
+        self._counts = None
 
-    def _max_footprint(self):
-        """Detection: the coarsest pixel footprint (m) at which each landmark is a feature."""
-        cfg = self.config
-        beta = float(DETAIL_BETA)
-        coef = float(cfg.features_per_mpx) * 1e-6 * FP_REF_M ** (-beta)
-        return landmark_max_footprint(np.uint64(cfg.seed), self._rho_landmarks, coef, 2.0 - beta)
+    def _tables(self):
+        """Detection: log footprint knots, log ground density (per m², times the factor)
+        and log features per image pixel (for the per-image cap)."""
+        fp = np.asarray(self.texture.footprint_m, dtype=float)
+        k = np.asarray(self.texture.features_per_mpx, dtype=float)
+        self._lfp = np.ascontiguousarray(np.log(fp))
+        self._lrho = np.ascontiguousarray(np.log(float(self.config.detection_factor) * k * 1e-6) - 2.0 * np.log(fp))
+        self._lk = np.ascontiguousarray(np.log(k * 1e-6))
 
     def with_config(self, config: FastEvaluatorConfig) -> "FastEvaluator":
-        """The same truth and camera with other parameters; the landmarks and the cached
-        z-buffers are shared when ``config`` keeps what they depend on (for fitting)."""
+        """The same truth, camera and texture with other parameters; the landmarks and the
+        cached z-buffers are shared when ``config`` keeps what they depend on (for fitting)."""
         keep = ("landmarks_per_cell", "seed", "depth_buffer_scale")
         if any(getattr(config, k) != getattr(self.config, k) for k in keep):
-            return FastEvaluator(self.truth, self.camera, config)
+            return FastEvaluator(self.truth, self.camera, config, self.texture)
         new = object.__new__(FastEvaluator)
         new.__dict__.update(self.__dict__)
         new.config = config
-        new.max_footprint = new._max_footprint()
+        new._tables()
         return new
+
+    def view_features(self, P, R) -> np.ndarray:
+        """Features (n,) the detector would find in each view before COLMAP's cap: the
+        z-buffer's ground pixels at the measured per-pixel rate of their footprint."""
+        P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 3, 3)
+        depth = self._render(P, R)
+        if self._counts is None or self._counts[0] is not depth:
+            self._counts = (depth, view_feature_counts(depth, self.camera.focal_px, self.config.depth_buffer_scale,
+                                                       self._lfp, self._lk))
+        return self._counts[1]
 
     def _render(self, P, R):
         key = (P.tobytes(), R.tobytes())
@@ -249,9 +286,12 @@ class FastEvaluator:
         cfg = self.config
         cam = self.camera
         depth = self._render(P, R)
+        logc = np.ascontiguousarray(np.log(np.minimum(1.0, cfg.max_features_per_image
+                                                      / np.maximum(self.view_features(P, R), 1e-9))))
         X, nobs, ntrack = reconstruct_landmarks(
-            self.landmarks, self.landmark_normals, self._t1, self._t2, self.max_footprint, P, R, n, depth,
-            cam.focal_px, float(cam.width), float(cam.height), cfg.depth_buffer_scale, cam.sigma_px,
+            self.landmarks, self.landmark_normals, self._t1, self._t2, self._threshold, self._lfp, self._lrho, logc,
+            P, R, n, depth,
+            cam.focal_px, float(cam.width), float(cam.height), cfg.depth_buffer_scale, cam.sigma_px * cfg.noise_scale,
             np.uint64(cfg.seed), math.cos(math.radians(cfg.max_incidence_deg)), DETAIL_MIN_M / 2.0,
             float(cfg.noise_growth), math.radians(cfg.max_view_angle_deg), math.log(cfg.max_scale_ratio),
             math.cos(math.radians(cfg.min_triangulation_deg)), cfg.max_reprojection_px, cfg.depth_tolerance_m,

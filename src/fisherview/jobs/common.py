@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 
+import numpy as np
+
+from ..errors import InputError
 
 
 @contextmanager
@@ -31,9 +37,95 @@ def evaluation_columns(e_max):
     return cols
 
 
-def make_fast_evaluator(cfg, camera, **overrides):
+def ortho_for(cfg, truth):
+    """The orthophoto as a :class:`~fisherview.evaluation.render.Orthophoto`: RGB uint8
+    resampled to the truth grid (south-up rows, reprojected when it is in another CRS),
+    the grid's bounds and the *source's* ground pixel size in the truth's CRS (metres),
+    where the renderer's fine-detail layer starts; None for built-in terrains."""
+    spec = str(cfg["terrain"])
+    ortho_path = cfg.get("ortho")
+    if ortho_path is None and spec.endswith(".tif"):
+        cand = Path(spec).with_name(Path(spec).stem + "_color.tif")
+        ortho_path = str(cand) if cand.is_file() else None
+    if ortho_path is None:
+        return None
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.transform import from_origin
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+    from ..evaluation.render import Orthophoto
+    try:
+        with rasterio.open(ortho_path) as src:
+            if src.count < 3:
+                raise InputError(f"orthophoto {ortho_path} needs 3 colour bands, it has {src.count}")
+            if src.crs is None:
+                raise InputError(f"orthophoto {ortho_path} has no CRS")
+            native, _, _ = calculate_default_transform(src.crs, truth.crs, src.width, src.height, *src.bounds)
+            pixel_m = float(np.sqrt(abs(native.a * native.e)))
+            xmin, ymin, xmax, ymax = truth.bounds
+            ny, nx = truth.shape
+            dst_t = from_origin(xmin, ymax, truth.resolution, truth.resolution)
+            out = np.zeros((3, ny, nx), dtype=np.uint8)
+            for b in range(3):
+                reproject(rasterio.band(src, b + 1), out[b], dst_transform=dst_t, dst_crs=truth.crs,
+                          resampling=Resampling.bilinear)
+    except RasterioIOError as exc:
+        raise InputError(f"cannot read orthophoto {ortho_path}: {str(exc).splitlines()[0]}") from None
+    img = np.ascontiguousarray(np.transpose(out, (1, 2, 0))[::-1])  # south-up rows for the texture
+    return Orthophoto(img, truth.bounds, pixel_m)
+
+
+def _cache_dir() -> Path:
+    """Where measured scene textures are kept: ``$FISHERVIEW_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/fisherview``, else ``~/.cache/fisherview``."""
+    if os.environ.get("FISHERVIEW_CACHE_DIR"):
+        return Path(os.environ["FISHERVIEW_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fisherview"
+
+
+def scene_texture(cfg, truth, ortho=None):
+    """The fast judge's feature density for this run's scene
+    (:class:`~fisherview.evaluation.texture.FeatureDensity`): the built-in texture's for
+    the built-in terrains and DEMs without an orthophoto (the renderer draws the built-in
+    texture there); for a DEM with its orthophoto, measured on rendered views of it
+    (:func:`~fisherview.evaluation.texture.measure_feature_density`, ~1 min) and kept in
+    :func:`_cache_dir` under a digest of the scene. Without a renderer: the built-in one,
+    with a warning on stderr."""
+    from ..evaluation.fast import builtin_density
+    from ..evaluation.texture import FeatureDensity, measure_feature_density, texture_key
+    from ..io.runs import atomic_write_text
+    ortho = ortho_for(cfg, truth) if ortho is None else ortho
+    if ortho is None:
+        return builtin_density()
+    key = texture_key(truth, ortho)
+    path = _cache_dir() / "texture" / f"{key}.json"
+    if path.is_file():
+        try:
+            return FeatureDensity.from_dict(json.loads(path.read_text()))
+        except (InputError, ValueError):
+            pass   # a damaged cache entry is measured again
+    from ..evaluation.render import rendering_available
+    ok, why = rendering_available()
+    if not ok:
+        print(f"warning: cannot measure the orthophoto's texture ({why}); the fast judge uses the built-in "
+              f"texture's feature density", file=sys.stderr)
+        return builtin_density()
+    print("measuring the orthophoto's feature density for the fast judge (once per scene, ~1 min)", file=sys.stderr)
+    d = measure_feature_density(truth, ortho, source=f"measured on {Path(str(cfg['terrain'])).name} with its "
+                                                     f"orthophoto ({key})")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps(d.to_dict(), indent=1) + "\n")
+    except OSError as exc:
+        print(f"warning: cannot keep the measured texture in {path}: {exc}", file=sys.stderr)
+    return d
+
+
+def make_fast_evaluator(cfg, camera, texture=None, **overrides):
     """The fast evaluator of a run configuration: its truth (:func:`~fisherview.scenario.truth_terrain`,
-    with the built-ins' relief), its seed and landmark density; the model's parameters
+    with the built-ins' relief), its seed and landmark density, its scene's feature
+    density (:func:`scene_texture` unless ``texture`` is given); the model's parameters
     from ``fast_evaluator_calibration.yaml`` unless given in ``overrides`` (fields of
     :class:`~fisherview.evaluation.FastEvaluatorConfig`)."""
     from ..evaluation import FastEvaluator, FastEvaluatorConfig
@@ -42,7 +134,9 @@ def make_fast_evaluator(cfg, camera, **overrides):
     ev_cfg = EvaluationConfig.from_dict(cfg.get("evaluation"))   # older runs: the defaults
     fields = dict(seed=ScenarioConfig.from_dict(cfg).seed, landmarks_per_cell=ev_cfg.landmarks_per_cell)
     fields.update(overrides)
-    return FastEvaluator(truth_terrain(cfg), camera, FastEvaluatorConfig(**fields))
+    truth = truth_terrain(cfg)
+    tex = texture if texture is not None else scene_texture(cfg, truth)
+    return FastEvaluator(truth, camera, FastEvaluatorConfig(**fields), tex)
 
 
 def metrics_row(evaluator, P, R, n, e_max):

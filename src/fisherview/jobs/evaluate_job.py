@@ -12,7 +12,7 @@ from ..config import EvaluateConfig, InformationConfig, ValidateConfig
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_config, read_csv, save_npy, write_csv
 from ..scenario import camera_from_config, truth_terrain
-from .common import progress
+from .common import ortho_for, progress
 
 
 def load_views(run_dir: Path):
@@ -45,45 +45,6 @@ def view_velocities(run_dir: Path, P):
     # a jump between two segments' images is not a velocity: keep aircraft speeds only
     V[np.linalg.norm(V, axis=1) > 60.0] = 0.0
     return V
-
-
-def _ortho_for(cfg, truth):
-    """The orthophoto as a :class:`~fisherview.evaluation.render.Orthophoto`: RGB uint8
-    resampled to the truth grid (south-up rows, reprojected when it is in another CRS),
-    the grid's bounds and the *source's* ground pixel size in the truth's CRS (metres),
-    where the renderer's fine-detail layer starts; None for built-in terrains."""
-    spec = str(cfg["terrain"])
-    ortho_path = cfg.get("ortho")
-    if ortho_path is None and spec.endswith(".tif"):
-        cand = Path(spec).with_name(Path(spec).stem + "_color.tif")
-        ortho_path = str(cand) if cand.is_file() else None
-    if ortho_path is None:
-        return None
-    import rasterio
-    from rasterio.errors import RasterioIOError
-    from rasterio.transform import from_origin
-    from rasterio.warp import Resampling, calculate_default_transform, reproject
-
-    from ..evaluation.render import Orthophoto
-    try:
-        with rasterio.open(ortho_path) as src:
-            if src.count < 3:
-                raise InputError(f"orthophoto {ortho_path} needs 3 colour bands, it has {src.count}")
-            if src.crs is None:
-                raise InputError(f"orthophoto {ortho_path} has no CRS")
-            native, _, _ = calculate_default_transform(src.crs, truth.crs, src.width, src.height, *src.bounds)
-            pixel_m = float(np.sqrt(abs(native.a * native.e)))
-            xmin, ymin, xmax, ymax = truth.bounds
-            ny, nx = truth.shape
-            dst_t = from_origin(xmin, ymax, truth.resolution, truth.resolution)
-            out = np.zeros((3, ny, nx), dtype=np.uint8)
-            for b in range(3):
-                reproject(rasterio.band(src, b + 1), out[b], dst_transform=dst_t, dst_crs=truth.crs,
-                          resampling=Resampling.bilinear)
-    except RasterioIOError as exc:
-        raise InputError(f"cannot read orthophoto {ortho_path}: {str(exc).splitlines()[0]}") from None
-    img = np.ascontiguousarray(np.transpose(out, (1, 2, 0))[::-1])  # south-up rows for the texture
-    return Orthophoto(img, truth.bounds, pixel_m)
 
 
 def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = True, suffix: str = "") -> Path:
@@ -122,7 +83,7 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
         if not ok:
             raise InputError(f"rendering unavailable: {why}")
         cam = camera.scaled(image_scale) if image_scale != 1 else camera
-        pipe = ColmapPipeline(run_dir / "colmap" / f"scale{image_scale:g}", truth, cam, _ortho_for(cfg, truth),
+        pipe = ColmapPipeline(run_dir / "colmap" / f"scale{image_scale:g}", truth, cam, ortho_for(cfg, truth),
                               poses=cfg_eval.poses, gnss_sigma_m=cfg_eval.gnss_sigma_m,
                               seed=int(cfg.get("seed", 0)))
         with progress("rendering", len(P), show_progress) as adv:
@@ -171,7 +132,7 @@ def run_render(run_dir: Path, image_scale: float = 1.0, max_images=None, show_pr
     camera = camera_from_config(cfg["camera"])
     cam = camera.scaled(image_scale) if image_scale != 1 else camera
     truth = truth_terrain(cfg)
-    pipe = ColmapPipeline(Path(run_dir) / "colmap" / f"scale{image_scale:g}", truth, cam, _ortho_for(cfg, truth))
+    pipe = ColmapPipeline(Path(run_dir) / "colmap" / f"scale{image_scale:g}", truth, cam, ortho_for(cfg, truth))
     with progress("rendering", len(P), show_progress) as adv:
         n = pipe.render(P, R, on_image=lambda k: adv(), velocities=view_velocities(run_dir, P))
     return n
