@@ -237,7 +237,7 @@ def test_interrupted_colmap_evaluation_resumes_to_the_same_result(tmp_path, nbv_
 def test_orthophoto_in_another_crs_is_reprojected_to_the_dem_grid(tmp_path):
     import rasterio
     from rasterio.transform import from_origin
-    from fisherview.jobs.evaluate_job import _ortho_for
+    from fisherview.jobs.common import ortho_for as _ortho_for
     from pyproj import Transformer
     truth = fv.Terrain.flat((600000, 5200000, 601000, 5201000), 10.0, crs="EPSG:32632")
     tf = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)

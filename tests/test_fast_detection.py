@@ -147,3 +147,48 @@ def test_a_dems_texture_is_measured_once_and_kept(tmp_path, monkeypatch):
     # built-in terrains: the stored built-in curve, nothing measured
     monkeypatch.setattr(common, "ortho_for", lambda cfg, truth: None)
     assert common.scene_texture({"terrain": "valley"}, t) == builtin_density()
+
+
+def test_feature_map_lookup_and_round_trip():
+    from fisherview.evaluation.texture import FeatureMap
+    w = np.array([[0.5, 2.0, 1.0], [0.1, 1.0, 3.0]])
+    m = FeatureMap(100.0, 200.0, 10.0, w)
+    np.testing.assert_array_equal(m.at([105, 115, 125, 105, 125, 99, 135], [205, 205, 205, 215, 219, 205, 205]),
+                                  [0.5, 2.0, 1.0, 0.1, 3.0, 1.0, 1.0])
+    d = FeatureDensity(RICH.footprint_m, RICH.features_per_mpx, "with a map", m)
+    back = FeatureDensity.from_dict(json.loads(json.dumps(d.to_dict())))
+    np.testing.assert_array_equal(back.fmap.weight, w)
+    bad = d.to_dict()
+    bad["map"]["weight"] = [[1.0, -1.0]]
+    with pytest.raises(InputError):
+        FeatureDensity.from_dict(bad)
+
+
+def test_the_map_thins_detection_where_the_scene_has_fewer_features():
+    from fisherview.evaluation.texture import FeatureMap
+    flat = fv.Terrain.flat((-250, -250, 250, 250), 1.0)
+    cam = fv.Camera(720, 540, 90.0)
+    P, R = _nadir(flat, [100.0, 100.0])
+    P[1, 1] += 15.0
+    w = np.where(np.arange(50)[None, :] < 25, 0.25, 1.75) * np.ones((50, 1))   # west / east of x = 0
+    mapped = FeatureDensity(RICH.footprint_m, RICH.features_per_mpx, "mapped", FeatureMap(-250.0, -250.0, 10.0, w))
+    ev = FastEvaluator(flat, cam, FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0), mapped)
+    ok = np.isfinite(ev.reconstruct(P, R)[0][:, 0])
+    x = ev.landmarks[:, 0]
+    west, east = ok[(x < -5) & (x > -60)].mean(), ok[(x > 5) & (x < 60)].mean()
+    # sparse regime: the chance of detection is proportional to the weight, the same
+    # landmarks in both views (scale ranks)
+    assert east > 0.01 and 0.08 < west / east < 0.22
+
+
+@pytest.mark.skipif(not rendering_available()[0], reason="needs the EGL renderer")
+def test_the_measured_map_finds_the_dark_half_of_an_orthophoto():
+    from fisherview.evaluation.texture import measure_feature_map
+    t = fv.Terrain.flat((-100, -80, 100, 80), 1.0)
+    rgb = np.full((160, 200, 3), 200, np.uint8)
+    rgb[:, :100] = 25                      # the west half dark (columns = x)
+    m = measure_feature_map(t, Orthophoto(rgb, t.bounds, 1.0))
+    cx = m.x0 + (np.arange(m.weight.shape[1]) + 0.5) * m.cell_m
+    west, east = m.weight[:, cx < -20], m.weight[:, cx > 20]
+    assert np.median(west) < 0.2 * np.median(east)
+    assert 1.2 < np.median(east) < 2.5          # mean 1 over the ROI: the bright half about 2

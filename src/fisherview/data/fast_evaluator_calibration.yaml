@@ -2,30 +2,30 @@
 # built-in texture's measured feature density (texture_builtin).
 # Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.
 parameters:
-  detection_factor: 1.0
+  detection_factor: 0.9501
   max_view_angle_deg: 55.0
   max_scale_ratio: 5.7771
-  noise_growth: 0.0
-  noise_scale: 0.5
+  noise_growth: 0.1467
+  noise_scale: 0.49684
 provenance:
   fitted: true
-  date_utc: '2026-12-16T14:36:56Z'
-  fisherview_commit: e7db9935fd889850c8880d91ecf08648c7b26d05
+  date_utc: '2026-12-18T14:34:52Z'
+  fisherview_commit: b605d237c044cb964c7b33e3267ad1bcac676453
   objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2
     against COLMAP
-  e_max_m: 1.0
+  e_max_m: 0.5
   fitted_parameters:
-  - features_per_mpx
-  - max_view_angle_deg
-  - max_scale_ratio
+  - detection_factor
+  - noise_scale
   - noise_growth
-  objective_start: 0.17664
-  objective_fitted: 0.09127
+  objective_start: 0.06781
+  objective_fitted: 0.0664
   start:
-    features_per_mpx: 2000.0
-    max_view_angle_deg: 50.0
-    max_scale_ratio: 4.0
-    noise_growth: 1.0
+    detection_factor: 1.0
+    max_view_angle_deg: 55.0
+    max_scale_ratio: 5.7771
+    noise_growth: 0.0
+    noise_scale: 0.5
   calibration_runs:
   - run: benchmarks/calibration/nbv_fisher_valley_s1
     terrain: valley
@@ -37,10 +37,26 @@ provenance:
     - 30
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0915
-    mae_precision_start: 0.18
-    mae_completeness_fitted: 0.0665
-    mae_precision_fitted: 0.094
+    mae_completeness_start: 0.0372
+    mae_precision_start: 0.0308
+    mae_completeness_fitted: 0.0251
+    mae_precision_fitted: 0.0363
+  - run: benchmarks/calibration/active_slope_s1
+    terrain: slope
+    command: survey
+    n_images: 95
+    steps:
+    - 20
+    - 40
+    - 60
+    - 80
+    - 95
+    image_scale: 0.5
+    colmap_poses: estimated
+    mae_completeness_start: 0.075
+    mae_precision_start: 0.0322
+    mae_completeness_fitted: 0.0911
+    mae_precision_fitted: 0.0336
   - run: benchmarks/calibration/coverage_slope_150m
     terrain: slope
     command: survey
@@ -55,30 +71,44 @@ provenance:
     - 70
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.1332
-    mae_precision_start: 0.1778
-    mae_completeness_fitted: 0.1051
-    mae_precision_fitted: 0.1338
-  - run: benchmarks/calibration/active_slope_s1
-    terrain: slope
+    mae_completeness_start: 0.0931
+    mae_precision_start: 0.0944
+    mae_completeness_fitted: 0.0953
+    mae_precision_fitted: 0.083
+  - run: benchmarks/calibration/active_sertig_d075_s100
+    terrain: ../shared/data/dem/sertig.tif
     command: survey
-    n_images: 95
+    n_images: 120
+    steps:
+    - 40
+    - 80
+    - 120
+    image_scale: 0.5
+    colmap_poses: estimated
+    mae_completeness_start: 0.0409
+    mae_precision_start: 0.0254
+    mae_completeness_fitted: 0.0292
+    mae_precision_fitted: 0.0228
+  - run: benchmarks/calibration/active_hinwil_d075_s100
+    terrain: ../shared/data/dem/hinwil.tif
+    command: survey
+    n_images: 60
     steps:
     - 20
     - 40
     - 60
-    - 80
-    - 95
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.3605
-    mae_precision_start: 0.1168
-    mae_completeness_fitted: 0.0763
-    mae_precision_fitted: 0.0719
+    mae_completeness_start: 0.209
+    mae_precision_start: 0.0402
+    mae_completeness_fitted: 0.2032
+    mae_precision_fitted: 0.0443
   validation_runs: []
   command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1
-    benchmarks/calibration/coverage_slope_150m benchmarks/calibration/active_slope_s1
-    --image-scale 0.5 --max-evals 40
+    benchmarks/calibration/active_slope_s1 benchmarks/calibration/coverage_slope_150m
+    benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
+    --e-max 0.5 --image-scale 0.5 --fit detection_factor,noise_scale,noise_growth
+    --max-evals 24 --out src/fisherview/data/fast_evaluator_calibration.yaml
 texture_builtin:
   footprint_m:
   - 0.035

@@ -30,7 +30,10 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   features of a scale rank u_l (uniform, seeded, the same in every view): landmark l is
   detected in view k while u_l ρ_L <= c_k ρ(fp) (ρ_L the landmarks' surface density),
   so a coarse or grazing view detects fewer, and the features it detects are the
-  large-scale ones that finer views detect too.
+  large-scale ones that finer views detect too. On a DEM with its orthophoto the density
+  also varies over the ground as measured (:class:`~.texture.FeatureMap`, 10 m cells:
+  shaded slopes, dark rock and forest have a fraction of the average): ρ_L is divided by
+  the landmark's weight.
 * **Noise**: each detected observation's pixel coordinates get Gaussian noise of
   σ = ``noise_scale`` ``sigma_px`` / cos(incidence)^``noise_growth`` (both fitted: how well
   SIFT localises on the rendered images; foreshortened blobs localise worse), from a counter-based generator keyed on (seed, landmark, view): the same for
@@ -226,6 +229,9 @@ class FastEvaluator:
         # surface density of the landmarks (per m² of ground, not of map)
         self._rho_landmarks = np.ascontiguousarray(k * np.abs(nrm[:, 2]) / res ** 2)
         self._threshold = landmark_log_threshold(np.uint64(cfg.seed), self._rho_landmarks)
+        if self.texture.fmap is not None:   # where the scene has more or fewer features
+            self._threshold = np.ascontiguousarray(
+                self._threshold - np.log(self.texture.fmap.at(self.landmarks[:, 0], self.landmarks[:, 1])))
         self._tables()
         self._depth = None
         self._depth_views = None

@@ -30,7 +30,7 @@ from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
 
-__all__ = ["FeatureDensity", "FOOTPRINTS_M", "SIFT_MAX_LOCATIONS", "measure_feature_density", "texture_key"]
+__all__ = ["FeatureDensity", "FeatureMap", "measure_feature_map", "FOOTPRINTS_M", "SIFT_MAX_LOCATIONS", "measure_feature_density", "texture_key"]
 
 #: pixel footprints (m) at which the density is measured: 3.5 cm to 56 cm, octaves (coarser
 #: views would see past the edge of a small DEM; the density is held constant beyond the ends)
@@ -40,19 +40,57 @@ FOOTPRINTS_M = (0.035, 0.07, 0.14, 0.28, 0.56)
 #: locations): measured 10,100-12,100 on 1.56 MP renders of the Hinwil orthophoto whose
 #: uncapped count is 20,000-26,000 (session notes, 2026-12-18)
 SIFT_MAX_LOCATIONS = 11000.0
+#: the feature map: measured at this footprint (m), on cells of this size (m)
+MAP_FOOTPRINT_M = 0.14
+MAP_CELL_M = 10.0
 #: the renderer's clear colour (sky), 8-bit
 _SKY_RGB = np.array([0.55, 0.7, 0.9]) * 255.0
 #: the measuring camera: 720 x 540 px, 90° horizontal field of view
 _MEASURE_CAMERA = (720, 540, 90.0)
 
 
+class FeatureMap(NamedTuple):
+    """Where a scene has more or fewer features than on average: ``weight`` (ny, nx), mean
+    1 over the region of interest, on cells of ``cell_m`` metres from (``x0``, ``y0``)
+    (south-west corner, the terrain's CRS; row 0 south). Dark ground (shaded slopes, dark
+    rock, forest) has a weight well under 1: the detail layer multiplies the colour."""
+
+    x0: float
+    y0: float
+    cell_m: float
+    weight: np.ndarray
+
+    def at(self, x, y) -> np.ndarray:
+        """The weight at map points (nearest cell; 1 outside the map)."""
+        i = np.floor((np.asarray(x, dtype=float) - self.x0) / self.cell_m).astype(np.int64)
+        j = np.floor((np.asarray(y, dtype=float) - self.y0) / self.cell_m).astype(np.int64)
+        ny, nx = self.weight.shape
+        ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        out = np.ones(np.shape(i))
+        out[ok] = self.weight[j[ok], i[ok]]
+        return out
+
+    def to_dict(self):
+        return {"x0": float(self.x0), "y0": float(self.y0), "cell_m": float(self.cell_m),
+                "weight": np.round(np.asarray(self.weight, dtype=float), 4).tolist()}
+
+    @classmethod
+    def from_dict(cls, d):
+        w = np.asarray(d["weight"], dtype=float)
+        if w.ndim != 2 or not np.all(np.isfinite(w)) or not np.all(w > 0) or not float(d["cell_m"]) > 0:
+            raise ValueError("feature map: weights must be a 2-D grid of positive numbers")
+        return cls(float(d["x0"]), float(d["y0"]), float(d["cell_m"]), w)
+
+
 class FeatureDensity(NamedTuple):
     """Detected features per megapixel (distinct locations, no cap) against the pixel's
-    ground footprint (m), for one scene. ``source`` says where it comes from."""
+    ground footprint (m), for one scene, and optionally its :class:`FeatureMap` (None:
+    the same everywhere). ``source`` says where it comes from."""
 
     footprint_m: tuple
     features_per_mpx: tuple
     source: str
+    fmap: FeatureMap | None = None
 
     def validate(self):
         fp = np.asarray(self.footprint_m, dtype=float)
@@ -75,14 +113,18 @@ class FeatureDensity(NamedTuple):
                 np.ascontiguousarray(np.log(k * 1e-6)))
 
     def to_dict(self):
-        return {"footprint_m": [float(v) for v in self.footprint_m],
-                "features_per_mpx": [round(float(v), 1) for v in self.features_per_mpx], "source": self.source}
+        d = {"footprint_m": [float(v) for v in self.footprint_m],
+             "features_per_mpx": [round(float(v), 1) for v in self.features_per_mpx], "source": self.source}
+        if self.fmap is not None:
+            d["map"] = self.fmap.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d, source=None):
         try:
+            fmap = FeatureMap.from_dict(d["map"]) if d.get("map") else None
             return cls(tuple(float(v) for v in d["footprint_m"]), tuple(float(v) for v in d["features_per_mpx"]),
-                       str(source or d.get("source", "given"))).validate()
+                       str(source or d.get("source", "given")), fmap).validate()
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"feature density: malformed ({exc})") from None
 
@@ -97,7 +139,7 @@ def texture_key(truth: Terrain, ortho) -> str:
     if ortho is not None:
         h.update(np.ascontiguousarray(ortho.rgb).tobytes())
         h.update(np.asarray(list(ortho.bounds) + [ortho.pixel_m], dtype=float).tobytes())
-    h.update(repr((FOOTPRINTS_M, _MEASURE_CAMERA, "v2: no sensor noise")).encode())
+    h.update(repr((FOOTPRINTS_M, _MEASURE_CAMERA, MAP_FOOTPRINT_M, MAP_CELL_M, "v3: no sensor noise, map")).encode())
     return h.hexdigest()[:24]
 
 
@@ -156,3 +198,82 @@ def measure_feature_density(truth: Terrain, ortho=None, n_positions: int = 6, se
     finally:
         rend.release()
     return FeatureDensity(tuple(float(v) for v in footprints_m), tuple(out), source).validate()
+
+
+def measure_feature_map(truth: Terrain, ortho=None, footprint_m: float = MAP_FOOTPRINT_M,
+                        cell_m: float = MAP_CELL_M) -> FeatureMap:
+    """Where the scene's features are: nadir views tiled over the region of interest at
+    ``footprint_m``, SIFT on each (no cap, no sensor noise), every keypoint and every
+    ground pixel placed on the terrain through the view's z-buffer; a cell's weight is its
+    keypoints per ground pixel over the ROI's mean (cells seen by fewer than 200 pixels,
+    and cells outside the ROI, get 1; weights clipped to [0.02, 5]). About 1 s per view;
+    a 400 m x 400 m ROI takes ~25 views."""
+    import pycolmap
+
+    from ._fast_kernels import render_depth
+    from .render import TerrainRenderer
+    W, H, hfov = _MEASURE_CAMERA
+    cam = Camera(W, H, hfov, 1.0)
+    f = cam.focal_px
+    xmin, ymin, xmax, ymax = truth.roi_bounds
+    gx, gy = 0.85 * W * footprint_m, 0.85 * H * footprint_m      # tile spacing: 15 % overlap
+    xs = np.arange(xmin + gx / 2, xmax + gx / 2, gx)
+    ys = np.arange(ymin + gy / 2, ymax + gy / 2, gy)
+    R = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    eo = pycolmap.FeatureExtractionOptions()
+    eo.use_gpu = False
+    eo.num_threads = 2
+    eo.sift.max_num_features = 1_000_000
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        sift = pycolmap.Sift(eo, device=pycolmap.Device.cpu)
+    x0, y0 = xmin, ymin
+    nx, ny = int(np.ceil((xmax - xmin) / cell_m)), int(np.ceil((ymax - ymin) / cell_m))
+    feats = np.zeros((ny, nx))
+    pix = np.zeros((ny, nx))
+    elev = np.ascontiguousarray(truth.elevation)
+    zlo, zhi = truth.elevation_range
+    rend = TerrainRenderer(truth, cam, ortho)
+    vv, uu = np.mgrid[0:H:2, 0:W:2]
+    try:
+        for y in ys:
+            for x in xs:
+                z = float(truth.height_at(min(max(x, truth.bounds[0]), truth.bounds[2] - 1e-6),
+                                          min(max(y, truth.bounds[1]), truth.bounds[3] - 1e-6)))
+                if not math.isfinite(z):
+                    continue
+                P = np.array([x, y, z + footprint_m * f])
+                depth = render_depth(elev, truth.x0, truth.y0, truth.resolution, P[None], R[None], f, float(W),
+                                     float(H), 1.0, zlo, zhi)[0]
+                img = rend.render(P, R)
+                g = np.ascontiguousarray(np.rint(img @ np.array([0.299, 0.587, 0.114])).clip(0, 255).astype(np.uint8))
+                kp = np.asarray(sift.extract(g)[0])
+                loc = np.unique(np.round(kp[:, :2], 2), axis=0) if len(kp) else np.zeros((0, 2))
+                for (u, v), w, acc in (((loc[:, 0], loc[:, 1]), 1.0, feats), ((uu.ravel() + 0.5, vv.ravel() + 0.5), 4.0, pix)):
+                    iu = np.clip(u.astype(int), 0, W - 1)
+                    iv = np.clip(v.astype(int), 0, H - 1)
+                    d = depth[iv, iu].astype(float)
+                    ok = np.isfinite(d)
+                    # ground point of the pixel: the camera ray scaled to the z-buffer's depth
+                    gx_ = P[0] + d[ok] * ((u[ok] - W / 2) / f)
+                    gy_ = P[1] - d[ok] * ((v[ok] - H / 2) / f)
+                    ci = np.floor((gx_ - x0) / cell_m).astype(int)
+                    cj = np.floor((gy_ - y0) / cell_m).astype(int)
+                    inside = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
+                    np.add.at(acc, (cj[inside], ci[inside]), w)
+    finally:
+        rend.release()
+    cx = x0 + (np.arange(nx) + 0.5) * cell_m
+    cy = y0 + (np.arange(ny) + 0.5) * cell_m
+    X, Y = np.meshgrid(cx, cy)
+    i = np.clip(((X - truth.x0) / truth.resolution).astype(int), 0, truth.shape[1] - 1)
+    j = np.clip(((Y - truth.y0) / truth.resolution).astype(int), 0, truth.shape[0] - 1)
+    in_roi = truth.roi_mask[j, i]
+    seen = pix >= 200
+    rate = np.where(seen, feats / np.maximum(pix, 1.0), np.nan)
+    use = seen & in_roi
+    mean = float(np.mean(rate[use])) if use.any() else float("nan")
+    if not (math.isfinite(mean) and mean > 0):
+        return FeatureMap(x0, y0, cell_m, np.ones((ny, nx)))
+    w = np.where(use, np.clip(rate / mean, 0.02, 5.0), 1.0)
+    return FeatureMap(float(x0), float(y0), float(cell_m), w)

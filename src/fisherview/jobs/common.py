@@ -89,11 +89,12 @@ def scene_texture(cfg, truth, ortho=None):
     (:class:`~fisherview.evaluation.texture.FeatureDensity`): the built-in texture's for
     the built-in terrains and DEMs without an orthophoto (the renderer draws the built-in
     texture there); for a DEM with its orthophoto, measured on rendered views of it
-    (:func:`~fisherview.evaluation.texture.measure_feature_density`, ~1 min) and kept in
+    (:func:`~fisherview.evaluation.texture.measure_feature_density` and its
+    :func:`~fisherview.evaluation.texture.measure_feature_map`, 1-2 min) and kept in
     :func:`_cache_dir` under a digest of the scene. Without a renderer: the built-in one,
     with a warning on stderr."""
     from ..evaluation.fast import builtin_density
-    from ..evaluation.texture import FeatureDensity, measure_feature_density, texture_key
+    from ..evaluation.texture import FeatureDensity, measure_feature_density, measure_feature_map, texture_key
     from ..io.runs import atomic_write_text
     ortho = ortho_for(cfg, truth) if ortho is None else ortho
     if ortho is None:
@@ -111,9 +112,11 @@ def scene_texture(cfg, truth, ortho=None):
         print(f"warning: cannot measure the orthophoto's texture ({why}); the fast judge uses the built-in "
               f"texture's feature density", file=sys.stderr)
         return builtin_density()
-    print("measuring the orthophoto's feature density for the fast judge (once per scene, ~1 min)", file=sys.stderr)
+    print("measuring the orthophoto's feature density and map for the fast judge (once per scene, 1-2 min)",
+          file=sys.stderr)
     d = measure_feature_density(truth, ortho, source=f"measured on {Path(str(cfg['terrain'])).name} with its "
                                                      f"orthophoto ({key})")
+    d = d._replace(fmap=measure_feature_map(truth, ortho))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps(d.to_dict(), indent=1) + "\n")
