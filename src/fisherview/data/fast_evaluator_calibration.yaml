@@ -2,30 +2,28 @@
 # built-in texture's measured feature density (texture_builtin).
 # Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.
 parameters:
-  detection_factor: 0.9501
+  detection_factor: 1.0646
   max_view_angle_deg: 55.0
   max_scale_ratio: 5.7771
   noise_growth: 0.1467
-  noise_scale: 0.49684
+  noise_scale: 0.50791
 provenance:
   fitted: true
-  date_utc: '2026-12-18T14:34:52Z'
-  fisherview_commit: b605d237c044cb964c7b33e3267ad1bcac676453
-  objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2
-    against COLMAP
+  date_utc: '2026-12-18T14:56:46Z'
+  fisherview_commit: ef971abedec32de18df4c99d7e8f45a62803cde7
+  objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2 against COLMAP
   e_max_m: 0.5
   fitted_parameters:
   - detection_factor
   - noise_scale
-  - noise_growth
-  objective_start: 0.06781
-  objective_fitted: 0.0664
+  objective_start: 0.07055
+  objective_fitted: 0.07035
   start:
-    detection_factor: 1.0
+    detection_factor: 0.9501
     max_view_angle_deg: 55.0
     max_scale_ratio: 5.7771
-    noise_growth: 0.0
-    noise_scale: 0.5
+    noise_growth: 0.1467
+    noise_scale: 0.49684
   calibration_runs:
   - run: benchmarks/calibration/nbv_fisher_valley_s1
     terrain: valley
@@ -37,10 +35,10 @@ provenance:
     - 30
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0372
-    mae_precision_start: 0.0308
-    mae_completeness_fitted: 0.0251
-    mae_precision_fitted: 0.0363
+    mae_completeness_start: 0.0251
+    mae_precision_start: 0.0363
+    mae_completeness_fitted: 0.0493
+    mae_precision_fitted: 0.0432
   - run: benchmarks/calibration/active_slope_s1
     terrain: slope
     command: survey
@@ -53,10 +51,10 @@ provenance:
     - 95
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.075
-    mae_precision_start: 0.0322
-    mae_completeness_fitted: 0.0911
-    mae_precision_fitted: 0.0336
+    mae_completeness_start: 0.0911
+    mae_precision_start: 0.0336
+    mae_completeness_fitted: 0.0627
+    mae_precision_fitted: 0.0351
   - run: benchmarks/calibration/coverage_slope_150m
     terrain: slope
     command: survey
@@ -71,10 +69,10 @@ provenance:
     - 70
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0931
-    mae_precision_start: 0.0944
-    mae_completeness_fitted: 0.0953
-    mae_precision_fitted: 0.083
+    mae_completeness_start: 0.0953
+    mae_precision_start: 0.083
+    mae_completeness_fitted: 0.0899
+    mae_precision_fitted: 0.0937
   - run: benchmarks/calibration/active_sertig_d075_s100
     terrain: ../shared/data/dem/sertig.tif
     command: survey
@@ -85,10 +83,10 @@ provenance:
     - 120
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0409
-    mae_precision_start: 0.0254
-    mae_completeness_fitted: 0.0292
-    mae_precision_fitted: 0.0228
+    mae_completeness_start: 0.0867
+    mae_precision_start: 0.0149
+    mae_completeness_fitted: 0.0641
+    mae_precision_fitted: 0.02
   - run: benchmarks/calibration/active_hinwil_d075_s100
     terrain: ../shared/data/dem/hinwil.tif
     command: survey
@@ -99,16 +97,19 @@ provenance:
     - 60
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.209
-    mae_precision_start: 0.0402
-    mae_completeness_fitted: 0.2032
-    mae_precision_fitted: 0.0443
+    mae_completeness_start: 0.1949
+    mae_precision_start: 0.0445
+    mae_completeness_fitted: 0.1976
+    mae_precision_fitted: 0.0481
   validation_runs: []
-  command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1
-    benchmarks/calibration/active_slope_s1 benchmarks/calibration/coverage_slope_150m
-    benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
-    --e-max 0.5 --image-scale 0.5 --fit detection_factor,noise_scale,noise_growth
-    --max-evals 24 --out src/fisherview/data/fast_evaluator_calibration.yaml
+  command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1 benchmarks/calibration/active_slope_s1
+    benchmarks/calibration/coverage_slope_150m benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
+    --e-max 0.5 --image-scale 0.5 --fit detection_factor,noise_scale --max-evals 14 --out src/fisherview/data/fast_evaluator_calibration.yaml
+  note: 'session 10 model: detection from the scene''s measured feature density (texture_builtin on the built-in
+    terrains, measured per DEM + orthophoto with its map), COLMAP''s cap on features per image, noise_scale. A first
+    fit without the map (detection_factor, noise_scale, noise_growth; 24 evaluations) went from J 0.0678 to 0.0664
+    and set noise_growth; this fit, with the map, refits detection_factor and noise_scale. max_view_angle_deg and
+    max_scale_ratio are kept from the session-5 fit.'
 texture_builtin:
   footprint_m:
   - 0.035
