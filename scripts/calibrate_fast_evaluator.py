@@ -49,6 +49,7 @@ BOUNDS = {
     "max_scale_ratio": (1.5, 8.0, True, math.log(1.4)),
     "noise_growth": (0.0, 3.0, False, 0.4),
     "noise_scale": (0.1, 3.0, True, math.log(1.6)),
+    "repeatability": (0.1, 1.0, False, -0.3),
 }
 
 

@@ -95,7 +95,7 @@ def test_evaluator_errors_follow_its_own_bound():
     cam = fv.Camera(720, 540, 60.0, sigma_px=1.0)
     views = [fv.Viewpoint.from_rpy((-55, 0, 70), 0, 38, 0), fv.Viewpoint.from_rpy((-45, 25, 75), 0, 32, -15)]
     cfg = FastEvaluatorConfig(landmarks_per_cell=1, max_reprojection_px=1e9, detection_factor=1e3,
-                              max_features_per_image=1e12, noise_growth=1.0, noise_scale=1.0)
+                              max_features_per_image=1e12, noise_growth=1.0, noise_scale=1.0, repeatability=1.0)
     ev = FastEvaluator(t, cam, cfg)
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
@@ -168,8 +168,8 @@ def test_flat_two_views_reconstruct_the_overlap_only():
     cam = fv.Camera(1440, 1080, 90.0)
     # the feature density pinned (not the calibration file's): the counts below follow it
     flat_2000 = FeatureDensity((0.01, 10.0), (2000.0, 2000.0), "test: 2000 per megapixel")
-    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1, detection_factor=1.0, noise_scale=1.0),
-                       flat_2000)
+    ev = FastEvaluator(t, cam, FastEvaluatorConfig(landmarks_per_cell=1, detection_factor=1.0, noise_scale=1.0,
+                                                   repeatability=1.0), flat_2000)
     views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((0, 50, 100))]
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
@@ -282,11 +282,13 @@ def test_a_well_conditioned_pair_is_reconstructed():
     views = [_looking_at((0, 0, 0), 0, 8, 120), _looking_at((0, 0, 0), 180, 8, 120)]
     n, both = _n_reconstructed(views)
     # a pixel is 0.12 m on the ground: about one detectable feature per 7 m² (the
-    # landmarks are 1 per m²), nearly all of them matched
-    assert both > 4000 and n > 0.08 * both
+    # landmarks are 1 per m²), of which the share both views re-detect (the
+    # repeatability) nearly all matched
+    assert both > 4000 and n > 0.08 * FastEvaluatorConfig().repeatability * both
     ev = FastEvaluator(_FLAT, _CAM, FastEvaluatorConfig(landmarks_per_cell=1))
     mets, err, _ = ev.evaluate(*_pair(views))
-    assert mets[0].precision > 0.95 and np.isfinite(err).sum() > 0.7 * both
+    # the sparser shared points still make a surface over most of the overlap
+    assert mets[0].precision > 0.95 and np.isfinite(err).sum() > 0.45 * both
 
 
 def test_nothing_from_views_60_degrees_apart_nor_from_grazing_views():
@@ -316,7 +318,7 @@ def test_a_pair_at_5x_scale_ratio_gives_under_a_tenth():
     far = [near[0], _looking_at((0, 0, 0), 180, 10, 500)]
     one, _ = _n_reconstructed(near)
     five, both = _n_reconstructed(far)
-    assert one > 300 and both > 3000
+    assert one > 150 and both > 3000
     assert five < 0.1 * one
     # also with a generous scale limit: detection in the coarse view alone thins it
     five_wide, _ = _n_reconstructed(far, max_scale_ratio=8.0)
@@ -326,7 +328,8 @@ def test_a_pair_at_5x_scale_ratio_gives_under_a_tenth():
 def test_bad_parameters_are_input_errors():
     for bad in (dict(detection_factor=0), dict(max_view_angle_deg=-1), dict(max_scale_ratio=1.0),
                 dict(noise_growth=-0.5), dict(max_edge_m=float("nan")), dict(landmarks_per_cell=0),
-                dict(detection_factor="many"), dict(noise_scale=0), dict(max_features_per_image=-1)):
+                dict(detection_factor="many"), dict(noise_scale=0), dict(max_features_per_image=-1),
+                dict(repeatability=1.5)):
         with pytest.raises(fv.InputError):
             FastEvaluatorConfig(**bad)
 
@@ -414,7 +417,7 @@ def test_calibration_script_fits_and_records_its_flights(tmp_path, capsys):
     assert prov["objective_fitted"] < prov["objective_start"]
     assert d["parameters"]["detection_factor"] > 1.5 * k0
     assert set(d["parameters"]) == {"detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth",
-                                    "noise_scale"}
+                                    "noise_scale", "repeatability"}
     # the defaults can be built from what it wrote
     FastEvaluatorConfig(**d["parameters"])
     # calibration and validation flights apart; a folder without COLMAP results refused

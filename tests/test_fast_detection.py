@@ -59,7 +59,7 @@ def test_view_feature_counts_match_the_slow_reference():
 def test_the_cap_on_features_per_image_thins_detection_proportionally():
     flat = fv.Terrain.flat((-250, -250, 250, 250), 1.0)
     cam = fv.Camera(720, 540, 90.0)
-    base = dict(landmarks_per_cell=2, detection_factor=1.0)
+    base = dict(landmarks_per_cell=2, detection_factor=1.0, repeatability=1.0)
     P, R = _nadir(flat, [72.0, 72.0])
     P[1, 0] += 10.0
     free = FastEvaluator(flat, cam, FastEvaluatorConfig(max_features_per_image=1e12, **base), RICH)
@@ -84,7 +84,7 @@ def test_a_richer_texture_reconstructs_more():
     P, R = _nadir(flat, [100.0, 100.0])
     P[1, 0] += 15.0
     poor = FeatureDensity(RICH.footprint_m, tuple(v / 4 for v in RICH.features_per_mpx), "poor")
-    cfg = FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0)
+    cfg = FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0, repeatability=1.0)
     n_rich = np.isfinite(FastEvaluator(flat, cam, cfg, RICH).reconstruct(P, R)[0][:, 0]).sum()
     n_poor = np.isfinite(FastEvaluator(flat, cam, cfg, poor).reconstruct(P, R)[0][:, 0]).sum()
     assert n_poor < 0.35 * n_rich
@@ -172,7 +172,8 @@ def test_the_map_thins_detection_where_the_scene_has_fewer_features():
     P[1, 1] += 15.0
     w = np.where(np.arange(50)[None, :] < 25, 0.25, 1.75) * np.ones((50, 1))   # west / east of x = 0
     mapped = FeatureDensity(RICH.footprint_m, RICH.features_per_mpx, "mapped", FeatureMap(-250.0, -250.0, 10.0, w))
-    ev = FastEvaluator(flat, cam, FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0), mapped)
+    ev = FastEvaluator(flat, cam, FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0, repeatability=1.0),
+                       mapped)
     ok = np.isfinite(ev.reconstruct(P, R)[0][:, 0])
     x = ev.landmarks[:, 0]
     west, east = ok[(x < -5) & (x > -60)].mean(), ok[(x > 5) & (x < 60)].mean()
@@ -192,3 +193,23 @@ def test_the_measured_map_finds_the_dark_half_of_an_orthophoto():
     west, east = m.weight[:, cx < -20], m.weight[:, cx > 20]
     assert np.median(west) < 0.2 * np.median(east)
     assert 1.2 < np.median(east) < 2.5          # mean 1 over the ROI: the bright half about 2
+
+
+def test_repeatability_keeps_features_per_view_and_shortens_tracks():
+    """Each (landmark, view) is re-detected with probability r at a density 1 / r higher:
+    a pair of views shares r as many landmarks; ten overlapping views make about 1 / r as
+    many distinct points (each landmark needs two of its ten chances)."""
+    flat = fv.Terrain.flat((-250, -250, 250, 250), 1.0)
+    cam = fv.Camera(720, 540, 90.0)
+
+    def points(n_views, r):
+        P, R = _nadir(flat, [100.0] * n_views)
+        P[:, 1] += np.linspace(0.0, 20.0, n_views)
+        cfg = FastEvaluatorConfig(landmarks_per_cell=2, detection_factor=1.0, repeatability=r,
+                                  max_features_per_image=1e12)
+        X = FastEvaluator(flat, cam, cfg, RICH).reconstruct(P, R)[0]
+        return np.isfinite(X[:, 0]).sum()
+    assert 0.4 < points(2, 0.5) / points(2, 1.0) < 0.6
+    assert 1.6 < points(10, 0.5) / points(10, 1.0) < 2.1
+    with pytest.raises(InputError):
+        FastEvaluatorConfig(repeatability=0.0)

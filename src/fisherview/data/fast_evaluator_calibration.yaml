@@ -2,28 +2,31 @@
 # built-in texture's measured feature density (texture_builtin).
 # Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.
 parameters:
-  detection_factor: 1.0646
+  detection_factor: 0.94719
   max_view_angle_deg: 55.0
   max_scale_ratio: 5.7771
   noise_growth: 0.1467
-  noise_scale: 0.50791
+  noise_scale: 0.32695
+  repeatability: 0.33508
 provenance:
   fitted: true
-  date_utc: '2026-12-18T14:56:46Z'
-  fisherview_commit: ef971abedec32de18df4c99d7e8f45a62803cde7
+  date_utc: '2026-12-18T15:33:05Z'
+  fisherview_commit: 63fd0a49c7c98b98249f15873ccaf5ea83f184d2
   objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2 against COLMAP
   e_max_m: 0.5
   fitted_parameters:
   - detection_factor
+  - repeatability
   - noise_scale
-  objective_start: 0.07055
-  objective_fitted: 0.07035
+  objective_start: 0.07012
+  objective_fitted: 0.0445
   start:
-    detection_factor: 0.9501
+    detection_factor: 1.0646
     max_view_angle_deg: 55.0
     max_scale_ratio: 5.7771
     noise_growth: 0.1467
-    noise_scale: 0.49684
+    noise_scale: 0.50791
+    repeatability: 0.6
   calibration_runs:
   - run: benchmarks/calibration/nbv_fisher_valley_s1
     terrain: valley
@@ -35,10 +38,10 @@ provenance:
     - 30
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0251
-    mae_precision_start: 0.0363
-    mae_completeness_fitted: 0.0493
-    mae_precision_fitted: 0.0432
+    mae_completeness_start: 0.0362
+    mae_precision_start: 0.1247
+    mae_completeness_fitted: 0.01
+    mae_precision_fitted: 0.0383
   - run: benchmarks/calibration/active_slope_s1
     terrain: slope
     command: survey
@@ -51,10 +54,10 @@ provenance:
     - 95
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0911
-    mae_precision_start: 0.0336
-    mae_completeness_fitted: 0.0627
-    mae_precision_fitted: 0.0351
+    mae_completeness_start: 0.0327
+    mae_precision_start: 0.0716
+    mae_completeness_fitted: 0.0378
+    mae_precision_fitted: 0.0255
   - run: benchmarks/calibration/coverage_slope_150m
     terrain: slope
     command: survey
@@ -69,10 +72,10 @@ provenance:
     - 70
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0953
-    mae_precision_start: 0.083
-    mae_completeness_fitted: 0.0899
-    mae_precision_fitted: 0.0937
+    mae_completeness_start: 0.0565
+    mae_precision_start: 0.0714
+    mae_completeness_fitted: 0.0093
+    mae_precision_fitted: 0.0908
   - run: benchmarks/calibration/active_sertig_d075_s100
     terrain: ../shared/data/dem/sertig.tif
     command: survey
@@ -83,10 +86,10 @@ provenance:
     - 120
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0867
-    mae_precision_start: 0.0149
-    mae_completeness_fitted: 0.0641
-    mae_precision_fitted: 0.02
+    mae_completeness_start: 0.0271
+    mae_precision_start: 0.0538
+    mae_completeness_fitted: 0.0238
+    mae_precision_fitted: 0.0481
   - run: benchmarks/calibration/active_hinwil_d075_s100
     terrain: ../shared/data/dem/hinwil.tif
     command: survey
@@ -97,19 +100,20 @@ provenance:
     - 60
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.1949
-    mae_precision_start: 0.0445
-    mae_completeness_fitted: 0.1976
-    mae_precision_fitted: 0.0481
+    mae_completeness_start: 0.1568
+    mae_precision_start: 0.0704
+    mae_completeness_fitted: 0.1411
+    mae_precision_fitted: 0.0204
   validation_runs: []
   command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1 benchmarks/calibration/active_slope_s1
     benchmarks/calibration/coverage_slope_150m benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
-    --e-max 0.5 --image-scale 0.5 --fit detection_factor,noise_scale --max-evals 14 --out src/fisherview/data/fast_evaluator_calibration.yaml
+    --e-max 0.5 --image-scale 0.5 --fit detection_factor,repeatability,noise_scale --max-evals 18 --out src/fisherview/data/fast_evaluator_calibration.yaml
   note: 'session 10 model: detection from the scene''s measured feature density (texture_builtin on the built-in
-    terrains, measured per DEM + orthophoto with its map), COLMAP''s cap on features per image, noise_scale. A first
-    fit without the map (detection_factor, noise_scale, noise_growth; 24 evaluations) went from J 0.0678 to 0.0664
-    and set noise_growth; this fit, with the map, refits detection_factor and noise_scale. max_view_angle_deg and
-    max_scale_ratio are kept from the session-5 fit.'
+    terrains, measured per DEM + orthophoto with its map), COLMAP''s cap on features per image, noise_scale and
+    repeatability. Fits of the session: without the map (detection_factor, noise_scale, noise_growth; J 0.0678 ->
+    0.0664, sets noise_growth); with the map (detection_factor, noise_scale; 0.0703); this one adds repeatability
+    (detection_factor, repeatability, noise_scale; 0.0701 -> 0.0445). max_view_angle_deg and max_scale_ratio are
+    kept from the session-5 fit.'
 texture_builtin:
   footprint_m:
   - 0.035

@@ -269,6 +269,7 @@ def triangulate(P, R, idx, m, uv, sig, f, cx0, cy0, iters, max_reproj, min_tri_c
 #: salts of the counter-based streams (pixel noise uses the plain (seed, landmark, view))
 _SALT_SCALE = 0x5CA1E
 _SALT_MATCH = 0x3A7C4
+_SALT_REP = 0x4E9E7
 
 
 @nb.njit(parallel=True, **_JIT)
@@ -378,9 +379,9 @@ def _matches(J, dirs, idx, q, s, l, seed, max_view_rad, log_max_scale):
 
 # ---------------------------------------------------------------------- the judge
 @nb.njit(parallel=True, **_JIT)
-def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, P, R, n_views, depth, f, W, H, scale, sigma_px,
-                          seed, cos_inc, fp_min, noise_growth, max_view_rad, log_max_scale, min_tri_cos, max_reproj, tol_abs,
-                          tol_rel, n_chunks):
+def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, rep, P, R, n_views, depth, f, W, H, scale,
+                          sigma_px, seed, cos_inc, fp_min, noise_growth, max_view_rad, log_max_scale, min_tri_cos,
+                          max_reproj, tol_abs, tol_rel, n_chunks):
     """Observe, detect, match and triangulate every landmark with the first ``n_views``
     views (the model of :mod:`.fast`).
 
@@ -443,8 +444,10 @@ def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, P, R, n_views,
                     jc += jv * T1[l, r]
                     jd += jv * T2[l, r]
                 big, small = _sv2(ja, jb, jc, jd)
-                if small <= 0.0 or _log_density(max(1.0 / small, fp_min), lfp, lrho) + logc[k] < TLOG[l]:
-                    continue  # not detected: this landmark's scale is finer than the view keeps
+                lr = (_log_density(max(1.0 / small, fp_min), lfp, lrho) + logc[k] - math.log(rep)
+                      if small > 0 else -1e300)
+                if lr < TLOG[l] or (rep < 1.0 and _uniform(np.uint64(seed) ^ np.uint64(_SALT_REP), l, k) > rep):
+                    continue  # not detected: finer than the view keeps, or not re-detected in it
                 g1, g2 = _gauss_pair(seed, l, k)
                 s = sigma_px * ci ** (-noise_growth)
                 idx[m] = k

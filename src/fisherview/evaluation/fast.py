@@ -30,13 +30,19 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   features of a scale rank u_l (uniform, seeded, the same in every view): landmark l is
   detected in view k while u_l ρ_L <= c_k ρ(fp) (ρ_L the landmarks' surface density),
   so a coarse or grazing view detects fewer, and the features it detects are the
-  large-scale ones that finer views detect too. On a DEM with its orthophoto the density
+  large-scale ones that finer views detect too. SIFT does not find the same feature in
+  every view that resolves it: each (landmark, view) is re-detected with probability
+  ``repeatability`` r (fitted; a counter-based draw) and the density is 1 / r higher, so
+  a view keeps its number of features and two views share fewer of them (shorter tracks,
+  more distinct points: COLMAP's sparse models on Sertig hold twice the points per m² of
+  the model without it, at the same features per image). On a DEM with its orthophoto the density
   also varies over the ground as measured (:class:`~.texture.FeatureMap`, 10 m cells:
   shaded slopes, dark rock and forest have a fraction of the average): ρ_L is divided by
   the landmark's weight.
 * **Noise**: each detected observation's pixel coordinates get Gaussian noise of
   σ = ``noise_scale`` ``sigma_px`` / cos(incidence)^``noise_growth`` (both fitted: how well
-  SIFT localises on the rendered images; foreshortened blobs localise worse), from a counter-based generator keyed on (seed, landmark, view): the same for
+  SIFT localises on the rendered images; foreshortened blobs localise worse), from a
+  counter-based generator keyed on (seed, landmark, view): the same for
   every thread count and every prefix of the views. Triangulation weights by 1/σ².
 * **Matching** is pairwise: two observations of a landmark match with probability
   p = (1 - (Δθ / ``max_view_angle_deg``)²) (1 - (ln r / ln ``max_scale_ratio``)²),
@@ -81,10 +87,11 @@ __all__ = ["FastEvaluator", "FastEvaluatorConfig", "CALIBRATED", "calibration", 
            "triangulate", "observation_sigma"]
 
 #: the parameters fitted to COLMAP (``fast_evaluator_calibration.yaml``)
-CALIBRATED = ("detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth", "noise_scale")
+CALIBRATED = ("detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth", "noise_scale",
+              "repeatability")
 #: physically motivated values, used where the calibration file gives none
 _PRIOR = {"detection_factor": 1.0, "max_view_angle_deg": 50.0, "max_scale_ratio": 4.0, "noise_growth": 1.0,
-          "noise_scale": 1.0}
+          "noise_scale": 1.0, "repeatability": 1.0}
 
 
 @lru_cache(maxsize=1)
@@ -142,6 +149,7 @@ class FastEvaluatorConfig:
     max_scale_ratio: float = _cal("max_scale_ratio")
     noise_growth: float = _cal("noise_growth")
     noise_scale: float = _cal("noise_scale")
+    repeatability: float = _cal("repeatability")
     min_triangulation_deg: float = 1.5
     max_reprojection_px: float = 4.0
     depth_buffer_scale: float = 0.25
@@ -169,6 +177,8 @@ class FastEvaluatorConfig:
         for name in ("detection_factor", "max_features_per_image", "noise_scale"):
             if not num(name) > 0:
                 raise InputError(f"{name} must be positive, got {getattr(self, name)}")
+        if not (0 < num("repeatability") <= 1):
+            raise InputError(f"repeatability must be in (0, 1], got {self.repeatability}")
         if not (0 < num("max_view_angle_deg") <= 180):
             raise InputError(f"max_view_angle_deg must be in (0, 180], got {self.max_view_angle_deg}")
         if not num("max_scale_ratio") > 1:
@@ -296,6 +306,7 @@ class FastEvaluator:
                                                       / np.maximum(self.view_features(P, R), 1e-9))))
         X, nobs, ntrack = reconstruct_landmarks(
             self.landmarks, self.landmark_normals, self._t1, self._t2, self._threshold, self._lfp, self._lrho, logc,
+            float(cfg.repeatability),
             P, R, n, depth,
             cam.focal_px, float(cam.width), float(cam.height), cfg.depth_buffer_scale, cam.sigma_px * cfg.noise_scale,
             np.uint64(cfg.seed), math.cos(math.radians(cfg.max_incidence_deg)), DETAIL_MIN_M / 2.0,

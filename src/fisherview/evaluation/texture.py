@@ -30,7 +30,8 @@ from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
 
-__all__ = ["FeatureDensity", "FeatureMap", "measure_feature_map", "FOOTPRINTS_M", "SIFT_MAX_LOCATIONS", "measure_feature_density", "texture_key"]
+__all__ = ["FeatureDensity", "FeatureMap", "measure_feature_map", "FOOTPRINTS_M", "SIFT_MAX_LOCATIONS",
+           "measure_feature_density", "texture_key"]
 
 #: pixel footprints (m) at which the density is measured: 3.5 cm to 56 cm, octaves (coarser
 #: views would see past the edge of a small DEM; the density is held constant beyond the ends)
@@ -249,7 +250,8 @@ def measure_feature_map(truth: Terrain, ortho=None, footprint_m: float = MAP_FOO
                 g = np.ascontiguousarray(np.rint(img @ np.array([0.299, 0.587, 0.114])).clip(0, 255).astype(np.uint8))
                 kp = np.asarray(sift.extract(g)[0])
                 loc = np.unique(np.round(kp[:, :2], 2), axis=0) if len(kp) else np.zeros((0, 2))
-                for (u, v), w, acc in (((loc[:, 0], loc[:, 1]), 1.0, feats), ((uu.ravel() + 0.5, vv.ravel() + 0.5), 4.0, pix)):
+                for (u, v), w, acc in (((loc[:, 0], loc[:, 1]), 1.0, feats),
+                                       ((uu.ravel() + 0.5, vv.ravel() + 0.5), 4.0, pix)):
                     iu = np.clip(u.astype(int), 0, W - 1)
                     iv = np.clip(v.astype(int), 0, H - 1)
                     d = depth[iv, iu].astype(float)
