@@ -18,8 +18,8 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   pixel's longer ground footprint is fp = 1 / σ_min(J) (= GSD / cos(incidence) on the
   optical axis; exact off axis). How many features SIFT finds per pixel at a footprint
   is *measured* on the scene's own rendered images (:mod:`.texture`: a
-  :class:`~.texture.FeatureDensity`, e.g. 700 per megapixel at 7 cm on the Sertig
-  orthophoto, 2,700 on the built-in texture, 6,800 on Hinwil's), times
+  :class:`~.texture.FeatureDensity`, e.g. 850 per megapixel at 7 cm on the Sertig
+  orthophoto, 2,000 on the built-in texture, 15,600 on Hinwil's), times
   ``detection_factor`` (fitted: the share of them that make landmarks). On the ground
   that is a density ρ(fp) = factor · κ(fp) 1e-6 / fp² per m² (fp clamped below at
   DETAIL_MIN_M / 2, where the texture ends). COLMAP keeps at most 8,192 features per
@@ -35,8 +35,8 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   ``repeatability`` r (fitted; a counter-based draw) and the density is 1 / r higher, so
   a view keeps its number of features and two views share fewer of them (shorter tracks,
   more distinct points: COLMAP's sparse models on Sertig hold twice the points per m² of
-  the model without it, at the same features per image). On a DEM with its orthophoto the density
-  also varies over the ground as measured (:class:`~.texture.FeatureMap`, 10 m cells:
+  the model without it, at the same features per image). On a DEM with its orthophoto the
+  density also varies over the ground as measured (:class:`~.texture.FeatureMap`, 10 m cells:
   shaded slopes, dark rock and forest have a fraction of the average): ρ_L is divided by
   the landmark's weight.
 * **Noise**: each detected observation's pixel coordinates get Gaussian noise of
@@ -250,11 +250,7 @@ class FastEvaluator:
     def _tables(self):
         """Detection: log footprint knots, log ground density (per m², times the factor)
         and log features per image pixel (for the per-image cap)."""
-        fp = np.asarray(self.texture.footprint_m, dtype=float)
-        k = np.asarray(self.texture.features_per_mpx, dtype=float)
-        self._lfp = np.ascontiguousarray(np.log(fp))
-        self._lrho = np.ascontiguousarray(np.log(float(self.config.detection_factor) * k * 1e-6) - 2.0 * np.log(fp))
-        self._lk = np.ascontiguousarray(np.log(k * 1e-6))
+        self._lfp, self._lrho, self._lk = self.texture.log_tables(float(self.config.detection_factor))
 
     def with_config(self, config: FastEvaluatorConfig) -> "FastEvaluator":
         """The same truth, camera and texture with other parameters; the landmarks and the

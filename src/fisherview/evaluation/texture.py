@@ -1,16 +1,17 @@
 """How many features COLMAP's SIFT finds on a scene's texture, as a function of the pixel's
 ground footprint: the fast evaluator's detection law, measured, not assumed.
 
-Feature detection depends on the texture: on the same 1440 x 1080 camera at 7 cm ground
-pixels, SIFT finds about 700 features per megapixel on the Sertig orthophoto (5 m pixels,
-alpine grass), 2,700 on the built-in procedural texture and 6,800 on the Hinwil one (2 m
-pixels, fields and houses). One number for every scene, as the fast evaluator had, is
-wrong by 3-10x on one of them. :func:`measure_feature_density` renders nadir views of the
-scene with :class:`~.render.TerrainRenderer` (the COLMAP judge's own images: its texture,
-fine-detail layer and sun; not its sensor noise, whose features never repeat) at heights that give the footprints
-:data:`FOOTPRINTS_M`, runs COLMAP's SIFT with the pipeline's options except the cap on the
-number of features (so the curve is the texture's, the cap is modelled separately:
-:data:`SIFT_MAX_LOCATIONS`) and counts distinct keypoint locations per megapixel.
+Feature detection depends on the texture: at 7 cm ground pixels SIFT finds about 850
+features per megapixel on the Sertig orthophoto (5 m pixels, alpine grass), 2,000 on the
+built-in procedural texture and 15,600 on the Hinwil one (2 m pixels, fields and houses).
+One number for every scene, as the fast evaluator had, is wrong by 2-8x on one of them.
+:func:`measure_feature_density` renders nadir views of the scene with
+:class:`~.render.TerrainRenderer` (the COLMAP judge's own images: its texture, fine-detail
+layer and sun; not its sensor noise, whose features never repeat) at heights that give
+the footprints :data:`FOOTPRINTS_M`, runs COLMAP's SIFT with the pipeline's options except
+the cap on the number of features (so the curve is the texture's, the cap is modelled
+separately: :data:`SIFT_MAX_LOCATIONS`) and counts distinct keypoint locations per
+megapixel.
 
 The result is a :class:`FeatureDensity`; :func:`fisherview.evaluation.fast.builtin_density`
 is the curve measured on the built-in terrains' texture (stored in
@@ -105,8 +106,9 @@ class FeatureDensity(NamedTuple):
         return self
 
     def log_tables(self, factor: float = 1.0):
-        """(log footprint, log ground density per m²) knots: density = factor * per-mpx *
-        1e-6 / footprint², the form the kernels interpolate (linearly in log-log)."""
+        """The knots the kernels interpolate (linearly in log-log): log footprint, log
+        ground density per m² (factor x per-mpx x 1e-6 / footprint²) and log features per
+        image pixel (per-mpx x 1e-6, for the per-image cap)."""
         fp = np.asarray(self.footprint_m, dtype=float)
         k = np.asarray(self.features_per_mpx, dtype=float)
         return (np.ascontiguousarray(np.log(fp)),
@@ -144,13 +146,33 @@ def texture_key(truth: Terrain, ortho) -> str:
     return h.hexdigest()[:24]
 
 
+def _uncapped_sift():
+    """COLMAP's SIFT on the CPU with the pipeline's options but no cap on the number of
+    features (the texture's count; the cap is modelled apart)."""
+    import pycolmap
+    eo = pycolmap.FeatureExtractionOptions()
+    eo.use_gpu = False
+    eo.num_threads = 2
+    eo.sift.max_num_features = 1_000_000
+    with warnings.catch_warnings():   # pycolmap 3.13+ names it FeatureExtractor; Sift returns arrays
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return pycolmap.Sift(eo, device=pycolmap.Device.cpu)
+
+
+def _keypoint_locations(sift, img) -> np.ndarray:
+    """Distinct keypoint positions (m, 2), pixels, of an RGB image (extra orientations of
+    one keypoint count once)."""
+    g = np.ascontiguousarray(np.rint(img @ np.array([0.299, 0.587, 0.114])).clip(0, 255).astype(np.uint8))
+    kp = np.asarray(sift.extract(g)[0])
+    return np.unique(np.round(kp[:, :2], 2), axis=0) if len(kp) else np.zeros((0, 2))
+
+
 def measure_feature_density(truth: Terrain, ortho=None, n_positions: int = 6, seed: int = 0,
                             footprints_m=FOOTPRINTS_M, source: str = "measured") -> FeatureDensity:
     """SIFT features per megapixel against the ground footprint on this scene: the
     median over ``n_positions`` nadir views above ROI cells drawn with ``seed``, at each
     footprint of ``footprints_m`` (height above the cell = footprint x focal length).
     Needs the renderer (EGL) and pycolmap; about 2 s per view on 2 cores."""
-    import pycolmap
     from scipy.ndimage import binary_dilation
 
     from .render import TerrainRenderer
@@ -162,13 +184,7 @@ def measure_feature_density(truth: Terrain, ortho=None, n_positions: int = 6, se
     rng = np.random.default_rng([seed, 0x7E47])
     pick = rng.choice(len(jj), min(n_positions, len(jj)), replace=False)
     R = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])   # nadir, image x east
-    eo = pycolmap.FeatureExtractionOptions()
-    eo.use_gpu = False
-    eo.num_threads = 2
-    eo.sift.max_num_features = 1_000_000   # the texture's count; the cap is modelled apart
-    with warnings.catch_warnings():   # pycolmap 3.13+ names it FeatureExtractor; Sift returns arrays
-        warnings.simplefilter("ignore", DeprecationWarning)
-        sift = pycolmap.Sift(eo, device=pycolmap.Device.cpu)
+    sift = _uncapped_sift()
     rend = TerrainRenderer(truth, cam, ortho)
     out = []
     try:
@@ -189,9 +205,7 @@ def measure_feature_density(truth: Terrain, ortho=None, n_positions: int = 6, se
                 ground = ~binary_dilation(sky, iterations=8) if sky.any() else ~sky
                 if ground.sum() < 0.25 * W * H:
                     continue
-                g = np.ascontiguousarray(np.rint(img @ np.array([0.299, 0.587, 0.114])).clip(0, 255).astype(np.uint8))
-                kp = np.asarray(sift.extract(g)[0])
-                loc = np.unique(np.round(kp[:, :2], 2), axis=0) if len(kp) else np.zeros((0, 2))
+                loc = _keypoint_locations(sift, img)
                 u = np.clip(loc[:, 0].astype(int), 0, W - 1)
                 v = np.clip(loc[:, 1].astype(int), 0, H - 1)
                 counts.append(ground[v, u].sum() / (ground.sum() / 1e6))
@@ -209,8 +223,6 @@ def measure_feature_map(truth: Terrain, ortho=None, footprint_m: float = MAP_FOO
     keypoints per ground pixel over the ROI's mean (cells seen by fewer than 200 pixels,
     and cells outside the ROI, get 1; weights clipped to [0.02, 5]). About 1 s per view;
     a 400 m x 400 m ROI takes ~25 views."""
-    import pycolmap
-
     from ._fast_kernels import render_depth
     from .render import TerrainRenderer
     W, H, hfov = _MEASURE_CAMERA
@@ -221,13 +233,7 @@ def measure_feature_map(truth: Terrain, ortho=None, footprint_m: float = MAP_FOO
     xs = np.arange(xmin + gx / 2, xmax + gx / 2, gx)
     ys = np.arange(ymin + gy / 2, ymax + gy / 2, gy)
     R = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
-    eo = pycolmap.FeatureExtractionOptions()
-    eo.use_gpu = False
-    eo.num_threads = 2
-    eo.sift.max_num_features = 1_000_000
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        sift = pycolmap.Sift(eo, device=pycolmap.Device.cpu)
+    sift = _uncapped_sift()
     x0, y0 = xmin, ymin
     nx, ny = int(np.ceil((xmax - xmin) / cell_m)), int(np.ceil((ymax - ymin) / cell_m))
     feats = np.zeros((ny, nx))
@@ -247,9 +253,7 @@ def measure_feature_map(truth: Terrain, ortho=None, footprint_m: float = MAP_FOO
                 depth = render_depth(elev, truth.x0, truth.y0, truth.resolution, P[None], R[None], f, float(W),
                                      float(H), 1.0, zlo, zhi)[0]
                 img = rend.render(P, R)
-                g = np.ascontiguousarray(np.rint(img @ np.array([0.299, 0.587, 0.114])).clip(0, 255).astype(np.uint8))
-                kp = np.asarray(sift.extract(g)[0])
-                loc = np.unique(np.round(kp[:, :2], 2), axis=0) if len(kp) else np.zeros((0, 2))
+                loc = _keypoint_locations(sift, img)
                 for (u, v), w, acc in (((loc[:, 0], loc[:, 1]), 1.0, feats),
                                        ((uu.ravel() + 0.5, vv.ravel() + 0.5), 4.0, pix)):
                     iu = np.clip(u.astype(int), 0, W - 1)
