@@ -1,0 +1,141 @@
+"""Two additions to ``fisherview experiment survey-fair`` runs (session 11), both through
+the protocol's own :func:`fisherview.jobs.fair_job.task_config` (the same budgets, starts,
+judge and folder layout):
+
+``fixed``: a cell's result runs with a given tuned lawnmower instead of the sweep's choice
+(to skip the sweep when time is short; the choice is written to ``tuned.yaml`` as not
+swept, and a later full ``survey-fair`` run replaces it):
+
+    .venv/bin/python scripts/fair_extra.py fixed OUT hinwil --planners active,tuned,paper \\
+        --tuned '{"coverage.agl_m": 108, "coverage.side_overlap": 0.6, "coverage.turn_images": true}'
+
+``hindsight``: the best distinct lane geometries (height, side overlap, direction) of a
+cell's tuning sweep, each in its best stage-2 variant, ranked by the sweep's own score on
+the calibration seeds, flown on the RESULT seeds. An upper bound for the baseline, never a
+choice (that would tune on the result seeds). Prints each one's times and its ratio to
+active with a bootstrap interval:
+
+    .venv/bin/python scripts/fair_extra.py hindsight OUT valley slope --top 3 --hindsight-out OUT/hindsight
+
+OUT is the ``--out`` of the survey-fair run; the requirement is ``--accuracy`` (0.5 m).
+Real DEMs need ``FISHERVIEW_DEM_DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import yaml
+
+from fisherview.config import ExperimentConfig
+from fisherview.io.runs import write_config
+from fisherview.jobs import fair_job as fj
+from fisherview.jobs.experiment_job import presets
+from fisherview.jobs.sweep import run_tasks
+from fisherview.stats import bootstrap_ratio, ratio_text
+
+_KEYS = ("coverage.agl_m", "coverage.side_overlap", "coverage.lane_direction", "coverage.crosshatch",
+         "coverage.turn_images")
+
+
+def _cell(out: Path, name: str, a: float) -> Path:
+    return out / "survey-fair" / name / f"a{a:g}"
+
+
+def fixed(args, p):
+    tuned = {**fj._TUNED_BASE, "coverage.crosshatch": False, "coverage.turn_images": False,
+             **json.loads(args.tuned)}
+    tuned = {k: v for k, v in tuned.items() if k in _KEYS}
+    tasks = []
+    for name, spec, roi in fj.fair_terrains(args.terrains)[0]:
+        base, terrain = fj.cell_scenario(p, spec, roi)
+        h_req = fj.requirement_height(base, args.accuracy)
+        budget = fj.budget_s(p, base, terrain, h_req)
+        cell = _cell(args.out, name, args.accuracy)
+        cell.mkdir(parents=True, exist_ok=True)
+        write_config(cell / "tuned.yaml", {"chosen": tuned, "from": "given (fair_extra.py fixed; not swept)",
+                                           "requirement_height_m": h_req, "budget_s": budget, "tune_seeds": []})
+        for planner in args.planners.split(","):
+            for s in range(args.seeds):
+                tc = fj.task_config(p, spec, roi, s, args.accuracy, budget, planner,
+                                    tuned if planner == "tuned" else None)
+                tasks.append({"kind": "survey", "cfg": tc, "dir": str(cell / planner / f"s{s}")})
+    run_tasks(tasks, ExperimentConfig(workers=args.workers), "fair_extra fixed", False)
+
+
+def _times(d: Path, n: int):
+    out = []
+    for s in range(n):
+        m = d / f"s{s}" / "summary.json"
+        if not m.is_file():
+            return None
+        out.append(json.loads(m.read_text()).get("time_to_95_s"))
+    return out
+
+
+def hindsight(args, p):
+    hs = Path(args.hindsight_out)
+    tasks, cells = [], []
+    for name, spec, roi in fj.fair_terrains(args.terrains)[0]:
+        cell = _cell(args.out, name, args.accuracy)
+        budget = float(yaml.safe_load((cell / "tuned.yaml").read_text())["budget_s"])
+        pool = []
+        for st in ("1", "2"):
+            for v in sorted((cell / "tuning" / st).iterdir()):
+                sc = fj._score(v, budget)
+                runs = sorted(v.glob("s*/config.yaml"))
+                if sc is None or not runs:
+                    continue
+                c = yaml.safe_load(runs[0].read_text())["coverage"]
+                cov = {k: c.get(k.split(".")[1], False) for k in _KEYS}
+                pool.append((sc[0], sc[1], cov))
+        pool.sort(key=lambda r: (r[0], r[1]))
+        geos, chosen = [], []
+        for _, _, cov in pool:
+            geo = (cov["coverage.agl_m"], cov["coverage.side_overlap"], cov["coverage.lane_direction"])
+            if geo not in geos:
+                geos.append(geo)
+                chosen.append(cov)
+            if len(chosen) == args.top:
+                break
+        cells.append((name, cell, budget, chosen))
+        for cov in chosen:
+            for s in range(args.seeds):
+                tc = fj.task_config(p, spec, roi, s, args.accuracy, budget, "tuned", cov)
+                tasks.append({"kind": "survey", "cfg": tc, "dir": str(hs / name / fj._variant_slug(cov) / f"s{s}")})
+    run_tasks(tasks, ExperimentConfig(workers=args.workers), "fair_extra hindsight", False)
+    for name, cell, budget, chosen in cells:
+        act = _times(cell / "active", args.seeds)
+        a = [budget if t is None else t for t in act]
+        print(f"{name}: active {[None if t is None else round(t) for t in act]}, mean {sum(a) / len(a):.1f} s")
+        for cov in chosen:
+            ts = _times(hs / name / fj._variant_slug(cov), args.seeds)
+            c = [budget if t is None else t for t in ts]
+            print(f"  {fj._variant_slug(cov)}: {['never' if t is None else round(t, 1) for t in ts]}, mean "
+                  f"{sum(c) / len(c):.1f} s, lawnmower / active {ratio_text(*bootstrap_ratio(c, a), None in ts, None in act)}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("mode", choices=("fixed", "hindsight"))
+    ap.add_argument("out", type=Path, help="the survey-fair run's --out")
+    ap.add_argument("terrains", nargs="+")
+    ap.add_argument("--accuracy", type=float, default=0.5)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--workers", type=int, default=int(os.environ.get("WORKERS", os.cpu_count() or 1)))
+    ap.add_argument("--planners", default="active,tuned,paper", help="fixed: the planners to run")
+    ap.add_argument("--tuned", default="{}", help="fixed: the tuned lawnmower's coverage fields (JSON)")
+    ap.add_argument("--top", type=int, default=3, help="hindsight: how many distinct geometries")
+    ap.add_argument("--hindsight-out", help="hindsight: where its runs go (default OUT/hindsight)")
+    args = ap.parse_args()
+    args.hindsight_out = args.hindsight_out or str(args.out / "hindsight")
+    p = presets()[args.preset]["survey-fair"]
+    (fixed if args.mode == "fixed" else hindsight)(args, p)
+
+
+if __name__ == "__main__":
+    main()
