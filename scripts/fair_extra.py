@@ -37,8 +37,9 @@ from fisherview.jobs.experiment_job import presets
 from fisherview.jobs.sweep import run_tasks
 from fisherview.stats import bootstrap_ratio, ratio_text
 
-_KEYS = ("coverage.agl_m", "coverage.side_overlap", "coverage.lane_direction", "coverage.crosshatch",
-         "coverage.turn_images")
+#: the sweep's fields beyond height and side overlap, at the values a saved config omits
+_SWEPT_DEFAULTS = {"coverage.lane_direction": "fastest", "coverage.crosshatch": False, "coverage.turn_images": False}
+_KEYS = ("coverage.agl_m", "coverage.side_overlap", *_SWEPT_DEFAULTS)
 
 
 def _cell(out: Path, name: str, a: float) -> Path:
@@ -46,9 +47,7 @@ def _cell(out: Path, name: str, a: float) -> Path:
 
 
 def fixed(args, p):
-    tuned = {**fj._TUNED_BASE, "coverage.crosshatch": False, "coverage.turn_images": False,
-             **json.loads(args.tuned)}
-    tuned = {k: v for k, v in tuned.items() if k in _KEYS}
+    tuned = {**_SWEPT_DEFAULTS, **json.loads(args.tuned)}
     tasks = []
     for name, spec, roi in fj.fair_terrains(args.terrains)[0]:
         base, terrain = fj.cell_scenario(p, spec, roi)
@@ -90,7 +89,7 @@ def hindsight(args, p):
                 if sc is None or not runs:
                     continue
                 c = yaml.safe_load(runs[0].read_text())["coverage"]
-                cov = {k: c.get(k.split(".")[1], False) for k in _KEYS}
+                cov = {k: c.get(k.split(".")[1], _SWEPT_DEFAULTS.get(k)) for k in _KEYS}
                 pool.append((sc[0], sc[1], cov))
         pool.sort(key=lambda r: (r[0], r[1]))
         geos, chosen = [], []
