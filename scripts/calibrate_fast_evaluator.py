@@ -192,23 +192,30 @@ def _describe(run: Run, errs, label):
             "colmap_poses": run.poses, f"mae_completeness_{label}": round(a, 4), f"mae_precision_{label}": round(b, 4)}
 
 
-def measure_builtin(path: Path, log=print):
-    """Measure the built-in terrains' texture (its SIFT features per megapixel against the
-    footprint, on the valley's truth) and store it as ``texture_builtin`` in ``path``,
-    keeping the parameters and provenance there."""
+def measure_builtin(path: Path, log=print, curve: bool = True):
+    """Measure the built-in terrains' texture and store it as ``texture_builtin`` in
+    ``path``, keeping the parameters and provenance there: its SIFT features per megapixel
+    against the footprint on the valley's truth (unless ``curve`` is False: then the stored
+    curve is kept) and its response to sun shading and tilt on planes (``shading``,
+    :func:`fisherview.evaluation.texture.measure_shading_response`, ~80 s)."""
     import yaml
 
-    from fisherview.evaluation.texture import measure_feature_density
+    from fisherview.evaluation.texture import measure_feature_density, measure_shading_response
     from fisherview.io.runs import atomic_write_text
     from fisherview.scenario import truth_terrain
-    t0 = time.perf_counter()
-    d = measure_feature_density(truth_terrain({"terrain": "valley", "resolution": 5.0}),
-                                source="built-in texture, measured on the valley's truth")
-    log(f"built-in texture: {d.to_dict()} ({time.perf_counter() - t0:.0f} s)")
     old = yaml.safe_load(path.read_text()) if path.is_file() else {}
     old = old or {}
-    old["texture_builtin"] = dict(d.to_dict(), date_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-                                  fisherview_commit=_git_commit())
+    stamp = {"date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"), "fisherview_commit": _git_commit()}
+    t0 = time.perf_counter()
+    if curve or not old.get("texture_builtin"):
+        d = measure_feature_density(truth_terrain({"terrain": "valley", "resolution": 5.0}),
+                                    source="built-in texture, measured on the valley's truth")
+        log(f"built-in texture: {d.to_dict()} ({time.perf_counter() - t0:.0f} s)")
+        old["texture_builtin"] = dict(d.to_dict(), **stamp)
+    t0 = time.perf_counter()
+    sh = measure_shading_response()
+    log(f"built-in texture's shading response: {sh.to_dict()} ({time.perf_counter() - t0:.0f} s)")
+    old["texture_builtin"]["shading"] = dict(sh.to_dict(), **stamp)
     body = yaml.safe_dump(old, sort_keys=False, allow_unicode=True)
     atomic_write_text(path, _HEAD + body)
 
@@ -233,7 +240,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("runs", nargs="*", type=Path, help="calibration run folders (with eval_colmap.csv)")
     ap.add_argument("--measure-builtin", action="store_true",
-                    help="measure the built-in texture's feature density into --out, then fit if RUNs are given")
+                    help="measure the built-in texture's feature density and shading response into --out, "
+                         "then fit if RUNs are given")
+    ap.add_argument("--measure-shading", action="store_true",
+                    help="as --measure-builtin, but keep the stored density curve (measure the shading only)")
     ap.add_argument("--validate", nargs="*", type=Path, default=[], help="held-out run folders: scored, not fitted")
     ap.add_argument("--e-max", type=float, default=1.0, help="error threshold of the curves, metres (default 1)")
     ap.add_argument("--image-scale", type=float, default=None,
@@ -245,12 +255,12 @@ def main(argv=None):
     a = ap.parse_args(argv)
     from fisherview.errors import InputError
     try:
-        if a.measure_builtin:
-            measure_builtin(a.out)
+        if a.measure_builtin or a.measure_shading:
+            measure_builtin(a.out, curve=a.measure_builtin)
             if not a.runs:
                 return 0
         if not a.runs:
-            raise InputError("give calibration run folders (or --measure-builtin)")
+            raise InputError("give calibration run folders (or --measure-builtin / --measure-shading)")
         names = [s.strip() for s in a.fit.split(",") if s.strip()]
         bad = [s for s in names if s not in BOUNDS]
         if bad or not names:

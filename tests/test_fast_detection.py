@@ -144,9 +144,11 @@ def test_a_dems_texture_is_measured_once_and_kept(tmp_path, monkeypatch):
     kept[0].write_text("{not json")
     common.scene_texture(cfg, t)
     assert calls == [1, 1]
-    # built-in terrains: the stored built-in curve, nothing measured
+    # built-in terrains: the stored built-in curve and the truth's shading map, nothing measured
     monkeypatch.setattr(common, "ortho_for", lambda cfg, truth: None)
-    assert common.scene_texture({"terrain": "valley"}, t) == builtin_density()
+    b = common.scene_texture({"terrain": "valley"}, t)
+    assert b.features_per_mpx == builtin_density().features_per_mpx and calls == [1, 1]
+    np.testing.assert_array_equal(b.fmap.weight, builtin_density(t).fmap.weight)
 
 
 def test_feature_map_lookup_and_round_trip():

@@ -12,7 +12,8 @@ provenance:
   fitted: true
   date_utc: '2026-12-18T15:33:05Z'
   fisherview_commit: 63fd0a49c7c98b98249f15873ccaf5ea83f184d2
-  objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2 against COLMAP
+  objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2
+    against COLMAP
   e_max_m: 0.5
   fitted_parameters:
   - detection_factor
@@ -105,15 +106,18 @@ provenance:
     mae_completeness_fitted: 0.1411
     mae_precision_fitted: 0.0204
   validation_runs: []
-  command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1 benchmarks/calibration/active_slope_s1
-    benchmarks/calibration/coverage_slope_150m benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
-    --e-max 0.5 --image-scale 0.5 --fit detection_factor,repeatability,noise_scale --max-evals 18 --out src/fisherview/data/fast_evaluator_calibration.yaml
-  note: 'session 10 model: detection from the scene''s measured feature density (texture_builtin on the built-in
-    terrains, measured per DEM + orthophoto with its map), COLMAP''s cap on features per image, noise_scale and
-    repeatability. Fits of the session: without the map (detection_factor, noise_scale, noise_growth; J 0.0678 ->
-    0.0664, sets noise_growth); with the map (detection_factor, noise_scale; 0.0703); this one adds repeatability
-    (detection_factor, repeatability, noise_scale; 0.0701 -> 0.0445). max_view_angle_deg and max_scale_ratio are
-    kept from the session-5 fit.'
+  command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1
+    benchmarks/calibration/active_slope_s1 benchmarks/calibration/coverage_slope_150m
+    benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
+    --e-max 0.5 --image-scale 0.5 --fit detection_factor,repeatability,noise_scale
+    --max-evals 18 --out src/fisherview/data/fast_evaluator_calibration.yaml
+  note: 'session 10 model: detection from the scene''s measured feature density (texture_builtin
+    on the built-in terrains, measured per DEM + orthophoto with its map), COLMAP''s
+    cap on features per image, noise_scale and repeatability. Fits of the session:
+    without the map (detection_factor, noise_scale, noise_growth; J 0.0678 -> 0.0664,
+    sets noise_growth); with the map (detection_factor, noise_scale; 0.0703); this
+    one adds repeatability (detection_factor, repeatability, noise_scale; 0.0701 ->
+    0.0445). max_view_angle_deg and max_scale_ratio are kept from the session-5 fit.'
 texture_builtin:
   footprint_m:
   - 0.035
@@ -130,3 +134,27 @@ texture_builtin:
   source: built-in texture, measured on the valley's truth
   date_utc: '2026-12-18T14:19:21Z'
   fisherview_commit: b3fd2caa279783f0dc15042df56ec994ea0b301e
+  shading:
+    shade:
+    - 0.35
+    - 0.45
+    - 0.55
+    - 0.65
+    - 0.75
+    - 0.85
+    - 0.95
+    - 1.0
+    per_mpx:
+    - 27.3
+    - 300.8
+    - 900.5
+    - 2044.0
+    - 3436.7
+    - 5292.9
+    - 7286.7
+    - 8040.3
+    nz_exponent: 1.1489
+    source: measured on 26 tilted planes of the built-in texture (fit rms 0.062 in
+      log)
+    date_utc: '2026-12-19T19:06:23Z'
+    fisherview_commit: 555b7034258bc9d4e0f681688bd72dc6390b8587

@@ -38,7 +38,9 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   the model without it, at the same features per image). On a DEM with its orthophoto the
   density also varies over the ground as measured (:class:`~.texture.FeatureMap`, 10 m cells:
   shaded slopes, dark rock and forest have a fraction of the average): ρ_L is divided by
-  the landmark's weight.
+  the landmark's weight. The built-in texture's map follows from the truth's slopes and
+  the sun (:func:`~.texture.shading_map`: its response to shading and tilt measured once
+  on tilted planes, ``texture_builtin.shading``).
 * **Noise**: each detected observation's pixel coordinates get Gaussian noise of
   σ = ``noise_scale`` ``sigma_px`` / cos(incidence)^``noise_growth`` (both fitted: how well
   SIFT localises on the rendered images; foreshortened blobs localise worse), from a
@@ -81,7 +83,7 @@ from ._fast_kernels import (landmark_log_threshold, reconstruct_landmarks, rende
 from .metrics import metrics_from_errors
 from .render import DETAIL_MIN_M
 from .surface import rasterize_points
-from .texture import SIFT_MAX_LOCATIONS, FeatureDensity
+from .texture import SIFT_MAX_LOCATIONS, FeatureDensity, ShadingResponse, shading_map
 
 __all__ = ["FastEvaluator", "FastEvaluatorConfig", "CALIBRATED", "calibration", "builtin_density", "render_depth",
            "triangulate", "observation_sigma"]
@@ -117,14 +119,21 @@ def calibration() -> dict:
     return {"parameters": par, "provenance": d.get("provenance") or {}, "texture_builtin": d.get("texture_builtin")}
 
 
-def builtin_density() -> FeatureDensity:
-    """The curve measured on the built-in terrains' procedural texture
-    (``fast_evaluator_calibration.yaml``, ``texture_builtin``)."""
+def builtin_density(truth: Terrain | None = None) -> FeatureDensity:
+    """The curve measured on the built-in terrains' procedural texture on level ground
+    (``fast_evaluator_calibration.yaml``, ``texture_builtin``); with ``truth``, also its
+    :class:`~.texture.FeatureMap` from the truth's own slopes and the measured shading
+    response (``texture_builtin.shading``, :func:`~.texture.shading_map`): the renderer
+    shades the texture by the sun, and SIFT finds a fraction of the features on slopes
+    turned away from it."""
     d = calibration().get("texture_builtin")
     if not d:
         raise InputError("fast_evaluator_calibration.yaml has no texture_builtin: run "
                          "scripts/calibrate_fast_evaluator.py --measure-builtin")
-    return FeatureDensity.from_dict(d, "built-in texture (fast_evaluator_calibration.yaml)")
+    dens = FeatureDensity.from_dict(d, "built-in texture (fast_evaluator_calibration.yaml)")
+    if truth is not None and d.get("shading"):
+        dens = dens._replace(fmap=shading_map(truth, ShadingResponse.from_dict(d["shading"])))
+    return dens
 
 
 def _cal(name):
@@ -206,7 +215,7 @@ class FastEvaluator:
     camera : Camera (its ``sigma_px`` is the pixel noise)
     config : FastEvaluatorConfig
     texture : FeatureDensity of the scene (:func:`~.texture.measure_feature_density`);
-        default: the built-in texture's, :func:`builtin_density`
+        default: the built-in texture's with the truth's shading map, :func:`builtin_density`
     """
 
     def __init__(self, truth: Terrain, camera: Camera, config: FastEvaluatorConfig | None = None,
@@ -214,7 +223,7 @@ class FastEvaluator:
         self.truth = truth
         self.camera = camera
         self.config = config or FastEvaluatorConfig()
-        self.texture = (texture or builtin_density()).validate()
+        self.texture = (texture or builtin_density(truth)).validate()
         cfg = self.config
         rng = np.random.default_rng([cfg.seed, 0xE7A1])
         jj, ii = np.nonzero(truth.roi_mask)

@@ -67,6 +67,7 @@ uniform vec4 ortho_box;       // x0, y0, 1/width, 1/height (relative coordinates
 uniform int has_ortho;
 uniform float ortho_res_m;    // ground size of an orthophoto pixel
 uniform vec3 sun;             // unit vector towards the sun
+uniform float ambient;        // the share of light a surface facing away from the sun gets
 uniform sampler2D ortho;
 in vec3 v_pos;
 out vec4 f_color;
@@ -109,7 +110,7 @@ void main() {
     vec3 dy = dFdy(v_pos);
     vec3 nrm = normalize(cross(dx, dy));
     if (nrm.z < 0.0) nrm = -nrm;
-    float shade = 0.35 + 0.65 * max(dot(nrm, sun), 0.0);
+    float shade = ambient + (1.0 - ambient) * max(dot(nrm, sun), 0.0);
     vec3 base = vec3(0.45, 0.5, 0.4) * (0.25 + 1.5 * n);
     if (has_ortho == 1) {
         vec2 uv = vec2((q.x - ortho_box.x) * ortho_box.z, (q.y - ortho_box.y) * ortho_box.w);
@@ -130,6 +131,16 @@ DETAIL_MAX_M = 64.0
 DETAIL_BETA = 0.25
 #: unit vector towards the sun (south-west, 40° above the horizon)
 SUN = (-0.54, -0.54, 0.64)
+#: the share of the light a surface turned away from the sun still gets (sky light): a
+#: fragment's brightness is its colour x (AMBIENT + (1 - AMBIENT) max(n . sun, 0))
+AMBIENT = 0.35
+
+
+def shade_factor(normals) -> np.ndarray:
+    """The renderer's sun shading of surfaces with these unit normals (..., 3): AMBIENT on
+    the side turned away from the sun, 1 facing it."""
+    s = np.asarray(SUN, dtype=float) / np.linalg.norm(SUN)
+    return AMBIENT + (1.0 - AMBIENT) * np.clip(np.asarray(normals, dtype=float) @ s, 0.0, None)
 #: exposure time, s: motion blur is the ground speed times this, over the pixel footprint
 EXPOSURE_S = 1.0 / 500.0
 #: sensor noise: standard deviation sqrt(READ² + GAIN * I) in 8-bit levels (I the level)
@@ -196,6 +207,7 @@ class TerrainRenderer:
         self.prog["detail_max_m"].value = float(DETAIL_MAX_M)
         self.prog["beta"].value = float(DETAIL_BETA)
         self.prog["sun"].value = tuple(float(v) for v in np.asarray(SUN) / np.linalg.norm(SUN))
+        self.prog["ambient"].value = float(AMBIENT)
         self.exposure_s = float(exposure_s)
         self.noise = bool(noise)
         if ortho is not None:

@@ -31,8 +31,8 @@ from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
 
-__all__ = ["FeatureDensity", "FeatureMap", "measure_feature_map", "FOOTPRINTS_M", "SIFT_MAX_LOCATIONS",
-           "measure_feature_density", "texture_key"]
+__all__ = ["FeatureDensity", "FeatureMap", "ShadingResponse", "measure_feature_map", "FOOTPRINTS_M",
+           "SIFT_MAX_LOCATIONS", "measure_feature_density", "measure_shading_response", "shading_map", "texture_key"]
 
 #: pixel footprints (m) at which the density is measured: 3.5 cm to 56 cm, octaves (coarser
 #: views would see past the edge of a small DEM; the density is held constant beyond the ends)
@@ -82,6 +82,123 @@ class FeatureMap(NamedTuple):
         if w.ndim != 2 or not np.all(np.isfinite(w)) or not np.all(w > 0) or not float(d["cell_m"]) > 0:
             raise ValueError("feature map: weights must be a 2-D grid of positive numbers")
         return cls(float(d["x0"]), float(d["y0"]), float(d["cell_m"]), w)
+
+
+class ShadingResponse(NamedTuple):
+    """How many features SIFT finds on the built-in texture against the sun shading and the
+    tilt of the ground (:func:`measure_shading_response`): ``per_mpx[k]`` at shading
+    ``shade[k]`` (:func:`~.render.shade_factor`, increasing knots; interpolated linearly
+    in log) on level ground, times n_z^``nz_exponent`` on ground tilted to normal n (the
+    texture is laid on the map plane, so it is stretched along the fall line), at the
+    footprint :data:`MAP_FOOTPRINT_M` seen along the ground's normal."""
+
+    shade: tuple
+    per_mpx: tuple
+    nz_exponent: float
+    source: str = "measured"
+
+    def rate(self, normals) -> np.ndarray:
+        """Features per megapixel on ground with these unit normals (..., 3)."""
+        from .render import shade_factor
+        nrm = np.asarray(normals, dtype=float)
+        s = np.clip(shade_factor(nrm), self.shade[0], self.shade[-1])
+        lr = np.interp(s, np.asarray(self.shade), np.log(np.asarray(self.per_mpx)))
+        return np.exp(lr) * np.clip(np.abs(nrm[..., 2]), 1e-3, 1.0) ** self.nz_exponent
+
+    def level_rate(self) -> float:
+        """The rate on level ground (the reference of the weights)."""
+        return float(self.rate(np.array([0.0, 0.0, 1.0])))
+
+    def to_dict(self):
+        return {"shade": [round(float(v), 4) for v in self.shade],
+                "per_mpx": [round(float(v), 1) for v in self.per_mpx],
+                "nz_exponent": round(float(self.nz_exponent), 4), "source": self.source}
+
+    @classmethod
+    def from_dict(cls, d):
+        try:
+            r = cls(tuple(float(v) for v in d["shade"]), tuple(float(v) for v in d["per_mpx"]),
+                    float(d["nz_exponent"]), str(d.get("source", "given")))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"shading response: malformed ({exc})") from None
+        sh, k = np.asarray(r.shade), np.asarray(r.per_mpx)
+        if (sh.ndim != 1 or sh.size < 2 or sh.shape != k.shape or not np.all(np.diff(sh) > 0)
+                or not np.all(np.isfinite(k)) or not np.all(k > 0) or not math.isfinite(r.nz_exponent)):
+            raise InputError("shading response: needs >= 2 increasing shade knots with as many positive rates")
+        return r
+
+
+def shading_map(truth: Terrain, response: ShadingResponse, cell_m: float = MAP_CELL_M) -> FeatureMap:
+    """The :class:`FeatureMap` of a scene drawn with the built-in texture (the built-in
+    terrains, DEMs without an orthophoto), from its own normals: each truth cell's rate
+    (:meth:`ShadingResponse.rate`) over level ground's, averaged over map cells of
+    ``cell_m`` over the ROI's bounding box; weights clipped to [0.02, 5] as a measured map's.
+    Slopes turned away from the sun get a fraction of the features, sunlit ones more."""
+    xmin, ymin, xmax, ymax = truth.roi_bounds
+    nx, ny = int(np.ceil((xmax - xmin) / cell_m)), int(np.ceil((ymax - ymin) / cell_m))
+    i0 = int(np.clip(np.floor((xmin - truth.x0) / truth.resolution), 0, truth.shape[1] - 1))
+    i1 = int(np.clip(np.ceil((xmax - truth.x0) / truth.resolution), i0 + 1, truth.shape[1]))
+    j0 = int(np.clip(np.floor((ymin - truth.y0) / truth.resolution), 0, truth.shape[0] - 1))
+    j1 = int(np.clip(np.ceil((ymax - truth.y0) / truth.resolution), j0 + 1, truth.shape[0]))
+    nrm = truth.normals[j0:j1, i0:i1]
+    ok = np.all(np.isfinite(nrm), axis=-1)
+    w = np.where(ok, response.rate(np.where(ok[..., None], nrm, [0.0, 0.0, 1.0])) / response.level_rate(), 0.0)
+    cx = truth.x0 + (np.arange(i0, i1) + 0.5) * truth.resolution
+    cy = truth.y0 + (np.arange(j0, j1) + 0.5) * truth.resolution
+    ci = np.clip(np.floor((cx - xmin) / cell_m).astype(int), 0, nx - 1)
+    cj = np.clip(np.floor((cy - ymin) / cell_m).astype(int), 0, ny - 1)
+    CJ, CI = np.meshgrid(cj, ci, indexing="ij")
+    tot = np.zeros((ny, nx))
+    cnt = np.zeros((ny, nx))
+    np.add.at(tot, (CJ[ok], CI[ok]), w[ok])
+    np.add.at(cnt, (CJ[ok], CI[ok]), 1.0)
+    weight = np.where(cnt > 0, np.clip(tot / np.maximum(cnt, 1.0), 0.02, 5.0), 1.0)
+    return FeatureMap(float(xmin), float(ymin), float(cell_m), weight)
+
+
+def measure_shading_response(tilts_deg=(0, 10, 20, 30, 40, 50), azimuths_deg=(0, 45, 90, 135, 180),
+                             knots=(0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.0)) -> ShadingResponse:
+    """Measure :class:`ShadingResponse`: planes of the built-in texture tilted by each of
+    ``tilts_deg`` towards each azimuth of ``azimuths_deg`` from the sun's, each seen along
+    its normal at :data:`MAP_FOOTPRINT_M` from 4 positions (the median of the distinct
+    keypoints per megapixel, no cap, no sensor noise), then a least-squares fit of log rate
+    = piecewise-linear in the shading (``knots``) + γ log n_z. About 80 s."""
+    from .render import SUN, TerrainRenderer, shade_factor
+    W, H, hfov = _MEASURE_CAMERA
+    cam = Camera(W, H, hfov, 1.0)
+    sun = np.asarray(SUN, dtype=float) / np.linalg.norm(SUN)
+    saz = math.atan2(sun[1], sun[0])
+    sift = _uncapped_sift()
+    X, Y = np.meshgrid(np.arange(301.0), np.arange(301.0))
+    shades, nzs, rates = [], [], []
+    for tilt in tilts_deg:
+        for daz in (azimuths_deg if tilt else azimuths_deg[:1]):
+            t, az = math.radians(tilt), saz + math.radians(daz)
+            n = np.array([math.sin(t) * math.cos(az), math.sin(t) * math.sin(az), math.cos(t)])
+            rend = TerrainRenderer(Terrain(-(n[0] * (X - 150) + n[1] * (Y - 150)) / n[2], 1.0), cam, None,
+                                   crop_m=None)
+            xc = np.cross([0.0, 0.0, 1.0], n)
+            xc = xc / np.linalg.norm(xc) if np.linalg.norm(xc) > 1e-9 else np.array([1.0, 0.0, 0.0])
+            R = np.column_stack([xc, np.cross(-n, xc), -n])    # looking down the normal
+            counts = []
+            try:
+                for ox, oy in ((-40, -30), (0, 0), (40, 30), (-40, 30)):
+                    c = np.array([150.0 + ox, 150.0 + oy, -(n[0] * ox + n[1] * oy) / n[2]])
+                    img = rend.render(c + n * MAP_FOOTPRINT_M * cam.focal_px, R)
+                    counts.append(max(len(_keypoint_locations(sift, img)), 1) / (W * H / 1e6))
+            finally:
+                rend.release()
+            shades.append(float(shade_factor(n)))
+            nzs.append(n[2])
+            rates.append(float(np.median(counts)))
+    knots = np.asarray(knots, dtype=float)
+    eye = np.eye(len(knots))
+    A = np.column_stack([np.array([np.interp(s, knots, eye[k]) for s in shades]) for k in range(len(knots))]
+                        + [np.log(nzs)])
+    coef = np.linalg.lstsq(A, np.log(rates), rcond=None)[0]
+    rms = float(np.sqrt(np.mean((np.log(rates) - A @ coef) ** 2)))
+    return ShadingResponse(tuple(knots), tuple(float(v) for v in np.exp(coef[:-1])), float(coef[-1]),
+                           f"measured on {len(rates)} tilted planes of the built-in texture (fit rms {rms:.3f} in log)")
 
 
 class FeatureDensity(NamedTuple):

@@ -92,13 +92,14 @@ def scene_texture(cfg, truth, ortho=None):
     (:func:`~fisherview.evaluation.texture.measure_feature_density` and its
     :func:`~fisherview.evaluation.texture.measure_feature_map`, 1-2 min) and kept in
     :func:`_cache_dir` under a digest of the scene. Without a renderer: the built-in one,
-    with a warning on stderr."""
+    with a warning on stderr. The built-in texture's map is the truth's shading map
+    (:func:`~fisherview.evaluation.fast.builtin_density`)."""
     from ..evaluation.fast import builtin_density
     from ..evaluation.texture import FeatureDensity, measure_feature_density, measure_feature_map, texture_key
     from ..io.runs import atomic_write_text
     ortho = ortho_for(cfg, truth) if ortho is None else ortho
     if ortho is None:
-        return builtin_density()
+        return builtin_density(truth)
     key = texture_key(truth, ortho)
     path = _cache_dir() / "texture" / f"{key}.json"
     if path.is_file():
@@ -111,7 +112,7 @@ def scene_texture(cfg, truth, ortho=None):
     if not ok:
         print(f"warning: cannot measure the orthophoto's texture ({why}); the fast judge uses the built-in "
               f"texture's feature density", file=sys.stderr)
-        return builtin_density()
+        return builtin_density(truth)
     print("measuring the orthophoto's feature density and map for the fast judge (once per scene, 1-2 min)",
           file=sys.stderr)
     d = measure_feature_density(truth, ortho, source=f"measured on {Path(str(cfg['terrain'])).name} with its "
