@@ -17,6 +17,15 @@ active with a bootstrap interval:
 
     .venv/bin/python scripts/fair_extra.py hindsight OUT valley slope --top 3 --hindsight-out OUT/hindsight
 
+``active-sweep``: the active planner given the same chance as the lawnmower (session 12):
+a small sweep of its two height settings on the CALIBRATION seeds (the ceiling
+``active.max_agl_m`` and the density reference ``information.density_range_m``, each a
+multiple of the requirement's height), the fastest to 95 % chosen by the protocol's own
+rule (``fair_job._best``), then flown on the result seeds into ``CELL/active_tuned``. The
+default active row stays in the table; this one is reported beside it:
+
+    .venv/bin/python scripts/fair_extra.py active-sweep OUT valley --ceilings 1.0,1.25,1.5 --drefs 0.75,1.0
+
 OUT is the ``--out`` of the survey-fair run; the requirement is ``--accuracy`` (0.5 m).
 Real DEMs need ``FISHERVIEW_DEM_DIR``.
 """
@@ -117,9 +126,61 @@ def hindsight(args, p):
                   f"{sum(c) / len(c):.1f} s, lawnmower / active {ratio_text(*bootstrap_ratio(c, a), None in ts, None in act)}")
 
 
+def active_sweep(args, p):
+    from fisherview.config import merge
+    tseeds = [int(x) for x in p.get("tune_seeds", [100])]
+    ceil_f = [float(v) for v in args.ceilings.split(",")]
+    dref_f = [float(v) for v in args.drefs.split(",")]
+    cells = []
+    for name, spec, roi in fj.fair_terrains(args.terrains)[0]:
+        base, terrain = fj.cell_scenario(p, spec, roi)
+        h = fj.requirement_height(base, args.accuracy)
+        cell = _cell(args.out, name, args.accuracy)
+        budget = float(yaml.safe_load((cell / "tuned.yaml").read_text())["budget_s"])
+        variants = []
+        for cf in ceil_f:
+            for df in dref_f:
+                o = {"active.max_agl_m": round(min(cf * h, base.safety.max_agl_m), 3),
+                     "information.density_range_m": round(df * h, 3)}
+                variants.append(({"ceiling_factor": cf, "dref_factor": df, **o},
+                                 cell / "active_tuning" / f"c{cf:g}_d{df:g}"))
+        cells.append((name, spec, roi, cell, budget, variants))
+    def cfg_of(spec, roi, seed, budget, v):
+        tc = fj.task_config(p, spec, roi, seed, args.accuracy, budget, "active")
+        return merge(tc, {k: val for k, val in v.items() if "." in k})
+    tasks = [{"kind": "survey", "cfg": cfg_of(spec, roi, s, budget, v), "dir": str(d / f"s{s}")}
+             for name, spec, roi, cell, budget, variants in cells for v, d in variants for s in tseeds]
+    run_tasks(tasks, ExperimentConfig(workers=args.workers), "fair_extra active-sweep: tuning", False)
+    tasks, chosen = [], []
+    for name, spec, roi, cell, budget, variants in cells:
+        for v, d in variants:
+            sc = fj._score(d, budget)
+            print(f"{name} {d.name}: mean t95 over seeds {tseeds} {sc[0]:.1f} s, final C {sc[2]:.3f}")
+        v, d = fj._best(variants, budget)
+        write_config(cell / "active_tuned.yaml", {"chosen": v, "from": str(d), "tune_seeds": tseeds,
+                                                  "budget_s": budget})
+        chosen.append((name, cell, budget, v))
+        tasks += [{"kind": "survey", "cfg": cfg_of(spec, roi, s, budget, v), "dir": str(cell / "active_tuned" / f"s{s}")}
+                  for s in range(args.seeds)]
+    run_tasks(tasks, ExperimentConfig(workers=args.workers), "fair_extra active-sweep: result seeds", False)
+    for name, cell, budget, v in chosen:
+        rows = {k: _times(cell / k, args.seeds) for k in ("active", "active_tuned", "tuned")}
+        at = rows["active_tuned"]
+        a = [budget if t is None else t for t in at]
+        print(f"{name}: active tuned on seeds {tseeds}: ceiling x{v['ceiling_factor']:g}, d_ref x{v['dref_factor']:g}: "
+              f"{['never' if t is None else round(t, 1) for t in at]}, mean {sum(a) / len(a):.1f} s")
+        for k in ("active", "tuned"):
+            ts = rows[k]
+            if ts is None:
+                continue
+            c = [budget if t is None else t for t in ts]
+            print(f"  {k}: mean {sum(c) / len(c):.1f} s; {k} / active tuned "
+                  f"{ratio_text(*bootstrap_ratio(c, a), None in ts, None in at)}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("mode", choices=("fixed", "hindsight"))
+    ap.add_argument("mode", choices=("fixed", "hindsight", "active-sweep"))
     ap.add_argument("out", type=Path, help="the survey-fair run's --out")
     ap.add_argument("terrains", nargs="+")
     ap.add_argument("--accuracy", type=float, default=0.5)
@@ -130,10 +191,12 @@ def main():
     ap.add_argument("--tuned", default="{}", help="fixed: the tuned lawnmower's coverage fields (JSON)")
     ap.add_argument("--top", type=int, default=3, help="hindsight: how many distinct geometries")
     ap.add_argument("--hindsight-out", help="hindsight: where its runs go (default OUT/hindsight)")
+    ap.add_argument("--ceilings", default="1.0,1.25,1.5", help="active-sweep: ceilings, multiples of the height")
+    ap.add_argument("--drefs", default="0.75,1.0", help="active-sweep: density references, multiples of the height")
     args = ap.parse_args()
     args.hindsight_out = args.hindsight_out or str(args.out / "hindsight")
     p = presets()[args.preset]["survey-fair"]
-    (fixed if args.mode == "fixed" else hindsight)(args, p)
+    {"fixed": fixed, "hindsight": hindsight, "active-sweep": active_sweep}[args.mode](args, p)
 
 
 if __name__ == "__main__":
