@@ -49,10 +49,14 @@ def test_shade_factor_is_the_renderers_light():
     assert shade_factor(-SUN_U) == pytest.approx(AMBIENT)
 
 
-def test_shading_map_matches_the_slow_reference_on_the_valley():
+def test_shading_map_matches_the_slow_reference_on_the_valley(monkeypatch):
+    from fisherview.evaluation import texture
     t = fv.Terrain.synthetic("valley", resolution=10.0)
     fast = shading_map(t, RESP, cell_m=30.0)
-    np.testing.assert_allclose(fast.weight, _slow_map(t, RESP, 30.0), rtol=1e-12)
+    slow = _slow_map(t, RESP, 30.0)
+    np.testing.assert_allclose(fast.weight, slow, rtol=1e-12)
+    monkeypatch.setattr(texture, "_MAP_BLOCK_ROWS", 7)   # blocks that split map cells
+    np.testing.assert_allclose(shading_map(t, RESP, cell_m=30.0).weight, slow, rtol=1e-12)
     # the valley has both sides: slopes turned from the sun get far fewer features
     assert fast.weight.min() < 0.5 < 1.5 < fast.weight.max()
 

@@ -45,6 +45,8 @@ SIFT_MAX_LOCATIONS = 11000.0
 #: the feature map: measured at this footprint (m), on cells of this size (m)
 MAP_FOOTPRINT_M = 0.14
 MAP_CELL_M = 10.0
+#: rows of the truth :func:`shading_map` takes at a time
+_MAP_BLOCK_ROWS = 256
 #: the renderer's clear colour (sky), 8-bit
 _SKY_RGB = np.array([0.55, 0.7, 0.9]) * 255.0
 #: the measuring camera: 720 x 540 px, 90° horizontal field of view
@@ -140,18 +142,22 @@ def shading_map(truth: Terrain, response: ShadingResponse, cell_m: float = MAP_C
     i1 = int(np.clip(np.ceil((xmax - truth.x0) / truth.resolution), i0 + 1, truth.shape[1]))
     j0 = int(np.clip(np.floor((ymin - truth.y0) / truth.resolution), 0, truth.shape[0] - 1))
     j1 = int(np.clip(np.ceil((ymax - truth.y0) / truth.resolution), j0 + 1, truth.shape[0]))
-    nrm = truth.normals[j0:j1, i0:i1]
-    ok = np.all(np.isfinite(nrm), axis=-1)
-    w = np.where(ok, response.rate(np.where(ok[..., None], nrm, [0.0, 0.0, 1.0])) / response.level_rate(), 0.0)
     cx = truth.x0 + (np.arange(i0, i1) + 0.5) * truth.resolution
-    cy = truth.y0 + (np.arange(j0, j1) + 0.5) * truth.resolution
-    ci = np.clip(np.floor((cx - xmin) / cell_m).astype(int), 0, nx - 1)
-    cj = np.clip(np.floor((cy - ymin) / cell_m).astype(int), 0, ny - 1)
-    CJ, CI = np.meshgrid(cj, ci, indexing="ij")
-    tot = np.zeros((ny, nx))
-    cnt = np.zeros((ny, nx))
-    np.add.at(tot, (CJ[ok], CI[ok]), w[ok])
-    np.add.at(cnt, (CJ[ok], CI[ok]), 1.0)
+    ci = np.clip(np.floor((cx - xmin) / cell_m).astype(np.int64), 0, nx - 1)
+    level = response.level_rate()
+    tot = np.zeros(ny * nx)
+    cnt = np.zeros(ny * nx)
+    for a in range(j0, j1, _MAP_BLOCK_ROWS):   # a few MB at a time on a large truth
+        b = min(a + _MAP_BLOCK_ROWS, j1)
+        nrm = truth.normals[a:b, i0:i1]
+        ok = np.all(np.isfinite(nrm), axis=-1)
+        w = response.rate(np.where(ok[..., None], nrm, [0.0, 0.0, 1.0])) / level
+        cy = truth.y0 + (np.arange(a, b) + 0.5) * truth.resolution
+        cj = np.clip(np.floor((cy - ymin) / cell_m).astype(np.int64), 0, ny - 1)
+        idx = (cj[:, None] * nx + ci[None, :])[ok]
+        tot += np.bincount(idx, weights=w[ok], minlength=ny * nx)
+        cnt += np.bincount(idx, minlength=ny * nx)
+    tot, cnt = tot.reshape(ny, nx), cnt.reshape(ny, nx)
     weight = np.where(cnt > 0, np.clip(tot / np.maximum(cnt, 1.0), 0.02, 5.0), 1.0)
     return FeatureMap(float(xmin), float(ymin), float(cell_m), weight)
 
