@@ -131,6 +131,8 @@ DETAIL_MAX_M = 64.0
 DETAIL_BETA = 0.25
 #: unit vector towards the sun (south-west, 40° above the horizon)
 SUN = (-0.54, -0.54, 0.64)
+#: the same, normalised
+SUN_UNIT = tuple(float(v) for v in np.asarray(SUN) / np.linalg.norm(SUN))
 #: the share of the light a surface turned away from the sun still gets (sky light): a
 #: fragment's brightness is its colour x (AMBIENT + (1 - AMBIENT) max(n . sun, 0))
 AMBIENT = 0.35
@@ -139,8 +141,7 @@ AMBIENT = 0.35
 def shade_factor(normals) -> np.ndarray:
     """The renderer's sun shading of surfaces with these unit normals (..., 3): AMBIENT on
     the side turned away from the sun, 1 facing it."""
-    s = np.asarray(SUN, dtype=float) / np.linalg.norm(SUN)
-    return AMBIENT + (1.0 - AMBIENT) * np.clip(np.asarray(normals, dtype=float) @ s, 0.0, None)
+    return AMBIENT + (1.0 - AMBIENT) * np.clip(np.asarray(normals, dtype=float) @ np.asarray(SUN_UNIT), 0.0, None)
 #: exposure time, s: motion blur is the ground speed times this, over the pixel footprint
 EXPOSURE_S = 1.0 / 500.0
 #: sensor noise: standard deviation sqrt(READ² + GAIN * I) in 8-bit levels (I the level)
@@ -206,7 +207,7 @@ class TerrainRenderer:
         self.prog["detail_min_m"].value = float(detail_min_m)
         self.prog["detail_max_m"].value = float(DETAIL_MAX_M)
         self.prog["beta"].value = float(DETAIL_BETA)
-        self.prog["sun"].value = tuple(float(v) for v in np.asarray(SUN) / np.linalg.norm(SUN))
+        self.prog["sun"].value = SUN_UNIT
         self.prog["ambient"].value = float(AMBIENT)
         self.exposure_s = float(exposure_s)
         self.noise = bool(noise)

@@ -30,6 +30,7 @@ import numpy as np
 from ..camera import Camera
 from ..errors import InputError
 from ..terrain import Terrain
+from .render import SUN_UNIT, shade_factor
 
 __all__ = ["FeatureDensity", "FeatureMap", "ShadingResponse", "measure_feature_map", "FOOTPRINTS_M",
            "SIFT_MAX_LOCATIONS", "measure_feature_density", "measure_shading_response", "shading_map", "texture_key"]
@@ -101,7 +102,6 @@ class ShadingResponse(NamedTuple):
 
     def rate(self, normals) -> np.ndarray:
         """Features per megapixel on ground with these unit normals (..., 3)."""
-        from .render import shade_factor
         nrm = np.asarray(normals, dtype=float)
         s = np.clip(shade_factor(nrm), self.shade[0], self.shade[-1])
         lr = np.interp(s, np.asarray(self.shade), np.log(np.asarray(self.per_mpx)))
@@ -169,11 +169,10 @@ def measure_shading_response(tilts_deg=(0, 10, 20, 30, 40, 50), azimuths_deg=(0,
     its normal at :data:`MAP_FOOTPRINT_M` from 4 positions (the median of the distinct
     keypoints per megapixel, no cap, no sensor noise), then a least-squares fit of log rate
     = piecewise-linear in the shading (``knots``) + γ log n_z. About 80 s."""
-    from .render import SUN, TerrainRenderer, shade_factor
+    from .render import TerrainRenderer
     W, H, hfov = _MEASURE_CAMERA
     cam = Camera(W, H, hfov, 1.0)
-    sun = np.asarray(SUN, dtype=float) / np.linalg.norm(SUN)
-    saz = math.atan2(sun[1], sun[0])
+    saz = math.atan2(SUN_UNIT[1], SUN_UNIT[0])
     sift = _uncapped_sift()
     X, Y = np.meshgrid(np.arange(301.0), np.arange(301.0))
     shades, nzs, rates = [], [], []
