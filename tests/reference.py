@@ -45,9 +45,10 @@ def line_of_sight_clear(terrain, L, P):
 
 
 def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, max_range=None,
-                density_range=None):
+                density_range=None, feature_weight=None):
     """(w, F) of cell (j, i) in ``view``, or None when not observed. With ``density_range``
-    (d_ref, m) w also carries the feature-density factor min(1, (d_ref / d)²)."""
+    (d_ref, m) w also carries the feature-density factor min(1, (d_ref / d)²); with
+    ``feature_weight`` (an array of the terrain's shape) the cell's weight."""
     L = np.array([terrain.centers_x[i], terrain.centers_y[j], terrain.elevation[j, i]])
     P = view.position
     R = view.world_from_camera
@@ -70,6 +71,8 @@ def observation(terrain, camera, view, j, i, sigma_k_deg=30.0, occlusion=True, m
     w = math.exp(-alpha ** 2 / (2 * math.radians(sigma_k_deg) ** 2))
     if density_range is not None:
         w *= min(1.0, (density_range / n) ** 2)
+    if feature_weight is not None:
+        w *= feature_weight[j, i]
     J = np.eye(3) / n - np.outer(d, d) / n ** 3          # eq. 11
     Sigma_inv = np.eye(3) / camera.sigma_bearing_rad ** 2
     return w, J.T @ Sigma_inv @ J                        # eq. 2

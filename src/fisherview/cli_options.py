@@ -60,6 +60,10 @@ SCENARIO = [
         dict(type=float, help="metres: views farther than this give (range / distance)^2 of their information, "
                               "as a cell yields fewer features at a coarser GSD (default: the requirement's height with "
                               "--accuracy/--gsd, else off as in the paper; inf: off)")),
+    Opt("--feature-prior", "information.feature_prior",
+        dict(choices=["none", "scene"], help="scene: weigh each cell's information by the features the scene is "
+                                              "expected to yield there (the orthophoto's feature map, else the sun's "
+                                              "shading of the DEM's slopes); none: every cell alike (the paper)")),
     Opt("--no-occlusion", "information.occlusion", _store_true("ignore terrain occlusion (the paper's model)"),
         to_cfg=lambda v: not v, from_cfg=lambda d: not d),
     Opt("--evaluator", "evaluation.evaluator", dict(choices=["fast", "none"], help="progress evaluator")),

@@ -36,6 +36,7 @@ __all__ = ["ScenarioConfig", "CameraConfig", "VehicleConfig", "SafetyConfig", "A
 
 #: standard gravity, m/s² (the coordinated-turn bank limit)
 G = 9.80665
+FEATURE_PRIORS = ("none", "scene")   #: ``information.feature_prior``'s choices
 
 
 # ------------------------------------------------------------------ the parts
@@ -274,6 +275,9 @@ class InformationConfig(Config):
     """None: one landmark per cell (the paper). Metres: views farther than this give
     ``(d_ref / d)²`` of their information (fewer features per cell at a coarser GSD).
     A requirement (``--accuracy``/``--gsd``) sets it to its height; ``inf`` turns it off."""
+    feature_prior: str = "none"
+    """``none``: every cell alike (the paper); ``scene``: each cell's information times the features
+    the scene should yield there (:func:`fisherview.jobs.common.feature_prior_weight`)."""
 
     def validate(self):
         if self.prior_sigma_m is not None and not (self.prior_sigma_m > 0 and math.isfinite(self.prior_sigma_m)):
@@ -284,11 +288,13 @@ class InformationConfig(Config):
             raise InputError("--prior-sigma-h needs --prior-sigma (the prior DEM's vertical accuracy)")
         if self.density_range_m is not None and not self.density_range_m > 0:
             raise InputError(f"--density-range must be positive metres (inf: off), got {self.density_range_m}")
+        if self.feature_prior not in FEATURE_PRIORS:
+            raise InputError(f"--feature-prior must be one of {', '.join(FEATURE_PRIORS)}, got {self.feature_prior!r}")
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
         for key, default in (("completeness_m", None), ("prior_sigma_m", None), ("prior_sigma_h_m", 0.0),
-                             ("density_range_m", None)):
+                             ("density_range_m", None), ("feature_prior", "none")):
             if d[key] == default:
                 del d[key]
         return d

@@ -118,6 +118,11 @@ class InformationMap:
         metres: an observation from ``d > d_ref`` carries ``(d_ref / d)²`` of its
         information, as the features a cell yields fall with the pixels it covers
         (:func:`fisherview.kernels.cell_info`).
+    feature_weight : None (the paper: every cell yields the same features) or an array of
+        the terrain's shape, > 0: how many features a cell yields over the average (a
+        feature prior: from the sun and the slopes, or an orthophoto; mean about 1). Every
+        observation of a cell carries this factor of its information, so a dark cell needs
+        more or closer views to reach the same bound. Cells outside the ROI are ignored.
 
     The map holds information for the ROI's bounding window only; cells outside the
     ROI have NaN bounds. ``version`` changes on every commit and reset (planners that
@@ -128,7 +133,8 @@ class InformationMap:
     def __init__(self, terrain: Terrain, camera: Camera, criterion: str = "E", sigma_max: float = 1.0,
                  sigma_k_deg: float = 30.0, occlusion: bool = True, max_range: float | None = None,
                  completeness_m: float | None = None, prior_sigma_m: float | None = None,
-                 prior_sigma_h_m: float = 0.0, density_range_m: float | None = None):
+                 prior_sigma_h_m: float = 0.0, density_range_m: float | None = None,
+                 feature_weight: np.ndarray | None = None):
         if not isinstance(terrain, Terrain):
             raise InputError("terrain must be a fisherview.Terrain")
         if not isinstance(camera, Camera):
@@ -149,6 +155,15 @@ class InformationMap:
             raise InputError(f"the prior DEM's horizontal accuracy must be zero or positive metres, got {prior_sigma_h_m}")
         if density_range_m is not None and not (density_range_m > 0 and math.isfinite(density_range_m)):
             raise InputError(f"the density reference distance must be positive metres, got {density_range_m}")
+        if feature_weight is not None:
+            feature_weight = np.asarray(feature_weight, dtype=float)
+            if feature_weight.shape != terrain.shape:
+                raise InputError(f"the feature weight must have the terrain's shape {terrain.shape}, "
+                                 f"got {feature_weight.shape}")
+            fw_roi = feature_weight[terrain.roi_mask]
+            if not (np.all(np.isfinite(fw_roi)) and np.all(fw_roi > 0)):
+                raise InputError("the feature weight must be positive and finite over the ROI")
+        self.feature_weight = feature_weight
         self.density_range_m = None if density_range_m is None else float(density_range_m)
         self.completeness_m = None if completeness_m is None else float(completeness_m)
         self.prior_sigma_m = None if prior_sigma_m is None else float(prior_sigma_m)
@@ -162,7 +177,7 @@ class InformationMap:
         self.max_range = None if max_range is None else float(max_range)
 
         self._scene = K.build_scene(terrain.elevation, terrain.normals, terrain.roi_mask, terrain.area,
-                                    terrain.resolution)
+                                    terrain.resolution, feature_weight)
         roi_z = terrain.elevation[terrain.roi_mask]
         self._params = K.make_params(terrain.x0, terrain.y0, terrain.resolution, float(roi_z.min()),
                                      float(roi_z.max()), camera.tan_half_h, camera.tan_half_v,
@@ -172,12 +187,14 @@ class InformationMap:
         self.reset()
 
     @classmethod
-    def from_config(cls, terrain: Terrain, camera: Camera, info) -> "InformationMap":
-        """The map an :class:`~fisherview.config.InformationConfig` describes."""
+    def from_config(cls, terrain: Terrain, camera: Camera, info, feature_weight=None) -> "InformationMap":
+        """The map an :class:`~fisherview.config.InformationConfig` describes (its
+        ``feature_prior`` names where ``feature_weight`` comes from; the jobs build it)."""
         return cls(terrain, camera, info.criterion, info.sigma_max, info.sigma_k_deg, info.occlusion,
                    completeness_m=info.completeness_m, prior_sigma_m=info.prior_sigma_m,
                    prior_sigma_h_m=info.prior_sigma_h_m,
-                   density_range_m=None if info.density_range_m == math.inf else info.density_range_m)
+                   density_range_m=None if info.density_range_m == math.inf else info.density_range_m,
+                   feature_weight=feature_weight)
 
     # ------------------------------------------------- read-only views for planners
     @property

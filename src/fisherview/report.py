@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import InformationConfig
 from .errors import InputError
-from .io.runs import atomic_write_text, read_config, read_csv
+from .io.runs import atomic_write_text, read_config, read_csv, run_information_map
 
 
 def _run_dirs(root: Path) -> list[Path]:
@@ -122,7 +121,6 @@ def build_report(root: Path) -> Path:
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    from .information import InformationMap
     from .jobs.evaluate_job import load_views
     from .scenario import camera_from_config, terrain_from_spec, truth_terrain
     root = Path(root)
@@ -152,8 +150,7 @@ def build_report(root: Path) -> Path:
         Z = t.elevation[::step, ::step]
         X, Y = t.centers_x[::step], t.centers_y[::step]
         x0, y0 = t.bounds[0], t.bounds[1]
-        info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
-        imap = InformationMap.from_config(t, cam, info)
+        imap = run_information_map(d, cfg, t, cam)
         imap.add((P, R))
         bound = imap.bounds()
         f3 = go.Figure()

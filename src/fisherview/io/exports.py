@@ -25,7 +25,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from ..camera import Camera, attitude_from_world_from_camera, matrix_from_quaternion, quaternion_from_matrix
-from ..config import InformationConfig, VehicleConfig
+from ..config import VehicleConfig
 from ..errors import InputError
 from ..safety import SafetyChecker, SafetyLimits
 from .missions import qgc_geofence
@@ -247,10 +247,9 @@ def _colmap(folder: Path, P, R, camera: Camera):
 
 
 def _geotiffs(folder: Path, run_dir: Path, cfg, P, R, terrain, camera):
-    from ..information import InformationMap
     from ..io.geotiff import write_grid_geotiff
-    info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
-    imap = InformationMap.from_config(terrain, camera, info)
+    from ..io.runs import run_information_map
+    imap = run_information_map(run_dir, cfg, terrain, camera)
     imap.add((P, R))
     write_grid_geotiff(folder / "bound.tif", terrain, imap.bounds(), "Cramer-Rao bound (m)")
     write_grid_geotiff(folder / "observations.tif", terrain, imap.counts().astype(float), "views observing the cell")

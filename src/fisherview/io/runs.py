@@ -209,3 +209,26 @@ def prepare_run_dir(out, cfg: dict, overwrite: bool = False) -> str:
     except OSError as exc:
         raise InputError(f"cannot write to output folder {out}: {exc.strerror or exc}") from None
     return "new"
+
+
+#: the planner's per-cell feature weight of a run (``information.feature_prior`` other than none)
+FEATURE_WEIGHT_FILE = "feature_weight.npy"
+
+
+def run_information_map(run_dir, cfg: dict, terrain, camera):
+    """The information map a run planned with, rebuilt from its ``config.yaml`` (``cfg``)
+    and, when it used a feature prior, the weight it kept in :data:`FEATURE_WEIGHT_FILE`
+    (pictures, exports and validation then show the bound the planner saw)."""
+    from ..config import InformationConfig
+    from ..information import InformationMap
+    info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
+    weight = None
+    if info.feature_prior != "none":
+        f = Path(run_dir) / FEATURE_WEIGHT_FILE
+        try:
+            weight = np.load(f)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{f}: the run's feature weight cannot be read ({exc})") from None
+        if weight.shape != terrain.shape:
+            raise InputError(f"{f}: the feature weight has shape {weight.shape}, the run's grid {terrain.shape}")
+    return InformationMap.from_config(terrain, camera, info, weight)

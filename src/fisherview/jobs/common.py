@@ -37,16 +37,23 @@ def evaluation_columns(e_max):
     return cols
 
 
-def ortho_for(cfg, truth):
-    """The orthophoto as a :class:`~fisherview.evaluation.render.Orthophoto`: RGB uint8
-    resampled to the truth grid (south-up rows, reprojected when it is in another CRS),
-    the grid's bounds and the *source's* ground pixel size in the truth's CRS (metres),
-    where the renderer's fine-detail layer starts; None for built-in terrains."""
+def orthophoto_path(cfg) -> str | None:
+    """The run's orthophoto: ``ortho`` if given, else ``<dem>_color.tif`` beside a DEM when
+    it exists; None for built-in terrains."""
     spec = str(cfg["terrain"])
     ortho_path = cfg.get("ortho")
     if ortho_path is None and spec.endswith(".tif"):
         cand = Path(spec).with_name(Path(spec).stem + "_color.tif")
         ortho_path = str(cand) if cand.is_file() else None
+    return ortho_path
+
+
+def ortho_for(cfg, truth):
+    """The orthophoto as a :class:`~fisherview.evaluation.render.Orthophoto`: RGB uint8
+    resampled to the truth grid (south-up rows, reprojected when it is in another CRS),
+    the grid's bounds and the *source's* ground pixel size in the truth's CRS (metres),
+    where the renderer's fine-detail layer starts; None for built-in terrains."""
+    ortho_path = orthophoto_path(cfg)
     if ortho_path is None:
         return None
     import rasterio
@@ -124,6 +131,41 @@ def scene_texture(cfg, truth, ortho=None):
     except OSError as exc:
         print(f"warning: cannot keep the measured texture in {path}: {exc}", file=sys.stderr)
     return d
+
+
+def feature_prior_weight(cfg, terrain, prior: str | None = None):
+    """The planner's per-cell feature weight (an array of ``terrain``'s shape for
+    :class:`~fisherview.information.InformationMap`'s ``feature_weight``), or None, from
+    ``information.feature_prior`` (``prior`` overrides it):
+
+    * ``none``: None (every cell alike, the paper);
+    * ``scene``: what the scene is expected to yield, from inputs a user has before the
+      flight and from the *planning* DEM (not the judge's truth): for a DEM with its
+      orthophoto, the orthophoto's measured feature map (:func:`scene_texture`'s, cached);
+      otherwise the built-in texture's measured response to the sun's shading and the
+      tilt of the planning DEM's own slopes
+      (:func:`~fisherview.evaluation.texture.shading_map`, 10 m cells).
+    """
+    if prior is None:
+        prior = (cfg.get("information") or {}).get("feature_prior", "none")
+    if prior == "none":
+        return None
+    if prior != "scene":
+        raise InputError(f"unknown feature prior {prior!r}; choose none or scene")
+    from ..evaluation.fast import calibration
+    from ..evaluation.texture import ShadingResponse, shading_map
+    fmap = None
+    if orthophoto_path(cfg) is not None:
+        from ..scenario import truth_terrain
+        fmap = scene_texture(cfg, truth_terrain(cfg)).fmap
+    if fmap is None:
+        d = (calibration().get("texture_builtin") or {}).get("shading")
+        if not d:
+            raise InputError("fast_evaluator_calibration.yaml has no texture_builtin.shading for --feature-prior "
+                             "scene: run scripts/calibrate_fast_evaluator.py --measure-shading")
+        fmap = shading_map(terrain, ShadingResponse.from_dict(d))
+    x, y = np.meshgrid(terrain.centers_x, terrain.centers_y)
+    return fmap.at(x, y)
 
 
 def make_fast_evaluator(cfg, camera, texture=None, **overrides):

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import matrix_from_quaternion
-from ..config import EvaluateConfig, InformationConfig, ValidateConfig
+from ..config import EvaluateConfig, ValidateConfig
 from ..errors import InputError
-from ..io.runs import atomic_write_text, read_config, read_csv, save_npy, write_csv
+from ..io.runs import atomic_write_text, read_config, read_csv, run_information_map, save_npy, write_csv
 from ..scenario import camera_from_config, truth_terrain
 from .common import ortho_for, progress
 
@@ -159,7 +159,6 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     suffix = validate_suffix(cfg_val)
     from scipy.stats import spearmanr
 
-    from ..information import InformationMap
     from ..scenario import terrain_from_spec
     run_dir = Path(run_dir)
     cfg = read_config(run_dir)
@@ -175,10 +174,9 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
                      suffix=suffix)
     err = np.load(err_file)
     camera = camera_from_config(cfg["camera"])
-    info = InformationConfig.from_dict(cfg.get("information"))   # older runs: the defaults
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
                           cfg.get("origin"))
-    imap = InformationMap.from_config(terrain, camera, info)
+    imap = run_information_map(run_dir, cfg, terrain, camera)
     imap.add((P, R))
     bound = imap.bounds()
     truth = truth_terrain(cfg)

@@ -11,11 +11,13 @@ from ..camera import quaternion_from_matrix
 from ..config import NBVConfig
 from ..errors import InputError
 from ..information import InformationMap
-from ..io.runs import prepare_run_dir, read_csv, run_is_complete, write_config, write_csv
+from ..io.runs import FEATURE_WEIGHT_FILE, prepare_run_dir, read_csv, run_is_complete, save_npy, write_config, \
+    write_csv
 from ..nbv import greedy_select, nbv_candidates
 from ..scenario import check_budget, terrain_from_spec
 from ..utilities import UTILITIES, make_utility
-from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
+from .common import announce_long_run, evaluation_columns, feature_prior_weight, make_fast_evaluator, metrics_row, \
+    progress
 
 VIEW_COLUMNS = ["order", "x", "y", "z", "qw", "qx", "qy", "qz", "agl", "utility", "candidate"]
 
@@ -57,12 +59,15 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
     sc = cfg.scenario
     check_budget(d)   # memory of the planning grid and the truth, from the DEM's metadata only
     terrain = terrain_from_spec(sc.terrain, sc.resolution, sc.roi, sc.terrain_seed, sc.origin)
+    fweight = feature_prior_weight(d, terrain)   # before the run folder: its errors leave nothing
     status = prepare_run_dir(out, d, overwrite)
     if status == "same" and nbv_is_complete(cfg, out):
         return out
     nbv_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    mk = lambda: InformationMap.from_config(terrain, camera, info)
+    if fweight is not None:
+        save_npy(out / FEATURE_WEIGHT_FILE, fweight)
+    mk = lambda: InformationMap.from_config(terrain, camera, info, fweight)
     imap = mk()
     utility = make_utility(cfg.metric, imap, sc.seed)
     report = imap if cfg.metric in ("fisher", "random") else mk()

@@ -18,14 +18,16 @@ import numpy as np
 from ..config import SurveyConfig
 from ..errors import InputError
 from ..information import InformationMap
-from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, save_npz, write_config, write_csv
+from ..io.runs import FEATURE_WEIGHT_FILE, atomic_write_text, prepare_run_dir, run_is_complete, save_npy, save_npz, \
+    write_config, write_csv
 from ..plausibility import check_roi_larger_than_footprint, check_time_budget, check_wind, lawnmower_estimate
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import check_budget, judged_images, terrain_from_spec
 from ..simulate import ActiveFlight, fly_coverage, pose_rows, safe_start, start_state
 from ..utilities import SURVEY_UTILITIES, make_utility
 from ..vehicle import FixedWing
-from .common import announce_long_run, evaluation_columns, make_fast_evaluator, metrics_row, progress
+from .common import announce_long_run, evaluation_columns, feature_prior_weight, make_fast_evaluator, metrics_row, \
+    progress
 
 __all__ = ["run_survey", "survey_is_complete", "VIEW_COLUMNS", "TRAJ_COLUMNS"]
 
@@ -216,6 +218,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     check_budget(d)   # memory of the planning grid and the truth, from the DEM's metadata only
     terrain = terrain_from_spec(sc.terrain, sc.resolution, sc.roi, sc.terrain_seed, sc.origin)
     check_survey(cfg, terrain, camera)
+    fweight = feature_prior_weight(d, terrain)   # before the run folder: its errors leave nothing
     status = prepare_run_dir(out, d, overwrite)
     if status == "same" and (out / "summary.json").is_file():
         return out
@@ -224,7 +227,9 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     write_config(out / "config.yaml", d)
     estimate = survey_time_estimate(cfg, terrain, camera)
     info = cfg.information
-    imap = InformationMap.from_config(terrain, camera, info)
+    if fweight is not None:
+        save_npy(out / FEATURE_WEIGHT_FILE, fweight)
+    imap = InformationMap.from_config(terrain, camera, info, fweight)
     safety = SafetyChecker(terrain, limits)
     if cfg.planner == "active":
         flight, extra = _fly_active(cfg, terrain, imap, vehicle, safety, wind, out / "checkpoint.npz", show_progress)
@@ -241,7 +246,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
     ev_cfg = cfg.evaluation
     evaluator = make_fast_evaluator(d, camera) if ev_cfg.evaluator == "fast" else None
     e_max = tuple(ev_cfg.e_max)
-    replay = InformationMap.from_config(terrain, camera, info)
+    replay = InformationMap.from_config(terrain, camera, info, fweight)
     rows, err = _evaluate_progress(cfg, replay, evaluator, P, R, vt, e_max, show_progress)
     cols = ["time", "n_images", "uncertainty", "observed", "complete_pred", "precision", "completeness"]
     cols += evaluation_columns(e_max)

@@ -55,6 +55,7 @@ class Scene(NamedTuple):
     normals: np.ndarray     #: (3, ny, nx) float64 unit normals, planar (SIMD reads one component per row)
     roi_w: np.ndarray       #: (wny, wnx) bool, ROI mask over the window
     area_w: np.ndarray      #: (wny, wnx) float64 surface area per ROI cell, m², 0 outside the ROI
+    fw_w: np.ndarray        #: (wny, wnx) float64 feature weight per window cell (features over the average; 1: the paper)
     zblo: np.ndarray        #: (nby, nbx) lowest ROI elevation per ZBLOCK² window block (+inf: none)
     zbhi: np.ndarray        #: (nby, nbx) highest ROI elevation per block (-inf: none)
     mip: np.ndarray         #: max-mip pyramid of the bilinear terrain, levels packed in 1D

@@ -111,12 +111,15 @@ def cell_info(sc, prm, j, i, px, py, pz, w, idist):
     multiplied by ``min(1, d_ref² / d²)``: the cell stands for the features in it, whose
     number falls as 1/d² (the pixels it covers) beyond ``d_ref``, where one pixel's ground
     size becomes coarser than the one the requirement asks for; nearer views add no more,
-    as the surface is wanted at the cell's scale, not finer."""
+    as the surface is wanted at the cell's scale, not finer. They are also multiplied by
+    the cell's feature weight ``sc.fw_w`` (1 everywhere unless a feature prior is given:
+    a cell with a fraction of the average features gives that fraction of the bearings)."""
     res = prm.res
     dx = (prm.x0 + (i + 0.5) * res) - px
     dy = (prm.y0 + (j + 0.5) * res) - py
     dz = sc.elev[j, i] - pz
     s = w * prm.invs2 * idist * idist * min(1.0, prm.dref2 * idist * idist)   # dref2 = inf: off (x 1.0 exactly)
+    s *= sc.fw_w[j - sc.wj0, i - sc.wi0]                                       # 1.0 without a prior: exact
     ux = dx * idist
     uy = dy * idist
     uz = dz * idist
