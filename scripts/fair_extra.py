@@ -26,6 +26,14 @@ default active row stays in the table; this one is reported beside it:
 
     .venv/bin/python scripts/fair_extra.py active-sweep OUT valley --ceilings 1.0,1.25,1.5 --drefs 0.75,1.0
 
+``variant``: the active planner with given settings (``--set`` JSON of dotted config
+fields), on the calibration seeds (``--on tune``, into ``CELL/variant_tuning/NAME``) or on
+the result seeds (``--on result``, into ``CELL/NAME``), reported beside the default active
+row and the tuned lawnmower with bootstrap intervals (session 13: the feature prior):
+
+    .venv/bin/python scripts/fair_extra.py variant OUT valley --name active_fprior \
+        --set '{"information.feature_prior": "scene"}' --on tune
+
 OUT is the ``--out`` of the survey-fair run; the requirement is ``--accuracy`` (0.5 m).
 Real DEMs need ``FISHERVIEW_DEM_DIR``.
 """
@@ -178,9 +186,44 @@ def active_sweep(args, p):
                   f"{ratio_text(*bootstrap_ratio(c, a), None in ts, None in at)}")
 
 
+def variant(args, p):
+    from fisherview.config import merge
+    over = json.loads(args.set)
+    seeds = [int(x) for x in p.get("tune_seeds", [100])] if args.on == "tune" else list(range(args.seeds))
+    tasks, cells = [], []
+    for name, spec, roi in fj.fair_terrains(args.terrains)[0]:
+        cell = _cell(args.out, name, args.accuracy)
+        budget = float(yaml.safe_load((cell / "tuned.yaml").read_text())["budget_s"])
+        d = cell / "variant_tuning" / args.name if args.on == "tune" else cell / args.name
+        cells.append((name, cell, budget, d))
+        for s in seeds:
+            tc = merge(fj.task_config(p, spec, roi, s, args.accuracy, budget, "active"), over)
+            tasks.append({"kind": "survey", "cfg": tc, "dir": str(d / f"s{s}")})
+    run_tasks(tasks, ExperimentConfig(workers=args.workers), f"fair_extra variant {args.name}", False)
+    for name, cell, budget, d in cells:
+        if args.on == "tune":
+            ref = cell / "active_tuning" / "c1_d1"
+            for k, dd in (("variant", d), ("default active", ref)):
+                sc = fj._score(dd, budget) if dd.is_dir() else None
+                if sc is not None:
+                    print(f"{name} {k}: mean t95 over seeds {seeds} {sc[0]:.1f} s, final C {sc[2]:.3f}")
+            continue
+        vt = _times(d, args.seeds)
+        a = [budget if t is None else t for t in vt]
+        print(f"{name} {args.name} {over}: {['never' if t is None else round(t, 1) for t in vt]}, "
+              f"mean {sum(a) / len(a):.1f} s")
+        for k in ("active", "tuned"):
+            ts = _times(cell / k, args.seeds)
+            if ts is None:
+                continue
+            c = [budget if t is None else t for t in ts]
+            print(f"  {k}: mean {sum(c) / len(c):.1f} s; {k} / {args.name} "
+                  f"{ratio_text(*bootstrap_ratio(c, a), None in ts, None in vt)}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("mode", choices=("fixed", "hindsight", "active-sweep"))
+    ap.add_argument("mode", choices=("fixed", "hindsight", "active-sweep", "variant"))
     ap.add_argument("out", type=Path, help="the survey-fair run's --out")
     ap.add_argument("terrains", nargs="+")
     ap.add_argument("--accuracy", type=float, default=0.5)
@@ -193,10 +236,13 @@ def main():
     ap.add_argument("--hindsight-out", help="hindsight: where its runs go (default OUT/hindsight)")
     ap.add_argument("--ceilings", default="1.0,1.25,1.5", help="active-sweep: ceilings, multiples of the height")
     ap.add_argument("--drefs", default="0.75,1.0", help="active-sweep: density references, multiples of the height")
+    ap.add_argument("--name", default="active_variant", help="variant: the row's folder name")
+    ap.add_argument("--set", default="{}", help="variant: the active planner's config fields (JSON, dotted keys)")
+    ap.add_argument("--on", choices=("tune", "result"), default="tune", help="variant: calibration or result seeds")
     args = ap.parse_args()
     args.hindsight_out = args.hindsight_out or str(args.out / "hindsight")
     p = presets()[args.preset]["survey-fair"]
-    {"fixed": fixed, "hindsight": hindsight, "active-sweep": active_sweep}[args.mode](args, p)
+    {"fixed": fixed, "hindsight": hindsight, "active-sweep": active_sweep, "variant": variant}[args.mode](args, p)
 
 
 if __name__ == "__main__":
