@@ -87,3 +87,26 @@ def test_task_configs_follow_the_requirement():
     assert tuple(p.evaluation.e_max) == (0.25,) and p.start.corner == "ne"
     t = task_config({}, "valley", None, 0, 0.5, 300.0, "tuned", {"coverage.agl_m": 81.0})
     assert t.coverage.agl_m == 81.0 and t.coverage.lane_order == "shortest" and t.coverage.fly_from_start
+
+
+def test_trigger_interval_sets_the_active_rate_and_the_lawnmowers_fast_overlap():
+    """With the camera's fastest trigger in the preset, active images that often and the
+    lawnmower's stage-2 overlap fires the camera that often on level ground."""
+    from fisherview.jobs.fair_job import _forward_overlaps, cell_scenario, fast_trigger_overlap
+    from fisherview.planners.grid import grid_spacing
+    p = {"trigger_interval_s": 1.0}
+    a = task_config(p, "valley", None, 1, 0.5, 300.0, "active")
+    assert a.active.view_interval_s == 1.0
+    assert task_config({}, "valley", None, 1, 0.5, 300.0, "active").active.view_interval_s == 2.0
+    t = task_config(p, "valley", None, 0, 0.5, 300.0, "tuned", {"coverage.agl_m": 64.8})
+    assert t.coverage.forward_overlap == 0.8            # the tuned lawnmower only by the sweep's choice
+    base, _ = cell_scenario(p, "valley", None)
+    for h in (40.0, 64.8, 108.0, 200.0):
+        fo = fast_trigger_overlap(base, h, 1.0)
+        _, photo = grid_spacing(base.camera.camera(), h, 0.75, fo)
+        dt = photo / base.vehicle.airspeed_mps
+        assert dt <= 1.0 + 1e-9 and dt > 0.99          # fires every second, rounded towards faster
+    fos = _forward_overlaps(p, base, 64.8)
+    assert fos[0] is None and 0.8 < fos[1] < 0.9
+    assert _forward_overlaps({}, base, 64.8) == [None]
+    assert _forward_overlaps({"trigger_interval_s": 5.0}, base, 64.8) == [None]   # slower than 0.8: not tried

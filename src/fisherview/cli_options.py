@@ -96,6 +96,9 @@ SURVEY = [
     Opt("--max-agl", "safety.max_agl_m", dict(type=float, help="maximum height above ground, m")),
     Opt("--geofence-margin", "safety.geofence_margin_m", dict(type=float, help="geofence = ROI + margin, m")),
     Opt("--depth", "active.depth", dict(type=int, help="planning depth, segments")),
+    Opt("--view-interval", "active.view_interval_s",
+        dict(type=float, help="active planner: an image every ... seconds (default 2, the paper; at most one "
+                              "segment; set it to the camera's fastest trigger)")),
     Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "7", "5"], help="primitive set")),
     Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
     Opt("--side-overlap", "coverage.side_overlap", dict(type=float, help="coverage lanes' side overlap")),

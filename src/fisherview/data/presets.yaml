@@ -45,6 +45,9 @@ paper:
     colmap_seeds: 1
     colmap_marks: 2
     colmap_image_scale: 0.5
+    # the camera's fastest trigger, seconds, for both: active images that often; the
+    # lawnmower's sweep tries the forward overlap that fires that often (session 13)
+    trigger_interval_s: 1.0
     sweep:
       height_factor: [0.6, 0.75, 1.0, 1.25]
       side_overlap: [0.5, 0.6, 0.75]

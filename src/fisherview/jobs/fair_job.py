@@ -19,13 +19,17 @@ with their bundled ROIs, when the DEM folder is there) and every requirement ``a
    (factors of the requirement's height) x side overlap x lane direction (fastest, or
    along the contours, which on a slope keeps the height above ground that "fastest"
    gives away to shorter up-and-down lanes). Stage 2, at the best of stage 1:
-   cross-hatch x images in turns. The chosen
+   cross-hatch x images in turns x forward overlap (the stage-1 0.8 and, with
+   ``trigger_interval_s``, the overlap at which the camera fires that often, when higher:
+   :func:`fast_trigger_overlap`). The chosen
    configuration is the one with the earliest time to 95 % completeness at ``a``
    (ties: shorter flight) and is written to ``tuned.yaml``.
 3. **Results** (seeds 0..n-1; the seed picks the start of every planner, corner and
    place along the edge, and the judge's noise): ``active`` (the Fisher planner, planning and judged for ``a``),
    ``tuned`` (the chosen lawnmower) and ``paper`` (the paper's lawnmower: 100 m above
-   ground, boustrophedon along the long side). Every flight starts at the seed's start
+   ground, boustrophedon along the long side). With ``trigger_interval_s`` (the camera's
+   fastest trigger, the same for both) the active planner takes an image that often
+   (``active.view_interval_s``) instead of every 2 s. Every flight starts at the seed's start
    and flies its whole budget; the fast judge evaluates every ``eval_every`` images and
    the first image count reaching 90 / 95 % is found to one image (bisection).
 
@@ -104,6 +108,8 @@ def task_config(p, spec, roi, seed, accuracy, duration, planner, coverage=None) 
     explicit = set()
     if planner == "active":
         o["planner"] = "active"
+        if p.get("trigger_interval_s"):
+            o["active.view_interval_s"] = float(p["trigger_interval_s"])
     else:
         o["planner"] = "coverage"
         o["coverage.fly_from_start"] = True
@@ -161,9 +167,30 @@ def _heights(p, cfg: SurveyConfig, terrain, h_req: float):
     return out
 
 
+def fast_trigger_overlap(cfg: SurveyConfig, agl_m: float, interval_s: float) -> float:
+    """The forward overlap at which a lawnmower at ``agl_m`` over level ground takes an
+    image every ``interval_s`` seconds at the airspeed (spacing = (1 - overlap) x the
+    along-track footprint 2 h tan(vfov / 2)), rounded down to 0.001 (never slower);
+    0 when the footprint is shorter than one interval's flight."""
+    along = 2.0 * agl_m * cfg.camera.camera().tan_half_v
+    fo = 1.0 - cfg.vehicle.airspeed_mps * interval_s / along
+    return max(0.0, math.ceil(fo * 1000 - 1e-9) / 1000)
+
+
+def _forward_overlaps(p, cfg: SurveyConfig, agl_m: float) -> list:
+    """Stage 2's forward overlaps: None (the default) and, with ``trigger_interval_s``,
+    :func:`fast_trigger_overlap` when it is higher."""
+    out = [None]
+    if p.get("trigger_interval_s"):
+        fo = fast_trigger_overlap(cfg, agl_m, float(p["trigger_interval_s"]))
+        if fo > cfg.coverage.forward_overlap and fo < 1.0:
+            out.append(fo)
+    return out
+
+
 def _variant_slug(cov: dict) -> str:
     short = {"coverage.agl_m": "h", "coverage.side_overlap": "so", "coverage.lane_direction": "dir",
-             "coverage.crosshatch": "x", "coverage.turn_images": "ti"}
+             "coverage.crosshatch": "x", "coverage.turn_images": "ti", "coverage.forward_overlap": "fo"}
     return "_".join(f"{short[k]}{v if not isinstance(v, bool) else int(v)}" for k, v in sorted(cov.items()))
 
 
@@ -219,7 +246,7 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
             h_req = requirement_height(base, a)
             cells.append({"terrain": name, "spec": spec, "roi": roi, "accuracy": float(a), "h_req": h_req,
                           "budget": budget_s(p, base, terrain, h_req), "heights": _heights(p, base, terrain, h_req),
-                          "dir": root / name / f"a{a:g}"})
+                          "dir": root / name / f"a{a:g}", "base": base})
     tseeds = [int(x) for x in p.get("tune_seeds", [p.get("tune_seed", 100)])]
 
     def tune_tasks(c, cov, stage):
@@ -244,8 +271,10 @@ def run_fair(cfg: ExperimentConfig, out: Path, preset: dict, show_progress=True)
     stage2 = {}
     for c in cells:
         best1, _ = _best([(cov, c["dir"] / "tuning" / "1" / _variant_slug(cov)) for cov in stage1[id(c)]], c["budget"])
-        variants = [{**best1, "coverage.crosshatch": bool(x), "coverage.turn_images": bool(ti)}
-                    for x in p["sweep"]["crosshatch"] for ti in p["sweep"]["turn_images"]]
+        variants = [{**best1, "coverage.crosshatch": bool(x), "coverage.turn_images": bool(ti),
+                     **({} if fo is None else {"coverage.forward_overlap": fo})}
+                    for x in p["sweep"]["crosshatch"] for ti in p["sweep"]["turn_images"]
+                    for fo in _forward_overlaps(p, c["base"], best1["coverage.agl_m"])]
         variants = [v for v in variants if v != best1]
         stage2[id(c)] = (best1, variants)
     tasks2 = [t for c in cells for cov in stage2[id(c)][1] for t in tune_tasks(c, cov, "2")]
