@@ -27,10 +27,11 @@ def nadir_candidates(terrain, n, rng, agl=100.0):
     return P, R
 
 
-def make_planner(res, maneuvers="7", depth=3, terrain=None):
+def make_planner(res, maneuvers="7", depth=3, terrain=None, view_interval_s=2.0):
     """The paper's set-up: the Fisher utility on the valley at ``res`` metres with 20
-    nadir images already taken, the paper's 7 maneuvers to ``depth`` segments, from a
-    state 100 m above ground at 30 % of the ROI. Returns (planner, state, map)."""
+    nadir images already taken, the paper's 7 maneuvers to ``depth`` segments, an image
+    every ``view_interval_s`` (the paper's 2 s), from a state 100 m above ground at 30 %
+    of the ROI. Returns (planner, state, map)."""
     from ..information import InformationMap
     from ..safety import SafetyChecker, SafetyLimits
     from ..terrain import Terrain
@@ -42,7 +43,7 @@ def make_planner(res, maneuvers="7", depth=3, terrain=None):
     rng = np.random.default_rng(0)
     imap.add(nadir_candidates(t, 20, rng))
     pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
-                       ActivePlannerConfig(depth=depth, maneuvers=maneuvers))
+                       ActivePlannerConfig(depth=depth, maneuvers=maneuvers, view_interval_s=view_interval_s))
     x0, y0, x1, y1 = t.roi_bounds
     xs, ys = x0 + 0.3 * (x1 - x0), y0 + 0.3 * (y1 - y0)
     state = np.array([xs, ys, float(t.height_at(xs, ys)) + 100.0, 0.7])
