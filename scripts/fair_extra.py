@@ -202,7 +202,7 @@ def variant(args, p):
     run_tasks(tasks, ExperimentConfig(workers=args.workers), f"fair_extra variant {args.name}", False)
     for name, cell, budget, d in cells:
         if args.on == "tune":
-            ref = cell / "active_tuning" / "c1_d1"
+            ref = cell / "active_tuning" / "c1.5_d1"   # the default: ceiling 1.5x, d_ref 1x the height
             for k, dd in (("variant", d), ("default active", ref)):
                 sc = fj._score(dd, budget) if dd.is_dir() else None
                 if sc is not None:
