@@ -140,3 +140,23 @@ def prior_information(terrain, sigma_v, sigma_h=0.0):
             var = (sigma_v * n[2]) ** 2 + sigma_h ** 2 * (1 - n[2] ** 2)
             F[j, i] = np.outer(n, n) / var
     return F
+
+
+def assert_map_matches(imap, terrain, camera, base, cands, criterion, **kw):
+    """``imap`` (``base`` added) against this module's slow model with the same options
+    ``kw`` (see :func:`observation`): counts, information and bounds over the ROI, the
+    gain of each of ``cands``, and the cached-observation path's gains."""
+    import pytest
+    F, counts = information(terrain, camera, base, **kw)
+    roi = terrain.roi_mask
+    np.testing.assert_array_equal(imap.counts(), counts)
+    np.testing.assert_allclose(imap.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
+    b0 = bounds(terrain, F, criterion)
+    np.testing.assert_allclose(imap.bounds()[roi], b0[roi], rtol=1e-9)
+    u0 = uncertainty(terrain, b0)
+    for c, g in zip(cands, imap.gains(cands)):
+        F1, _ = information(terrain, camera, base + [c], **kw)
+        assert g == pytest.approx(u0 - uncertainty(terrain, bounds(terrain, F1, criterion)), rel=1e-9, abs=1e-13)
+    # the cached-observation path (next-best-view, tours) uses the same information
+    obs = imap.observations(cands)
+    np.testing.assert_allclose(imap.gains_observed(obs), imap.gains(cands), rtol=1e-12, atol=1e-15)

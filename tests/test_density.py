@@ -31,20 +31,7 @@ def test_density_information_gains_and_bounds_match_reference(seed, criterion, s
     d_ref = float(np.median(_distances(terrain, base)))     # some observations on each side of it
     imap = fv.InformationMap(terrain, small_camera, criterion=criterion, density_range_m=d_ref)
     imap.add(base)
-    F, counts = ref.information(terrain, small_camera, base, density_range=d_ref)
-    roi = terrain.roi_mask
-    np.testing.assert_array_equal(imap.counts(), counts)
-    np.testing.assert_allclose(imap.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
-    b0 = ref.bounds(terrain, F, criterion)
-    np.testing.assert_allclose(imap.bounds()[roi], b0[roi], rtol=1e-9)
-    u0 = ref.uncertainty(terrain, b0)
-    for c, g in zip(cands, imap.gains(cands)):
-        F1, _ = ref.information(terrain, small_camera, base + [c], density_range=d_ref)
-        assert g == pytest.approx(u0 - ref.uncertainty(terrain, ref.bounds(terrain, F1, criterion)), rel=1e-9,
-                                  abs=1e-13)
-    # the cached-observation path (next-best-view) uses the same information
-    obs = imap.observations(cands)
-    np.testing.assert_allclose(imap.gains_observed(obs), imap.gains(cands), rtol=1e-12, atol=1e-15)
+    ref.assert_map_matches(imap, terrain, small_camera, base, cands, criterion, density_range=d_ref)
 
 
 def test_density_scales_far_observations_by_the_squared_distance_ratio(small_camera):

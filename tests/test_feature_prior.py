@@ -13,10 +13,6 @@ from hypothesis import strategies as st
 import fisherview as fv
 from fisherview.config import InformationConfig
 from fisherview.evaluation.render import shade_factor
-from fisherview.planners.active import ActivePlanner, ActivePlannerConfig
-from fisherview.safety import SafetyChecker, SafetyLimits
-from fisherview.utilities import make_utility
-from fisherview.vehicle import FixedWing
 import reference as ref
 from conftest import hills_terrain, random_views
 
@@ -36,20 +32,7 @@ def test_weighted_information_gains_and_bounds_match_reference(seed, criterion, 
     fw = _weight(terrain, seed)
     imap = fv.InformationMap(terrain, small_camera, criterion=criterion, feature_weight=fw, density_range_m=90.0)
     imap.add(base)
-    F, counts = ref.information(terrain, small_camera, base, feature_weight=fw, density_range=90.0)
-    roi = terrain.roi_mask
-    np.testing.assert_array_equal(imap.counts(), counts)
-    np.testing.assert_allclose(imap.information()[roi], F[roi], rtol=1e-9, atol=1e-12 * np.abs(F).max())
-    b0 = ref.bounds(terrain, F, criterion)
-    np.testing.assert_allclose(imap.bounds()[roi], b0[roi], rtol=1e-9)
-    u0 = ref.uncertainty(terrain, b0)
-    for c, g in zip(cands, imap.gains(cands)):
-        F1, _ = ref.information(terrain, small_camera, base + [c], feature_weight=fw, density_range=90.0)
-        assert g == pytest.approx(u0 - ref.uncertainty(terrain, ref.bounds(terrain, F1, criterion)), rel=1e-9,
-                                  abs=1e-13)
-    # the cached-observation path (next-best-view, tours) carries the same weight
-    obs = imap.observations(cands)
-    np.testing.assert_allclose(imap.gains_observed(obs), imap.gains(cands), rtol=1e-12, atol=1e-15)
+    ref.assert_map_matches(imap, terrain, small_camera, base, cands, criterion, feature_weight=fw, density_range=90.0)
 
 
 @FAST
@@ -71,24 +54,6 @@ def test_unit_weight_is_the_paper_and_a_constant_scales_the_information(seed, sc
     # more features never raise a bound, fewer never lower it
     assert (np.all(const.bounds()[roi] <= paper.bounds()[roi] + 1e-12) if scale >= 1
             else np.all(const.bounds()[roi] >= paper.bounds()[roi] - 1e-12))
-
-
-def test_tree_gains_with_a_feature_weight_equal_naive_scoring():
-    t = fv.Terrain.synthetic("valley", resolution=10.0)
-    cam = fv.Camera(360, 270, 90.0)
-    fw = _weight(t, 3)
-    imap = fv.InformationMap(t, cam, completeness_m=0.5, feature_weight=fw)
-    pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
-                       ActivePlannerConfig(depth=2, maneuvers="5"))
-    x0, y0, x1, y1 = t.roi_bounds
-    st_ = np.array([x0 + 100, y0 + 100, float(t.height_at(x0 + 100, y0 + 100)) + 100, 0.5])
-    imap.add([fv.Viewpoint.nadir((x0 + 150, y0 + 150, st_[2]))])
-    SP, SR, feas, ends, worst, safe = pl.tree(st_)
-    fast = pl.leaf_gains(SP, SR, feas)
-    slow = pl.leaf_gains_naive(SP, SR, feas)
-    ok = np.isfinite(slow)
-    assert ok.sum() > 5
-    np.testing.assert_allclose(fast[ok], slow[ok], rtol=1e-9, atol=1e-15)
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf])

@@ -127,11 +127,13 @@ def test_safety_checker_is_conservative():
             assert c.min() >= 30.0
 
 
-@pytest.mark.parametrize("completeness_m", [None, 0.5])
-def test_tree_gains_equal_naive_per_sequence_scoring(completeness_m):
+@pytest.mark.parametrize("completeness_m,weighted", [(None, False), (0.5, False), (0.5, True)])
+def test_tree_gains_equal_naive_per_sequence_scoring(completeness_m, weighted):
+    """Also with a feature weight per cell (the planner's feature prior)."""
     t = fv.Terrain.synthetic("valley", resolution=10.0)
     cam = fv.Camera(360, 270, 90.0)
-    imap = fv.InformationMap(t, cam, completeness_m=completeness_m)
+    fw = np.random.default_rng(3).uniform(0.05, 3.0, t.shape) if weighted else None
+    imap = fv.InformationMap(t, cam, completeness_m=completeness_m, feature_weight=fw)
     pl = ActivePlanner(make_utility("fisher", imap), FixedWing(), SafetyChecker(t, SafetyLimits()),
                        ActivePlannerConfig(depth=3, maneuvers="5"))
     x0, y0, x1, y1 = t.roi_bounds
