@@ -9,8 +9,8 @@ judged at 1 m, and the scaling of the fast judge and of the COLMAP route with RO
   ``check_budget`` estimated (and the wall time ``budget.survey_time`` estimated).
   (120 s, not 60 s: a budget below 1/60 of the lawnmower's ~5,600 s is refused.)
 * **Fast judge vs area**: the same 100 random nadir views at 1 m over 0.16, 1 and 4 km².
-* **COLMAP route vs area**: a 20-image lawnmower at half resolution (720 x 540) over 0.16
-  and 1 km²: the cost per image.
+* **COLMAP route vs area**: a 20-image lawnmower at half resolution (720 x 540) over 0.16,
+  1 and 4 km²: the cost per image (the render's grows with the terrain mesh).
 
 ``python benchmarks/large_roi.py [--json]`` runs it alone (human lines on stdout).
 """
@@ -123,7 +123,7 @@ def bench_colmap_area(results: dict) -> None:
     from run import colmap_route_times, terrain_of_area
     cam = fv.PAPER_CAMERA.scaled(0.5)
     rows = []
-    for area in (0.16, 1.0):
+    for area in (0.16, 1.0, 4.0):
         truth = terrain_of_area(area, 1.0)
         n, (t0, t1, _, t2, t3), mets, st = colmap_route_times(truth, cam, 20)
         rows.append({"area_km2": area, "n_images": n, "s_per_image": (t3 - t0) / n, "render_s_per_image": (t1 - t0) / n,
