@@ -158,6 +158,21 @@ def test_info_with_roi_says_which_window(big, tmp_path):
     assert "size:           160 x 120 cells" in p.stdout and "valid cells:    19184 of 19200" in p.stdout
     assert "window" in lines and "ROI + 560 m" in lines["window"] and "of 160 x 120 px" in lines["window"]
     assert "ROI area:       1.00 ha" in p.stdout
+    # the run folder says which window the run read: the same one info reports
+    out = tmp_path / "run"
+    p = run_cli("nbv", "--terrain", big, "--roi", gj, "--select", "2", "--candidates", "5", "--width", "120",
+                "--height", "90", "--evaluator", "none", "--quiet", "--out", out)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((out / "terrain.json").read_text())
+    w = doc["source_window"]
+    assert doc["window"].startswith(f"cols {w['col_off']}..{w['col_off'] + w['width']}, rows ")
+    assert (w["file_width"], w["file_height"], w["overview"]) == (160, 120, 1) and w["crs"] == "EPSG:2056"
+    # it holds the ROI + 560 m that info reports (clipped to the file), and not the whole file
+    lo, hi = cx - 50 - 560, cx + 50 + 560
+    assert w["bounds"][0] <= lo and w["bounds"][2] >= hi and w["bounds"][3] == 1190000.0
+    # the planning grid lies inside the window read
+    gx1 = doc["x0"] + doc["resolution_m"] * doc["grid_shape"][1]
+    assert w["width"] < 160 and w["bounds"][0] <= doc["x0"] and gx1 <= w["bounds"][2] and doc["roi_cells"] > 0
     p = run_cli("info", big)
     assert p.returncode == 0 and "window:" not in p.stdout
 

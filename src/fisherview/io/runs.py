@@ -25,7 +25,8 @@ import yaml
 from ..errors import InputError
 
 __all__ = ["atomic_path", "atomic_dir", "atomic_write_text", "save_npz", "save_npy", "write_csv", "read_csv",
-           "write_config", "read_config", "prepare_run_dir", "run_is_complete", "format_value"]
+           "write_config", "read_config", "prepare_run_dir", "run_is_complete", "format_value", "TERRAIN_FILE",
+           "write_terrain_source"]
 
 
 def _umask() -> int:
@@ -232,3 +233,20 @@ def run_information_map(run_dir, cfg: dict, terrain, camera):
         if weight.shape != terrain.shape:
             raise InputError(f"{f}: the feature weight has shape {weight.shape}, the run's grid {terrain.shape}")
     return InformationMap.from_config(terrain, camera, info, weight)
+
+
+TERRAIN_FILE = "terrain.json"
+
+
+def write_terrain_source(out, terrain) -> Path:
+    """``terrain.json``: which terrain the run planned on and, for a DEM, which window of
+    the file was read (pixels, bounds and CRS of the window, overview used), with the
+    planning grid's lattice (south-west corner, cell size, shape, ROI cells)."""
+    import json
+    w = terrain.source_window
+    doc = {"name": terrain.name, "crs": terrain.crs, "source_crs": terrain.source_crs,
+           "resolution_m": float(terrain.resolution), "grid_shape": [int(n) for n in terrain.elevation.shape],
+           "x0": float(terrain.x0), "y0": float(terrain.y0), "roi_cells": int(terrain.roi_mask.sum()),
+           "source_window": None if w is None else w.to_dict(),
+           "window": "built-in terrain (no file read)" if w is None else w.describe()}
+    return atomic_write_text(Path(out) / TERRAIN_FILE, json.dumps(doc, indent=2))

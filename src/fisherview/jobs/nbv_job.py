@@ -12,7 +12,7 @@ from ..config import NBVConfig
 from ..errors import InputError
 from ..information import InformationMap
 from ..io.runs import FEATURE_WEIGHT_FILE, prepare_run_dir, read_csv, run_is_complete, save_npy, write_config, \
-    write_csv
+    write_csv, write_terrain_source
 from ..nbv import greedy_select, nbv_candidates
 from ..scenario import check_budget, terrain_from_spec
 from ..utilities import UTILITIES, make_utility
@@ -96,6 +96,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
     cols = ["n_views", "uncertainty", "observed", "mean_agl", "precision", "completeness", "utility", "candidate"]
     cols += evaluation_columns(e_max)
     write_csv(out / "progress.csv", cols, res.rows)
+    write_terrain_source(out, terrain)
     write_config(out / "config.yaml", d)
     from ..viz import plot_nbv_progress
     plot_nbv_progress(res.rows, out / "progress.png", title=f"{sc.terrain} · {cfg.metric} · seed {sc.seed}")

@@ -19,7 +19,7 @@ from ..config import SurveyConfig
 from ..errors import InputError
 from ..information import InformationMap
 from ..io.runs import FEATURE_WEIGHT_FILE, atomic_write_text, prepare_run_dir, run_is_complete, save_npy, save_npz, \
-    write_config, write_csv
+    write_config, write_csv, write_terrain_source
 from ..plausibility import check_roi_larger_than_footprint, check_time_budget, check_wind, lawnmower_estimate
 from ..safety import SafetyChecker, SafetyLimits
 from ..scenario import check_budget, judged_images, terrain_from_spec
@@ -273,6 +273,7 @@ def run_survey(cfg: SurveyConfig, out: Path, overwrite: bool = False, show_progr
         from .evaluate_job import _save_error
         plot_error_map(evaluator.truth, err, out / "error_map.png")   # the evaluator's truth: not built twice
         _save_error(out, "fast", err)
+    write_terrain_source(out, terrain)
     write_config(out / "config.yaml", d)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     (out / "checkpoint.npz").unlink(missing_ok=True)

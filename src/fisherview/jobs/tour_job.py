@@ -28,7 +28,7 @@ from ..information import InformationMap
 from ..io.exports import fence_polygon
 from ..io.missions import assumed_datum_note
 from ..io.tour_export import dem_vertical_datum
-from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv
+from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write_config, write_csv, write_terrain_source
 from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
 from ..planners.grid import five_direction_grids, nadir_grid
@@ -256,6 +256,7 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "receding": cfg.replans, "replan_every": cfg.replan_every,
                "replans": 0 if plan["replans"] is None else len(plan["replans"]) - 1,
                "min_clearance_m": float(min([*safe, float(np.min(plan["legs"].home_clearance[used]))]))}
+    write_terrain_source(out, terrain)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     write_config(out / "config.yaml", d)
     if datum is None:
