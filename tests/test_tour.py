@@ -324,3 +324,67 @@ def test_observation_subsets_keep_each_views_entries():
         np.testing.assert_array_equal(sub.info6[c:d], obs.info6[a:b])
         np.testing.assert_array_equal(sub.dirs[c:d], obs.dirs[a:b])
     np.testing.assert_array_equal(imap.gains_observed(sub), imap.gains_observed(obs)[idx])
+
+
+def _progress(run):
+    with open(run / "progress.csv", newline="") as fh:
+        return [r for r in csv.DictReader(fh)]
+
+
+def test_a_stricter_completion_bound_extends_the_same_greedy_sequence(tmp_path):
+    base, strict = tmp_path / "base", tmp_path / "strict"
+    assert main([*TOUR, "--batteries", "3", "--out", str(base)]) == 0
+    assert main([*TOUR, "--batteries", "3", "--complete-bound", "0.05", "--complete-fraction", "0.98",
+                 "--out", str(strict)]) == 0
+    a, b = _progress(base), _progress(strict)
+    assert len(b) > len(a)
+    assert [r["candidate"] for r in b[:len(a)]] == [r["candidate"] for r in a]   # greedy: same prefix
+    s = json.loads((strict / "summary.json").read_text())
+    with open(strict / "flight.csv", newline="") as fh:
+        flight = list(csv.DictReader(fh))
+    # flight.csv's completeness is measured against the completion bound, and reaches the fraction when it stops
+    if s["stop"] == "complete":
+        assert float(flight[-1]["complete"]) >= 0.98 - 1e-9
+    assert float(flight[-1]["complete"]) <= s["complete_at_accuracy"] + 1e-9    # 0.05 m is stricter than 0.2 m
+
+
+def test_matched_tour_stops_on_its_own_bound(tmp_path):
+    """fisher-matched selects by the matched information, stops when that map is complete
+    (not the paper's), and flight.csv replays that map in flight order."""
+    from fisherview._config_tour import TourConfig
+    from fisherview.io.runs import read_config
+    from fisherview.jobs.tour_job import plan_tour
+    from fisherview.utilities import make_utility
+    out = tmp_path / "m"
+    assert main([*TOUR, "--metric", "fisher-matched", "--batteries", "3", "--out", str(out)]) == 0
+    cfg = TourConfig.from_dict({k: v for k, v in read_config(out).items() if k != "command"})
+    assert cfg.metric == "fisher-matched"
+    plan = plan_tour(cfg)
+    used = [c for r in plan["routes"] for c in r]
+    fresh = make_utility("fisher-matched", plan["imap"].__class__(
+        plan["terrain"], plan["camera"], "E", 2 * cfg.accuracy_m, 30.0, True))
+    obs = fresh.imap.observations((plan["P"][used], plan["R"][used]))
+    with open(out / "flight.csv", newline="") as fh:
+        flight = list(csv.DictReader(fh))
+    assert len(flight) == len(used)
+    for k, row in enumerate(flight):
+        fresh.commit(obs, [k])
+        assert float(row["complete"]) == pytest.approx(fresh.fraction_below(cfg.accuracy_m), abs=1e-12)
+    s = json.loads((out / "summary.json").read_text())
+    if s["stop"] == "complete":
+        assert float(flight[-1]["complete"]) >= cfg.complete_fraction - 1e-9
+    # the matched map is stricter than the paper's on the same views
+    assert float(flight[-1]["complete"]) <= s["complete_at_accuracy"] + 1e-9
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--complete-bound", "-1"], "complete_bound_m must be a positive number"),
+    (["--density-range", "0"], "density_range_m must be a positive number"),
+    (["--metric", "fisher-matched", "--receding"], "receding horizon replans with the paper's Fisher utility"),
+])
+def test_bad_tour_model_settings(tmp_path, capsys, extra, message):
+    out = tmp_path / "run"
+    assert main([*TOUR, *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
+    assert not out.exists()

@@ -147,6 +147,9 @@ class TourConfig(Config):
     planner: str = "fisher"
     """``fisher`` (views by Fisher gain per second), or the DJI-style baselines ``nadir-grid``
     and ``oblique`` (the nadir grid plus four oblique grids), flown through at the accuracy's height."""
+    metric: str = "fisher"
+    """Fisher planner's utility: ``fisher`` (the paper's information) or ``fisher-matched``
+    (only the observations feature matching can use, :mod:`fisherview.matching`)."""
     accuracy_m: float = 0.1
     """Vertical accuracy required, metres: the views' height range and the completion bound."""
     batteries: int = 1
@@ -158,7 +161,12 @@ class TourConfig(Config):
     max_tilt_deg: float = 30.0
     """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
     complete_fraction: float = 0.95
-    """Stop when this ROI fraction has a bound below the accuracy."""
+    """Stop when this ROI fraction has a bound below ``complete_bound_m``."""
+    complete_bound_m: float | None = None
+    """Fisher planner's completion bound, metres; None: the accuracy."""
+    density_range_m: float | None = None
+    """Fisher planner's feature-density distance (``InformationMap(density_range_m=)``: a view
+    from farther carries (d_ref / d)² of its information), metres; None: the paper's model."""
     side_overlap: float = 0.7
     """Baselines: overlap of neighbouring lanes' footprints (DJI's default 70 %)."""
     forward_overlap: float = 0.8
@@ -181,11 +189,14 @@ class TourConfig(Config):
     def to_dict(self) -> dict:
         d = super().to_dict()
         d["command"] = "tour"
-        for k in ("max_views", "vertical_datum", "geoid_undulation_m", "replan_every"):
+        for k in ("max_views", "vertical_datum", "geoid_undulation_m", "replan_every", "complete_bound_m",
+                  "density_range_m"):
             if d[k] is None:
                 del d[k]
         if not d["receding"]:      # one-shot tours keep the config.yaml they had
             del d["receding"]
+        if d["metric"] == "fisher":
+            del d["metric"]
         return d
 
     @property
@@ -204,10 +215,19 @@ class TourConfig(Config):
             raise InputError(f"--max-views must be at least 1, got {self.max_views}")
         if not (0 <= self.max_tilt_deg <= 90):
             raise InputError(f"the oblique tilt must be within 0..90 degrees from nadir, got {self.max_tilt_deg}")
+        for name in ("complete_bound_m", "density_range_m"):
+            v = getattr(self, name)
+            if v is not None and (not (v > 0) or not math.isfinite(v)):
+                raise InputError(f"{name} must be a positive number of metres, got {v}")
         if not (0 < self.complete_fraction <= 1):
             raise InputError(f"the completion fraction must be in (0, 1], got {self.complete_fraction}")
         if self.planner not in ("fisher", "nadir-grid", "oblique"):
             raise InputError(f"unknown tour planner {self.planner!r}; choose fisher, nadir-grid or oblique")
+        if self.metric not in ("fisher", "fisher-matched"):
+            raise InputError(f"unknown tour metric {self.metric!r}; choose fisher or fisher-matched")
+        if self.metric != "fisher" and self.replans:
+            raise InputError("the receding horizon replans with the paper's Fisher utility only; drop --receding / "
+                             "--replan-every or use --metric fisher")
         if self.evaluator not in ("none", "fast"):
             raise InputError(f"unknown evaluator {self.evaluator!r}; choose none or fast")
         if self.solver not in ("auto", "ortools", "2-opt"):

@@ -24,6 +24,9 @@ TOUR = [
     Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
     Opt("--planner", "planner", dict(choices=["fisher", "nadir-grid", "oblique"],
                                      help="views by Fisher gain per second, or a DJI-style baseline")),
+    Opt("--metric", "metric", dict(choices=["fisher", "fisher-matched"],
+                                   help="Fisher planner: the paper's information, or only what feature matching "
+                                        "can use")),
     Opt("--accuracy", "accuracy_m", dict(type=float, help="vertical accuracy required, m")),
     Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
@@ -31,7 +34,12 @@ TOUR = [
     Opt("--max-tilt", "max_tilt_deg", dict(type=float, help="obliques: gimbal pitch up to -90 + this, degrees "
                                                             "(0: nadir only)")),
     Opt("--complete-fraction", "complete_fraction", dict(type=float, help="stop when this ROI fraction has a bound "
-                                                                          "below the accuracy")),
+                                                                          "below --complete-bound")),
+    Opt("--complete-bound", "complete_bound_m", dict(type=float, help="Fisher: the completion bound, m (default "
+                                                                      "the accuracy)")),
+    Opt("--density-range", "density_range_m", dict(type=float, help="Fisher: a view from farther than this many "
+                                                                    "metres carries (d_ref/d)² of its information "
+                                                                    "(default: the paper's model)")),
     Opt("--side-overlap", "side_overlap", dict(type=float, help="baselines: lane overlap")),
     Opt("--forward-overlap", "forward_overlap", dict(type=float, help="baselines: photo overlap along a lane")),
     Opt("--oblique-pitch", "oblique_pitch_deg", dict(type=float, help="baseline oblique: gimbal pitch, degrees")),

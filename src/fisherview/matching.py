@@ -152,6 +152,12 @@ class MatchedFisherUtility:
         """Eq. 19 on the matched information, metres."""
         return float(np.nansum(self.b * self.area) / self.total)
 
+    def fraction_below(self, threshold: float) -> float:
+        """Area fraction of the ROI whose matched bound is below ``threshold`` metres."""
+        with np.errstate(invalid="ignore"):
+            good = self.b < threshold        # NaN (outside the ROI) compares False
+        return float((self.area * good).sum() / self.total)
+
     def _set_gain(self, obs, idx):
         saved = (self.F.copy(), self.b.copy(), self.slots.copy(), self.nmem.copy(), self.counts.copy(), self._version)
         before = self.uncertainty()

@@ -114,7 +114,8 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         raise InputError(f"an accuracy of {cfg.accuracy_m:g} m needs views at most {h:.0f} m above ground, below the "
                          f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
     agl = (max(lo, 0.6 * hi), hi)
-    imap = InformationMap(terrain, camera, "E", 2.0 * cfg.accuracy_m, 30.0, True)
+    imap = tour_map(cfg, terrain, camera)
+    bound = complete_bound(cfg)
     skipped, replans = 0, None
     if cfg.planner == "fisher":
         P, R, heading, pitch, agl_c = gimbal_candidates(terrain, vehicle, cfg.candidates, sc.seed, agl,
@@ -123,14 +124,16 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         legs = TourLegs(vehicle, checker, home, P, heading)
         if cfg.replans:     # fly and replan; the gathered map is the predicted one (no link here)
             rt = receding_tour(lambda m: make_utility("fisher", m, sc.seed), imap, obs, legs, cfg.batteries,
-                               cfg.accuracy_m, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
+                               bound, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
                                on_step=on_step)
             routes, times, solver, replans = rt.routes, rt.times, rt.solver, rt.replans
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:
-            sel = select_views(make_utility("fisher", imap, sc.seed), obs, legs, cfg.batteries, cfg.accuracy_m,
+            sel = select_views(make_utility(cfg.metric, imap, sc.seed), obs, legs, cfg.batteries, bound,
                                cfg.complete_fraction, cfg.max_views, on_step)
             routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
+            if cfg.metric != "fisher":      # its utility keeps its own map: the summary reports the paper's too
+                imap.add_observed(obs, [c for r in routes for c in r])
     else:      # the DJI-style baselines, flown through at the accuracy's height as DJI's planners fly them
         if cfg.planner == "oblique":
             if not vehicle.gimbal_reaches(cfg.oblique_pitch_deg):
@@ -153,21 +156,40 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
                 replans=replans)
 
 
+def tour_map(cfg: TourConfig, terrain, camera) -> InformationMap:
+    """The tour's information map: E-criterion, the clamp at twice the accuracy, 30° incidence
+    noise, occlusion, and the configuration's feature-density distance."""
+    return InformationMap(terrain, camera, "E", 2.0 * cfg.accuracy_m, 30.0, True,
+                          density_range_m=cfg.density_range_m)
+
+
+def complete_bound(cfg: TourConfig) -> float:
+    """The bound below which a cell counts as complete for the tour's stop and ``flight.csv``."""
+    return cfg.accuracy_m if cfg.complete_bound_m is None else cfg.complete_bound_m
+
+
 def flight_progress(cfg: TourConfig, plan) -> list[dict]:
     """The predicted map after each image in flight order (a fresh map): cumulative flight
     time (previous batteries' flights plus the arrival time; battery swaps not counted),
-    the ROI fraction with a bound below the accuracy and the mean bound."""
-    imap = InformationMap(plan["terrain"], plan["camera"], "E", 2.0 * cfg.accuracy_m, 30.0, True)
+    the ROI fraction with a bound below the completion bound and the mean bound."""
+    imap = tour_map(cfg, plan["terrain"], plan["camera"])
+    bound = complete_bound(cfg)
     legs, cap = plan["legs"], plan["vehicle"].capture_s
     used = [c for r in plan["routes"] for c in r]
     obs = imap.observations((plan["P"][used], plan["R"][used]))
+    # the Fisher planner's own measure (fisher-matched: the matched information); the baselines' the paper's
+    model = make_utility(cfg.metric, imap) if cfg.planner == "fisher" and cfg.metric != "fisher" else None
     rows, k, before = [], 0, 0.0
     for b, (route, ft) in enumerate(zip(plan["routes"], plan["times"]), start=1):
         for t in _arrivals(legs, route, cap):
-            imap.add_observed(obs, [k])
+            if model is None:
+                imap.add_observed(obs, [k])
+            else:
+                model.commit(obs, [k])
             k += 1
-            rows.append({"image": k, "battery": b, "t_s": before + t + cap, "complete": imap.fraction_below(
-                cfg.accuracy_m), "uncertainty": imap.uncertainty()})
+            m = imap if model is None else model
+            rows.append({"image": k, "battery": b, "t_s": before + t + cap, "complete": m.fraction_below(bound),
+                         "uncertainty": m.uncertainty()})
         before += ft
     return rows
 
