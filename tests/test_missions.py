@@ -3,6 +3,7 @@ zipfile + ElementTree for DJI WPML, csv for Litchi, json for the QGroundControl 
 
 import csv
 import json
+import math
 import zipfile
 from xml.etree import ElementTree as ET
 
@@ -177,6 +178,66 @@ def test_qgc_plan_round_trip(tmp_path):
     home = mis["plannedHomePosition"]
     hlat, hlon = latlon(X0 - 20, Y0 - 30)
     assert home[0] == pytest.approx(float(hlat), abs=1e-7) and home[2] == 1600.0
+
+
+MAVSDK_IMPORT = r"""
+import json, sys, time
+from mavsdk.component_type import ComponentType
+from mavsdk.mavsdk import Configuration, Mavsdk
+from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+from pymavlink.dialects.v20 import common as mav
+m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+m.add_any_connection("raw://")     # an autopilot's heartbeat fed in by hand: no vehicle, no socket
+enc = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_STANDBY, 3)
+system = None
+for _ in range(100):
+    m.pass_received_raw_bytes(bytes(hb.pack(enc)))
+    system = m.first_autopilot(0.1)
+    if system is not None:
+        break
+d = MissionRaw(system).import_qgroundcontrol_mission(sys.argv[1])
+print(json.dumps({"mission": [[i.command, i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z]
+                              for i in d.mission_items],
+                  "fence": [[i.command, i.x, i.y] for i in d.geofence_items], "rally": len(d.rally_items)}))
+"""
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_qgc_plan_read_by_mavsdks_own_importer(tmp_path, autopilot):
+    """MAVSDK's QGroundControl importer (MissionRaw.import_qgroundcontrol_mission, the C++
+    library the PX4 tools use) reads every item of the plan with our commands, frames,
+    parameters, positions and AMSL heights, and the geofence polygon."""
+    import subprocess
+    import sys
+    pytest.importorskip("mavsdk")
+    m = mission(hover_s=2.0)
+    write_mission(tmp_path / "m.plan", m, "qgc-plan", autopilot=autopilot)
+    items = json.loads((tmp_path / "m.plan").read_text())["mission"]["items"]
+    p = subprocess.run([sys.executable, "-c", MAVSDK_IMPORT, str(tmp_path / "m.plan")], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert [g[0] for g in got["mission"]] == [it["command"] for it in items]
+    assert [g[1] for g in got["mission"]] == [it["frame"] for it in items]
+    for g, it in zip(got["mission"], items):
+        want = [math.nan if v is None else v for v in it["params"][:4]]     # null: NaN in MAVLink
+        np.testing.assert_allclose(np.array(g[2:6], dtype=float), want, atol=1e-6)
+        if it["frame"] == 0:      # global: degrees as 1e-7 integers, AMSL metres
+            assert abs(g[6] * 1e-7 - it["params"][4]) <= 1e-7 and abs(g[7] * 1e-7 - it["params"][5]) <= 1e-7
+            assert g[8] == pytest.approx(it["params"][6], abs=1e-3)
+    wps = [g for g in got["mission"] if g[0] == 16]
+    assert len(wps) == len(m.positions)
+    np.testing.assert_allclose([g[8] for g in wps], m.positions[:, 2], atol=1e-3)
+    elat, elon = latlon(m.positions[:, 0], m.positions[:, 1])
+    np.testing.assert_allclose([g[6] * 1e-7 for g in wps], elat, atol=2e-7)
+    np.testing.assert_allclose([g[7] * 1e-7 for g in wps], elon, atol=2e-7)
+    assert sum(g[0] == 2000 for g in got["mission"]) == m.capture.sum()
+    # the inclusion fence: one MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) per vertex
+    flat, flon = latlon(m.geofence_xy[:, 0], m.geofence_xy[:, 1])
+    assert [f[0] for f in got["fence"]] == [5001] * len(flat)
+    np.testing.assert_allclose([f[1] * 1e-7 for f in got["fence"]], flat, atol=2e-7)
+    np.testing.assert_allclose([f[2] * 1e-7 for f in got["fence"]], flon, atol=2e-7)
 
 
 def test_ellipsoidal_dem_needs_the_undulation_for_mavlink(tmp_path):
