@@ -388,3 +388,25 @@ def test_bad_tour_model_settings(tmp_path, capsys, extra, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
     assert not out.exists()
+
+
+def test_a_tour_run_is_judged_by_evaluate_like_its_summary(tour_run, tmp_path, capsys):
+    """``fisherview evaluate`` reads a tour's run folder (its scenario is nested) and gives the
+    fast judge's numbers the tour computes for itself; ``validate`` refuses it in one line."""
+    import shutil
+    from fisherview._config_tour import TourConfig
+    from fisherview.io.runs import read_config
+    from fisherview.jobs.tour_job import _judge, plan_tour
+    run = tmp_path / "copy"
+    shutil.copytree(tour_run, run)
+    assert main(["evaluate", str(run), "--evaluator", "fast", "--emax", "0.2", "--every", "1000", "--quiet"]) == 0
+    with open(run / "eval_fast.csv", newline="") as fh:
+        last = list(csv.DictReader(fh))[-1]
+    cfg = TourConfig.from_dict({**{k: v for k, v in read_config(run).items() if k != "command"}, "evaluator": "fast"})
+    own = _judge(cfg, plan_tour(cfg))
+    assert float(last["completeness"]) == pytest.approx(own["fast_completeness"], abs=1e-12)
+    assert float(last["precision"]) == pytest.approx(own["fast_precision"], abs=1e-12)
+    capsys.readouterr()
+    assert main(["validate", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "for a tour use" in err[0]

@@ -30,11 +30,25 @@ def load_views(run_dir: Path):
     return P, R
 
 
+def judged_config(run_dir) -> dict:
+    """The run folder's configuration as the judges read it: survey and NBV configurations
+    are flat; a tour's (``command: tour``) keeps terrain, ROI and seed in its ``scenario``
+    part, so they are lifted to the top (its camera is the preset's pinhole)."""
+    cfg = read_config(run_dir)
+    if cfg.get("command") != "tour":
+        return cfg
+    if not isinstance(cfg.get("scenario"), dict) or not isinstance(cfg.get("camera"), dict):
+        raise InputError(f"{run_dir}/config.yaml is not a complete tour configuration")
+    return {**cfg["scenario"], "camera": cfg["camera"], "command": "tour", "vehicle": cfg.get("vehicle", {})}
+
+
 def view_velocities(run_dir: Path, P):
     """Ground velocity (n, 3) m/s of each image from the flight's image times (central
     differences; a survey's ``t`` column), or None for views without times (NBV)."""
     rows = read_csv(Path(run_dir) / "views.csv")
     if not rows or "t" not in rows[0] or len(P) < 2:
+        return None
+    if read_config(run_dir).get("vehicle", {}).get("capture") == "hover":   # a multirotor at rest
         return None
     t = np.array([float(r["t"]) for r in rows])[:len(P)]
     V = np.zeros_like(P)
@@ -55,7 +69,7 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
     run_dir = Path(run_dir)
     evaluator, every, max_images = cfg_eval.evaluator, cfg_eval.every, cfg_eval.max_images
     image_scale, e_max = cfg_eval.image_scale, tuple(cfg_eval.e_max)
-    cfg = read_config(run_dir)
+    cfg = judged_config(run_dir)
     P, R = load_views(run_dir)
     if max_images is not None:
         P, R = P[:max_images], R[:max_images]
@@ -122,7 +136,7 @@ def _row(n, m):
 def run_render(run_dir: Path, image_scale: float = 1.0, max_images=None, show_progress=True) -> int:
     from ..evaluation.colmap import ColmapPipeline
     from ..evaluation.render import rendering_available
-    cfg = read_config(run_dir)
+    cfg = judged_config(run_dir)
     P, R = load_views(run_dir)
     if max_images:
         P, R = P[:max_images], R[:max_images]
@@ -162,6 +176,9 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     from ..scenario import terrain_from_spec
     run_dir = Path(run_dir)
     cfg = read_config(run_dir)
+    if cfg.get("command") == "tour":
+        raise InputError("validate compares a survey's or NBV run's bound map with the judge; for a tour use "
+                         "'fisherview evaluate' (its bound is in flight.csv)")
     P, R = load_views(run_dir)
     if cfg_val.images is not None:
         if cfg_val.images > len(P):

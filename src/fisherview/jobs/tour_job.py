@@ -199,7 +199,7 @@ def _judge(cfg: TourConfig, plan) -> dict:
     if cfg.evaluator != "fast":
         return {}
     from .common import make_fast_evaluator, metrics_row
-    flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": cfg.scenario.resolution / 2}}
+    flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": 1.0}}   # the judges' default grid (1 m)
     ev = make_fast_evaluator(flat, plan["camera"])
     used = [c for r in plan["routes"] for c in r]
     row, _ = metrics_row(ev, plan["P"][used], plan["R"][used], len(used), (cfg.accuracy_m,))
