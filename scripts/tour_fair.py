@@ -128,11 +128,13 @@ def at_time(rows, t):
 def cmd_run(a):
     from fisherview.jobs.tour_job import run_tour
     extra = json.loads(a.set) if a.set else {}
+    if a.label and "," in a.planners:
+        raise SystemExit("error: --label names one planner's folder")
     root = Path(a.out) / a.name
     for name, spec, roi in terrains(a.terrains.split(",")):
         for planner in a.planners.split(","):
             for seed in [int(s) for s in a.seeds.split(",")]:
-                run = root / name / planner / f"s{seed}"
+                run = root / name / (a.label or planner) / f"s{seed}"
                 cfg = tour_config(spec, roi, seed, planner, a.accuracy, extra)
                 run_tour(cfg, run)
                 rows = judge_run(run, cfg, a.accuracy)
@@ -141,7 +143,11 @@ def cmd_run(a):
                 print(f"{name:7s} {planner:11s} s{seed}: {s['views']:5d} views, {s['total_flight_s']:7.0f} s, "
                       f"{s['batteries_used']} batteries, judge at the end {rows[-1]['completeness']:.3f} / "
                       f"{rows[-1]['precision']:.3f}; 95 %: {f95 if f95 else 'not reached'}", flush=True)
-    (root / "meta.json").write_text(json.dumps({"accuracy_m": a.accuracy, "set": extra, "seeds": a.seeds}))
+    meta = root / "meta.json"
+    runs = json.loads(meta.read_text()) if meta.is_file() else {}
+    for planner in a.planners.split(","):
+        runs[a.label or planner] = {"planner": planner, "accuracy_m": a.accuracy, "set": extra}
+    meta.write_text(json.dumps(runs, indent=1))
 
 
 def _mean_sd(x):
@@ -183,19 +189,17 @@ def cmd_table(a):
         if "fisher" in per:
             for base in [p for p in per if p != "fisher"]:
                 for L in LEVELS:
-                    pairs = {}
-                    for nm, _, rows in per["fisher"]:
-                        pairs.setdefault(nm, [None, None])[0] = first(rows, L)
-                    for nm, _, rows in per[base]:
-                        pairs.setdefault(nm, [None, None])[1] = first(rows, L)
-                    ok = [(f[1], b[1]) for f, b in pairs.values() if f and b]
-                    if len(ok) >= 2:
-                        r = ratio_text(*bootstrap_ratio([b for _, b in ok], [f for f, _ in ok]), False, False)
-                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: {r} over {len(ok)} seeds")
+                    # unpaired: the flights are independent (a baseline's views do not depend on the seed)
+                    f = [first(rows, L) for _, _, rows in per["fisher"]]
+                    o = [first(rows, L) for _, _, rows in per[base]]
+                    fr, orr = [x[1] for x in f if x], [x[1] for x in o if x]
+                    if fr and orr:
+                        r = ratio_text(*bootstrap_ratio(orr, fr), len(orr) < len(o), len(fr) < len(f))
+                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: {r} ({len(o)} / {len(f)} "
+                                      f"flights; reached by {len(orr)} / {len(fr)})")
                     else:
-                        miss = sum(1 for f, b in pairs.values() if not f)
-                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: fisher misses {miss}, "
-                                      f"{base} misses {sum(1 for f, b in pairs.values() if not b)} of {len(pairs)}")
+                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: reached by {len(orr)} of "
+                                      f"{len(o)} / {len(fr)} of {len(f)} flights")
                 # equal flight time: completeness at fisher's end
                 eq = []
                 for nm, s, rows in per["fisher"]:
@@ -224,6 +228,7 @@ def main(argv=None):
     r.add_argument("--planners", default="fisher,nadir-grid,oblique")
     r.add_argument("--accuracy", type=float, default=0.5)
     r.add_argument("--set", default=None, help="JSON of extra tour settings (dotted keys)")
+    r.add_argument("--label", default=None, help="folder name for the planner (one planner), e.g. nadir-grid-tuned")
     a = p.parse_args(argv)
     {"run": cmd_run, "table": cmd_table}[a.cmd](a)
     return 0

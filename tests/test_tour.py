@@ -332,17 +332,21 @@ def _progress(run):
 
 
 def test_a_stricter_completion_bound_extends_the_same_greedy_sequence(tmp_path):
+    """The default stop (98 % of the ROI below a quarter of the accuracy) flies on where
+    the paper's stop (95 % below the accuracy) ends, along the same greedy sequence."""
     base, strict = tmp_path / "base", tmp_path / "strict"
-    assert main([*TOUR, "--batteries", "3", "--out", str(base)]) == 0
-    assert main([*TOUR, "--batteries", "3", "--complete-bound", "0.05", "--complete-fraction", "0.98",
-                 "--out", str(strict)]) == 0
+    assert main([*TOUR, "--batteries", "3", "--complete-bound", "0.2", "--complete-fraction", "0.95",
+                 "--out", str(base)]) == 0
+    assert main([*TOUR, "--batteries", "3", "--out", str(strict)]) == 0
     a, b = _progress(base), _progress(strict)
     assert len(b) > len(a)
     assert [r["candidate"] for r in b[:len(a)]] == [r["candidate"] for r in a]   # greedy: same prefix
     s = json.loads((strict / "summary.json").read_text())
+    assert s["complete_fraction"] == 0.98
     with open(strict / "flight.csv", newline="") as fh:
         flight = list(csv.DictReader(fh))
-    # flight.csv's completeness is measured against the completion bound, and reaches the fraction when it stops
+    # flight.csv's completeness is measured against the completion bound (0.05 m), and reaches the fraction
+    # when the tour stops for it
     if s["stop"] == "complete":
         assert float(flight[-1]["complete"]) >= 0.98 - 1e-9
     assert float(flight[-1]["complete"]) <= s["complete_at_accuracy"] + 1e-9    # 0.05 m is stricter than 0.2 m
@@ -353,7 +357,7 @@ def test_matched_tour_stops_on_its_own_bound(tmp_path):
     (not the paper's), and flight.csv replays that map in flight order."""
     from fisherview._config_tour import TourConfig
     from fisherview.io.runs import read_config
-    from fisherview.jobs.tour_job import plan_tour
+    from fisherview.jobs.tour_job import complete_bound, plan_tour
     from fisherview.utilities import make_utility
     out = tmp_path / "m"
     assert main([*TOUR, "--metric", "fisher-matched", "--batteries", "3", "--out", str(out)]) == 0
@@ -369,11 +373,12 @@ def test_matched_tour_stops_on_its_own_bound(tmp_path):
     assert len(flight) == len(used)
     for k, row in enumerate(flight):
         fresh.commit(obs, [k])
-        assert float(row["complete"]) == pytest.approx(fresh.fraction_below(cfg.accuracy_m), abs=1e-12)
+        assert float(row["complete"]) == pytest.approx(fresh.fraction_below(complete_bound(cfg)), abs=1e-12)
     s = json.loads((out / "summary.json").read_text())
     if s["stop"] == "complete":
         assert float(flight[-1]["complete"]) >= cfg.complete_fraction - 1e-9
-    # the matched map is stricter than the paper's on the same views
+    # the matched map at the quarter-accuracy bound is stricter than the paper's at the accuracy
+    assert complete_bound(cfg) == pytest.approx(cfg.accuracy_m / 4)
     assert float(flight[-1]["complete"]) <= s["complete_at_accuracy"] + 1e-9
 
 

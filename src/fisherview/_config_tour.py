@@ -160,10 +160,12 @@ class TourConfig(Config):
     """At most this many views; None: until complete or out of batteries."""
     max_tilt_deg: float = 30.0
     """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
-    complete_fraction: float = 0.95
-    """Stop when this ROI fraction has a bound below ``complete_bound_m``."""
+    complete_fraction: float = 0.98
+    """Stop when this ROI fraction has a bound below ``complete_bound_m`` (the survey's 0.98)."""
     complete_bound_m: float | None = None
-    """Fisher planner's completion bound, metres; None: the accuracy."""
+    """Completion bound, metres; None: :data:`~fisherview.requirement.COMPLETE_FACTOR` (a quarter)
+    of the accuracy, the survey's rule (the bound runs ahead of the judges: stopping at the
+    accuracy itself left the judge at 0.76-0.87 completeness on the calibration seeds)."""
     density_range_m: float | None = None
     """Fisher planner's feature-density distance (``InformationMap(density_range_m=)``: a view
     from farther carries (d_ref / d)² of its information), metres; None: the paper's model."""

@@ -35,8 +35,8 @@ TOUR = [
                                                             "(0: nadir only)")),
     Opt("--complete-fraction", "complete_fraction", dict(type=float, help="stop when this ROI fraction has a bound "
                                                                           "below --complete-bound")),
-    Opt("--complete-bound", "complete_bound_m", dict(type=float, help="Fisher: the completion bound, m (default "
-                                                                      "the accuracy)")),
+    Opt("--complete-bound", "complete_bound_m", dict(type=float, help="the completion bound, m (default a quarter "
+                                                                      "of the accuracy)")),
     Opt("--density-range", "density_range_m", dict(type=float, help="Fisher: a view from farther than this many "
                                                                     "metres carries (d_ref/d)² of its information "
                                                                     "(default: the paper's model)")),

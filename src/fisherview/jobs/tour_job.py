@@ -165,7 +165,8 @@ def tour_map(cfg: TourConfig, terrain, camera) -> InformationMap:
 
 def complete_bound(cfg: TourConfig) -> float:
     """The bound below which a cell counts as complete for the tour's stop and ``flight.csv``."""
-    return cfg.accuracy_m if cfg.complete_bound_m is None else cfg.complete_bound_m
+    from ..requirement import COMPLETE_FACTOR
+    return COMPLETE_FACTOR * cfg.accuracy_m if cfg.complete_bound_m is None else cfg.complete_bound_m
 
 
 def flight_progress(cfg: TourConfig, plan) -> list[dict]:
