@@ -415,3 +415,16 @@ def test_a_tour_run_is_judged_by_evaluate_like_its_summary(tour_run, tmp_path, c
     assert main(["validate", str(run)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "for a tour use" in err[0]
+
+
+@pytest.mark.parametrize("preset", ["dji-mavic3e", "dji-m30-wide", "sony-rx1r-ii"])
+def test_the_config_records_the_camera_the_tour_flies(preset):
+    """A configuration built in Python (not by the CLI) records its preset's camera, so
+    config.yaml and the judges that read it name the camera the tour used."""
+    from fisherview._config_tour import TourConfig
+    from fisherview.jobs.tour_job import _camera
+    from fisherview.scenario import camera_from_config
+    cfg = TourConfig.from_dict({"camera_preset": preset, "camera": {"sigma_px": 0.7}})
+    flown = _camera(cfg)[0]
+    assert camera_from_config(cfg.to_dict()["camera"]) == flown and flown.sigma_px == 0.7
+    assert TourConfig.from_dict(cfg.to_dict() | {"command": None}) == cfg

@@ -48,7 +48,9 @@ def view_velocities(run_dir: Path, P):
     rows = read_csv(Path(run_dir) / "views.csv")
     if not rows or "t" not in rows[0] or len(P) < 2:
         return None
-    if read_config(run_dir).get("vehicle", {}).get("capture") == "hover":   # a multirotor at rest
+    cfg = read_config(run_dir)
+    if cfg.get("command") == "tour" and cfg.get("planner", "fisher") == "fisher" and \
+            cfg.get("vehicle", {}).get("capture") == "hover":   # a multirotor at rest (the grids fly through)
         return None
     t = np.array([float(r["t"]) for r in rows])[:len(P)]
     V = np.zeros_like(P)
