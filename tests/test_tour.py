@@ -220,6 +220,9 @@ def test_tour_exports_read_back(tour_run, tmp_path):
     (["--battery-time", "20"], "too short for one view and back"),
     (["--takeoff", "10,10"], "outside the DEM"),
     (["--takeoff", "46.8013,9.8178,1500"], "lies in the terrain"),
+    (["--complete-bound", "-1"], "complete_bound_m must be a positive number"),
+    (["--density-range", "0"], "density_range_m must be a positive number"),
+    (["--metric", "fisher-matched", "--receding"], "receding horizon replans with the paper's Fisher utility"),
 ])
 def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, capsys, extra, message):
     out = tmp_path / "run"
@@ -380,19 +383,6 @@ def test_matched_tour_stops_on_its_own_bound(tmp_path):
     # the matched map at the quarter-accuracy bound is stricter than the paper's at the accuracy
     assert complete_bound(cfg) == pytest.approx(cfg.accuracy_m / 4)
     assert float(flight[-1]["complete"]) <= s["complete_at_accuracy"] + 1e-9
-
-
-@pytest.mark.parametrize("extra, message", [
-    (["--complete-bound", "-1"], "complete_bound_m must be a positive number"),
-    (["--density-range", "0"], "density_range_m must be a positive number"),
-    (["--metric", "fisher-matched", "--receding"], "receding horizon replans with the paper's Fisher utility"),
-])
-def test_bad_tour_model_settings(tmp_path, capsys, extra, message):
-    out = tmp_path / "run"
-    assert main([*TOUR, *extra, "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
-    assert not out.exists()
 
 
 def test_a_tour_run_is_judged_by_evaluate_like_its_summary(tour_run, tmp_path, capsys):
