@@ -412,9 +412,11 @@ def test_the_config_records_the_camera_the_tour_flies(preset):
     """A configuration built in Python (not by the CLI) records its preset's camera, so
     config.yaml and the judges that read it name the camera the tour used."""
     from fisherview._config_tour import TourConfig
-    from fisherview.jobs.tour_job import _camera
+    from fisherview.jobs.tour_job import _camera, with_preset_camera
     from fisherview.scenario import camera_from_config
     cfg = TourConfig.from_dict({"camera_preset": preset, "camera": {"sigma_px": 0.7}})
     flown = _camera(cfg)[0]
-    assert camera_from_config(cfg.to_dict()["camera"]) == flown and flown.sigma_px == 0.7
-    assert TourConfig.from_dict(cfg.to_dict() | {"command": None}) == cfg
+    rec = with_preset_camera(cfg)      # what run_tour writes to config.yaml
+    assert camera_from_config(rec.to_dict()["camera"]) == flown and flown.sigma_px == 0.7
+    assert _camera(rec)[0] == flown and with_preset_camera(rec) == rec
+    assert TourConfig.from_dict(rec.to_dict() | {"command": None}) == rec

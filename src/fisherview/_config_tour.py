@@ -188,17 +188,6 @@ class TourConfig(Config):
     geoid_undulation_m: float | None = None
     """N at the site, ellipsoidal minus AMSL height, metres (to convert between them)."""
 
-    def __post_init__(self):
-        # the preset's camera is the one the tour flies (:func:`fisherview.jobs.tour_job._camera`):
-        # record it, so config.yaml (and the judges reading it) name the camera used
-        if self.camera_preset:
-            import dataclasses
-            from .presets import camera_from_preset
-            cam = camera_from_preset(self.camera_preset, self.camera.sigma_px)
-            object.__setattr__(self, "camera", dataclasses.replace(self.camera, width=cam.width, height=cam.height,
-                                                                   hfov_deg=cam.hfov_deg))
-        super().__post_init__()
-
     def to_dict(self) -> dict:
         d = super().to_dict()
         d["command"] = "tour"

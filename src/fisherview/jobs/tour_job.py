@@ -61,6 +61,17 @@ def _camera(cfg: TourConfig):
                                  "pitch_max_deg": cfg.vehicle.gimbal_pitch_max_deg, "dji_wpml": None}
 
 
+def with_preset_camera(cfg: TourConfig) -> TourConfig:
+    """``cfg`` with its camera part set to the preset's (the one :func:`_camera` flies), so
+    ``config.yaml`` and the judges that read it name the camera used, however ``cfg`` was
+    built (the CLI sets it; a configuration built in Python keeps the default camera)."""
+    if not cfg.camera_preset:
+        return cfg
+    cam = _camera(cfg)[0]
+    return dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=cam.width, height=cam.height,
+                                                               hfov_deg=cam.hfov_deg))
+
+
 def _vehicle(cfg: TourConfig, gimbal) -> Multirotor:
     d = cfg.vehicle.to_dict()
     lo, hi = (-90.0, -90.0) if gimbal is None else (gimbal["pitch_min_deg"], gimbal["pitch_max_deg"])
@@ -220,6 +231,7 @@ def _arrivals(legs: TourLegs, route, cap) -> list[float]:
 def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Path:
     """Plan the tour of ``cfg`` and write its run folder ``out`` (module docstring)."""
     out = Path(out)
+    cfg = with_preset_camera(cfg)
     if tour_is_complete(cfg, out):
         return out
     if out.is_dir() and any(out.iterdir()) and not overwrite and not (out / "config.yaml").is_file():
