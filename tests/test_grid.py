@@ -99,7 +99,10 @@ def test_baseline_tours_from_the_command_line(tmp_path, planner):
     assert set(np.unique(pitch)) == ({-90.0} if planner == "nadir-grid" else {-90.0, -45.0})
     with open(out / "flight.csv", newline="") as fh:
         flight = list(csv.DictReader(fh))
-    assert len(flight) == s["views"] and float(flight[-1]["complete"]) == pytest.approx(s["complete_at_accuracy"])
+    # flight.csv replays the paper's map in flight order against the completion bound (a quarter of the accuracy)
+    assert s["complete_bound_m"] == pytest.approx(0.05)
+    assert len(flight) == s["views"] and float(flight[-1]["complete"]) == pytest.approx(s["complete_at_bound"])
+    assert s["complete_at_bound"] <= s["complete_at_accuracy"]
     assert np.all(np.diff([float(r["t_s"]) for r in flight]) > 0)
     assert all(x <= 1500.0 + 1e-6 for x in s["flight_s"])
 

@@ -284,6 +284,7 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "capture": vehicle.capture, "hover_s": vehicle.hover_s if vehicle.capture == "hover" else 0.0,
                "dji_wpml": (_camera(cfg)[1] or {}).get("dji_wpml"), "uncertainty_m": imap.uncertainty(),
                "complete_at_accuracy": imap.fraction_below(cfg.accuracy_m), "accuracy_m": cfg.accuracy_m,
+               "complete_bound_m": complete_bound(cfg), "complete_at_bound": imap.fraction_below(complete_bound(cfg)),
                "agl_range_m": list(plan["agl_range"]), "planner": cfg.planner, "views_skipped": plan["skipped"],
                "time_to_complete_s": reached[0]["t_s"] if reached else None,
                "images_to_complete": reached[0]["image"] if reached else None,
