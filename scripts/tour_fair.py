@@ -42,27 +42,15 @@ def terrains(names):
 
 
 def tour_config(spec, roi, seed, planner, accuracy, extra):
+    from fisherview._config_base import merge
     from fisherview._config_tour import TourConfig
     d = {"scenario": {"terrain": spec, "roi": roi, "seed": int(seed), "resolution": 5.0}, "planner": planner,
          "accuracy_m": float(accuracy), "camera_preset": "dji-mavic3e", "batteries": 4, "candidates": 2000}
-    for k, v in (extra or {}).items():
-        node = d
-        *path, last = k.split(".")
-        for p in path:
-            node = node.setdefault(p, {})
-        node[last] = v
-    return TourConfig.from_dict(d)
+    return merge(TourConfig.from_dict(d), extra or {})      # extra: dotted keys
 
 
-def _views(run):
-    from fisherview.camera import matrix_from_quaternion
-    with open(run / "views.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    P = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
-    R = np.stack([matrix_from_quaternion([float(r[k]) for k in ("qw", "qx", "qy", "qz")]) for r in rows])
-    with open(run / "flight.csv", newline="") as fh:
-        t = np.array([float(r["t_s"]) for r in csv.DictReader(fh)])
-    return P, R, t
+def _n(r):
+    return int(r.get("n_images", r.get("n")))      # sessions' judge.csv files name it either way
 
 
 def judge_run(run, cfg, accuracy):
@@ -72,8 +60,12 @@ def judge_run(run, cfg, accuracy):
         with open(out, newline="") as fh:
             return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
     from fisherview.jobs.common import make_fast_evaluator
+    from fisherview.jobs.evaluate_job import load_views
+    from fisherview.jobs.survey_job import refine_first
     from fisherview.jobs.tour_job import _camera
-    P, R, t = _views(run)
+    P, R = load_views(run)
+    with open(run / "flight.csv", newline="") as fh:
+        t = np.array([float(r["t_s"]) for r in csv.DictReader(fh)])
     flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": 1.0}}
     ev = make_fast_evaluator(flat, _camera(cfg)[0])
     done = {}
@@ -81,28 +73,19 @@ def judge_run(run, cfg, accuracy):
     def at(n):
         if n not in done:
             m = ev.evaluate(P, R, n_views=n, e_max=(accuracy,))[0][0]
-            done[n] = {"n": n, "t_s": float(t[n - 1]), "precision": m.precision, "completeness": m.completeness}
-        return done[n]["completeness"]
+            done[n] = {"n_images": n, "t_s": float(t[n - 1]), "precision": m.precision,
+                       "completeness": m.completeness}
+        return done[n]
 
     N = len(P)
     for n in sorted({max(1, round(N * k / 8)) for k in range(1, 9)}):
         at(n)
     for level in LEVELS:
-        ns = sorted(done)
-        hi = next((n for n in ns if done[n]["completeness"] >= level), None)
-        if hi is None:
-            continue
-        lo = max([n for n in ns if n < hi] or [0])
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if at(mid) >= level:
-                hi = mid
-            else:
-                lo = mid
+        refine_first([done[n] for n in sorted(done)], level, at)
     rows = [done[n] for n in sorted(done)]
     tmp = out.with_suffix(".tmp")
     with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, ["n", "t_s", "precision", "completeness"])
+        w = csv.DictWriter(fh, ["n_images", "t_s", "precision", "completeness"])
         w.writeheader()
         w.writerows(rows)
     tmp.replace(out)
@@ -113,7 +96,7 @@ def first(rows, level):
     """(images, time, precision) of the first evaluated prefix at or above ``level``."""
     for r in rows:
         if r["completeness"] >= level:
-            return int(r["n"]), r["t_s"], r["precision"]
+            return _n(r), r["t_s"], r["precision"]
     return None
 
 

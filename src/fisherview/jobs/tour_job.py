@@ -190,16 +190,14 @@ def flight_progress(cfg: TourConfig, plan) -> list[dict]:
     used = [c for r in plan["routes"] for c in r]
     obs = imap.observations((plan["P"][used], plan["R"][used]))
     # the Fisher planner's own measure (fisher-matched: the matched information); the baselines' the paper's
-    model = make_utility(cfg.metric, imap) if cfg.planner == "fisher" and cfg.metric != "fisher" else None
+    own = cfg.planner == "fisher" and cfg.metric != "fisher"
+    m = make_utility(cfg.metric, imap) if own else imap
+    add = m.commit if own else m.add_observed
     rows, k, before = [], 0, 0.0
     for b, (route, ft) in enumerate(zip(plan["routes"], plan["times"]), start=1):
         for t in _arrivals(legs, route, cap):
-            if model is None:
-                imap.add_observed(obs, [k])
-            else:
-                model.commit(obs, [k])
+            add(obs, [k])
             k += 1
-            m = imap if model is None else model
             rows.append({"image": k, "battery": b, "t_s": before + t + cap, "complete": m.fraction_below(bound),
                          "uncertainty": m.uncertainty()})
         before += ft
@@ -258,6 +256,7 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                          "transit_back_z": legs.z_transit[c] if c == route[-1] else None})
             order += 1
     flight = flight_progress(cfg, plan)
+    bound = complete_bound(cfg)
     reached = [r for r in flight if r["complete"] >= cfg.complete_fraction]
     write_csv(out / "flight.csv", FLIGHT_COLUMNS, flight)
     write_csv(out / "progress.csv", PROGRESS_COLUMNS, plan["selection"].rows)
@@ -284,7 +283,7 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
                "capture": vehicle.capture, "hover_s": vehicle.hover_s if vehicle.capture == "hover" else 0.0,
                "dji_wpml": (_camera(cfg)[1] or {}).get("dji_wpml"), "uncertainty_m": imap.uncertainty(),
                "complete_at_accuracy": imap.fraction_below(cfg.accuracy_m), "accuracy_m": cfg.accuracy_m,
-               "complete_bound_m": complete_bound(cfg), "complete_at_bound": imap.fraction_below(complete_bound(cfg)),
+               "complete_bound_m": bound, "complete_at_bound": imap.fraction_below(bound),
                "agl_range_m": list(plan["agl_range"]), "planner": cfg.planner, "views_skipped": plan["skipped"],
                "time_to_complete_s": reached[0]["t_s"] if reached else None,
                "images_to_complete": reached[0]["image"] if reached else None,

@@ -222,10 +222,9 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     sel = TourSelection(batteries=[[]])
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
-    # the completion test and the logged bound are the utility's own when it keeps one
+    # the completion test and the logged bound are the utility's own when it keeps a map
     # (fisher-matched: the matched information), else the paper's map's
-    fraction_below = getattr(utility, "fraction_below", imap.fraction_below)
-    uncertainty = utility.uncertainty if hasattr(utility, "fraction_below") else imap.uncertainty
+    measure = utility if hasattr(utility, "fraction_below") else imap
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
     known, dirty = None, np.zeros(len(avail), dtype=bool)    # gains of the current map, stale ones
     local = getattr(utility, "local_gains", False)
@@ -269,8 +268,8 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
             dirty |= obs.sharing(best) & avail
         row = {"n_views": sum(map(len, sel.batteries)), "battery": len(sel.batteries), "candidate": best,
                "gain": float(g[best]), "cost_s": float(cost[best]), "gain_per_s": float(rate[best]),
-               "battery_s": t + float(legs.back_s[best]), "uncertainty": uncertainty(),
-               "complete": fraction_below(accuracy_m)}
+               "battery_s": t + float(legs.back_s[best]), "uncertainty": measure.uncertainty(),
+               "complete": measure.fraction_below(accuracy_m)}
         sel.rows.append(row)
         if on_step is not None:
             on_step(row)
