@@ -158,6 +158,10 @@ class TourConfig(Config):
     """Candidate views drawn."""
     max_views: int | None = None
     """At most this many views; None: until complete or out of batteries."""
+    agl_range_m: tuple[float, ...] | None = None
+    """Fisher planner's candidate heights above ground ``(lo, hi)``, metres, drawn uniformly;
+    the baselines fly at ``hi``. None: ``hi`` the accuracy's height capped 20 m below the
+    ceiling, ``lo`` the larger of 0.6 ``hi`` and the clearance plus 5 m."""
     max_tilt_deg: float = 30.0
     """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
     complete_fraction: float = 0.98
@@ -192,7 +196,7 @@ class TourConfig(Config):
         d = super().to_dict()
         d["command"] = "tour"
         for k in ("max_views", "vertical_datum", "geoid_undulation_m", "replan_every", "complete_bound_m",
-                  "density_range_m"):
+                  "density_range_m", "agl_range_m"):
             if d[k] is None:
                 del d[k]
         if not d["receding"]:      # one-shot tours keep the config.yaml they had
@@ -221,6 +225,12 @@ class TourConfig(Config):
             v = getattr(self, name)
             if v is not None and (not (v > 0) or not math.isfinite(v)):
                 raise InputError(f"{name} must be a positive number of metres, got {v}")
+        if self.agl_range_m is not None:
+            r = self.agl_range_m
+            if (isinstance(r, (str, bytes)) or len(r) != 2 or
+                    not all(isinstance(v, (int, float)) and math.isfinite(v) for v in r) or not (0 < r[0] <= r[1])):
+                raise InputError(f"the candidates' height range takes LO,HI metres above ground with 0 < LO <= HI, "
+                                 f"got {r!r}")
         if not (0 < self.complete_fraction <= 1):
             raise InputError(f"the completion fraction must be in (0, 1], got {self.complete_fraction}")
         if self.planner not in ("fisher", "nadir-grid", "oblique"):

@@ -11,6 +11,18 @@ from .cli_options import Opt, add_options, config_from_args
 
 __all__ = ["TOUR", "add_tour_parser", "add_tour_export_options", "cmd_tour", "export_tour_run"]
 
+
+
+def _metres_pair(text: str) -> tuple[float, float]:
+    """``LO,HI`` metres (argparse type: a malformed pair is a usage error)."""
+    import argparse
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes LO,HI metres, got {text!r}") from None
+    return lo, hi
+
+
 TOUR = [
     Opt("--terrain", "scenario.terrain", dict(help="valley | slope | flat | path to a DEM GeoTIFF")),
     Opt("--roi", "scenario.roi", dict(help="GeoJSON (WGS84) or KML polygon of the region of interest")),
@@ -31,6 +43,9 @@ TOUR = [
     Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
     Opt("--max-views", "max_views", dict(type=int, help="at most this many views")),
+    Opt("--agl-range", "agl_range_m", dict(type=_metres_pair, metavar="LO,HI",
+                                           help="Fisher: candidates' heights above ground, m (baselines fly at HI; "
+                                                "default: the accuracy's height, at most 20 m below the ceiling)")),
     Opt("--max-tilt", "max_tilt_deg", dict(type=float, help="obliques: gimbal pitch up to -90 + this, degrees "
                                                             "(0: nadir only)")),
     Opt("--complete-fraction", "complete_fraction", dict(type=float, help="stop when this ROI fraction has a bound "

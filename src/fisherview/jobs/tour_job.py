@@ -53,6 +53,29 @@ def tour_is_complete(cfg: TourConfig, out) -> bool:
     return run_is_complete(out, cfg.to_dict(), MARKERS)
 
 
+def view_heights(cfg, camera, limits) -> tuple[float, float]:
+    """The Fisher candidates' height range above ground ``(lo, hi)``, metres (the baselines
+    fly at ``hi``): ``cfg.agl_range_m`` (the user's, even above the accuracy's height, as the
+    survey's ``--agl``), or the accuracy's height (capped 20 m below the
+    ceiling, so that straight legs over uneven ground keep under it) and 0.6 of it."""
+    h = height_for_accuracy(cfg.accuracy_m, camera.height, camera.sigma_px, 0.8)
+    lo = limits.clearance_m + 5.0
+    if cfg.agl_range_m is not None:
+        a, b = cfg.agl_range_m
+        if a < lo:
+            raise InputError(f"--agl-range starts at {a:g} m above ground, below the terrain clearance plus 5 m "
+                             f"({lo:g} m): start it at {lo:g} m or lower --clearance")
+        if b > limits.max_agl_m:
+            raise InputError(f"--agl-range ends at {b:g} m above ground, above the height ceiling "
+                             f"({limits.max_agl_m:g} m): end it at {limits.max_agl_m:g} m or raise --max-agl")
+        return float(a), float(b)
+    hi = min(limits.max_agl_m - 20.0, h)      # 20 m below the ceiling: straight legs over uneven ground
+    if hi < lo:
+        raise InputError(f"an accuracy of {cfg.accuracy_m:g} m needs views at most {h:.0f} m above ground, below the "
+                         f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
+    return max(lo, 0.6 * hi), hi
+
+
 def _camera(cfg: TourConfig):
     from ..presets import camera_from_preset, camera_gimbal
     if cfg.camera_preset:
@@ -118,13 +141,8 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
     limits = SafetyLimits(**cfg.safety.to_dict())
     checker = SafetyChecker(terrain, limits)
     home = takeoff_point(terrain, vehicle, checker)
-    h = height_for_accuracy(cfg.accuracy_m, camera.height, camera.sigma_px, 0.8)
-    lo = limits.clearance_m + 5.0
-    hi = min(limits.max_agl_m - 20.0, h)      # 20 m below the ceiling: straight legs over uneven ground
-    if hi < lo:
-        raise InputError(f"an accuracy of {cfg.accuracy_m:g} m needs views at most {h:.0f} m above ground, below the "
-                         f"terrain clearance plus 5 m ({lo:g} m): ask for a coarser accuracy or a lower --clearance")
-    agl = (max(lo, 0.6 * hi), hi)
+    agl = view_heights(cfg, camera, limits)
+    hi = agl[1]
     imap = tour_map(cfg, terrain, camera)
     bound = complete_bound(cfg)
     skipped, replans = 0, None
