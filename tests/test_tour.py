@@ -223,6 +223,10 @@ def test_tour_exports_read_back(tour_run, tmp_path):
     (["--complete-bound", "-1"], "complete_bound_m must be a positive number"),
     (["--density-range", "0"], "density_range_m must be a positive number"),
     (["--metric", "fisher-matched", "--receding"], "receding horizon replans with the paper's Fisher utility"),
+    (["--agl-range", "20,80"], "below the terrain clearance plus 5 m (35 m): start it at 35 m"),
+    (["--agl-range", "60,130"], "above the height ceiling (120 m): end it at 120 m"),
+    (["--agl-range", "90,60"], "0 < LO <= HI"),
+    (["--agl-range", "60"], "takes LO,HI metres"),
 ])
 def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, capsys, extra, message):
     out = tmp_path / "run"
@@ -420,3 +424,19 @@ def test_the_config_records_the_camera_the_tour_flies(preset):
     assert camera_from_config(rec.to_dict()["camera"]) == flown and flown.sigma_px == 0.7
     assert _camera(rec)[0] == flown and with_preset_camera(rec) == rec
     assert TourConfig.from_dict(rec.to_dict() | {"command": None}) == rec
+
+
+@pytest.mark.parametrize("planner", ["fisher", "nadir-grid"])
+def test_the_height_range_is_the_users(tmp_path, planner):
+    """--agl-range: the Fisher candidates' heights above ground are drawn within it, the
+    baselines fly at its top; the summary records it."""
+    out = tmp_path / planner
+    assert main([*TOUR, "--planner", planner, "--agl-range", "70,90", "--max-views", "12", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["agl_range_m"] == [70.0, 90.0]
+    with open(out / "views.csv", newline="") as fh:
+        agl = np.array([float(r["agl"]) for r in csv.DictReader(fh)])
+    if planner == "fisher":
+        assert len(agl) == 12 and np.all((agl >= 70.0 - 1e-6) & (agl <= 90.0 + 1e-6))
+    else:       # terrain following at the top of the range (the grid's photos, the local ground under each)
+        assert np.median(agl) == pytest.approx(90.0, abs=1.0)
