@@ -150,6 +150,10 @@ class TourConfig(Config):
     metric: str = "fisher"
     """Fisher planner's utility: ``fisher`` (the paper's information) or ``fisher-matched``
     (only the observations feature matching can use, :mod:`fisherview.matching`)."""
+    selection: str = "nearest"
+    """Fisher planner's view cost: ``nearest`` (the flight from the last view chosen,
+    :func:`~fisherview.planners.tour.select_views`) or ``insertion`` (the cheapest detour
+    into the routes built so far, :mod:`fisherview.planners.insertion`)."""
     accuracy_m: float = 0.1
     """Vertical accuracy required, metres: the views' height range and the completion bound."""
     batteries: int = 1
@@ -203,6 +207,8 @@ class TourConfig(Config):
             del d["receding"]
         if d["metric"] == "fisher":
             del d["metric"]
+        if d["selection"] == "nearest":
+            del d["selection"]
         return d
 
     @property
@@ -237,6 +243,11 @@ class TourConfig(Config):
             raise InputError(f"unknown tour planner {self.planner!r}; choose fisher, nadir-grid or oblique")
         if self.metric not in ("fisher", "fisher-matched"):
             raise InputError(f"unknown tour metric {self.metric!r}; choose fisher or fisher-matched")
+        if self.selection not in ("nearest", "insertion"):
+            raise InputError(f"unknown tour selection {self.selection!r}; choose nearest or insertion")
+        if self.selection != "nearest" and self.replans:
+            raise InputError("the receding horizon continues each battery from the last view flown (selection "
+                             "nearest); drop --receding / --replan-every or use --selection nearest")
         if self.metric != "fisher" and self.replans:
             raise InputError("the receding horizon replans with the paper's Fisher utility only; drop --receding / "
                              "--replan-every or use --metric fisher")

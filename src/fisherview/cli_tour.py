@@ -43,6 +43,9 @@ TOUR = [
     Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
     Opt("--max-views", "max_views", dict(type=int, help="at most this many views")),
+    Opt("--selection", "selection", dict(choices=["nearest", "insertion"],
+                                         help="Fisher: a view's cost is the flight from the last view chosen, or "
+                                              "its cheapest detour into the routes so far")),
     Opt("--agl-range", "agl_range_m", dict(type=_metres_pair, metavar="LO,HI",
                                            help="Fisher: candidates' heights above ground, m (baselines fly at HI; "
                                                 "default: the accuracy's height, at most 20 m below the ceiling)")),

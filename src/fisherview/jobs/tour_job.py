@@ -32,6 +32,7 @@ from ..io.runs import atomic_write_text, prepare_run_dir, run_is_complete, write
 from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
 from ..planners.grid import five_direction_grids, nadir_grid
+from ..planners.insertion import insert_views
 from ..planners.receding import receding_tour
 from ..planners.tour import TourLegs, TourSelection, gimbal_candidates, order_batteries, select_views, split_sequence
 from ..requirement import height_for_accuracy
@@ -158,8 +159,9 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
             routes, times, solver, replans = rt.routes, rt.times, rt.solver, rt.replans
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:
-            sel = select_views(make_utility(cfg.metric, imap, sc.seed), obs, legs, cfg.batteries, bound,
-                               cfg.complete_fraction, cfg.max_views, on_step)
+            select = insert_views if cfg.selection == "insertion" else select_views
+            sel = select(make_utility(cfg.metric, imap, sc.seed), obs, legs, cfg.batteries, bound,
+                         cfg.complete_fraction, cfg.max_views, on_step)
             routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
             if cfg.metric != "fisher":      # its utility keeps its own map: the summary reports the paper's too
                 imap.add_observed(obs, [c for r in routes for c in r])
