@@ -19,6 +19,11 @@ checked equal to the cached gains), reference = set-up + ordering + steps x from
 step; and every step's gains of all candidates from the cached visibility (the selection
 before it recomputed only the changed ones), set-up + ordering + steps x cached step.
 
+Two more lines time one run each of ``--metric fisher-matched`` (the matched
+information, :mod:`fisherview.matching`) and of ``--selection insertion``
+(:mod:`fisherview.planners.insertion`) on the same case, against every step's gains of all
+candidates at the final map.
+
 ``python benchmarks/tour_bench.py [--quick]`` runs it alone.
 """
 
@@ -55,12 +60,14 @@ def _case(terrain):
     return camera, vehicle, checker, home, imap, agl
 
 
-def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0):
+def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0, metric="fisher", selection="nearest"):
     """One timed planning: returns (stage times in s, the planning's objects)."""
+    from fisherview.planners.insertion import insert_views
     from fisherview.planners.tour import TourLegs, gimbal_candidates, order_batteries, select_views
     from fisherview.utilities import make_utility
     camera, vehicle, checker, home, imap, agl = _case(terrain)
-    utility = make_utility("fisher", imap, seed)
+    utility = make_utility(metric, imap, seed)
+    select_views_ = insert_views if selection == "insertion" else select_views
     calls = [0]
     gains = utility.gains
 
@@ -73,13 +80,31 @@ def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0):
     obs = imap.observations((P, R))
     legs = TourLegs(vehicle, checker, home, P, heading)
     t1 = time.perf_counter()
-    sel = select_views(utility, obs, legs, batteries, ACCURACY_M, 1.0, n_views)
+    sel = select_views_(utility, obs, legs, batteries, ACCURACY_M, 1.0, n_views)
     t2 = time.perf_counter()
     routes, times, solver = order_batteries(legs, sel.batteries, batteries, "auto")
     t3 = time.perf_counter()
     stages = {"setup": t1 - t0, "select": t2 - t1, "order": t3 - t2, "total": t3 - t0}
     return stages, dict(imap=imap, obs=obs, P=P, R=R, routes=routes, times=times, solver=solver,
-                        steps=calls[0], gains=gains)
+                        steps=calls[0], gains=gains, utility=utility)
+
+
+def _variant_line(terrain, metric, selection, label):
+    """One timed run of a variant of the case; reference: every step's gains of all
+    candidates (the variant's utility, cached visibility) at the final map."""
+    stages, last = plan_once(terrain, 2000, 200, metric=metric, selection=selection)
+    obs, g = last["obs"], last["gains"]
+    ts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        g(obs)
+        ts.append(time.perf_counter() - t0)
+    ref = stages["setup"] + stages["order"] + last["steps"] * statistics.median(ts)
+    n = sum(map(len, last["routes"]))
+    state = "ok" if stages["total"] <= TARGET_S else "OVER TARGET"
+    print(f"{label + f' ({n} views)':58s} {stages['total']:10.2f} s  (one run; target <= {TARGET_S:g} s: {state}); "
+          f"selection {stages['select']:.2f} s; all gains each step {ref:.1f} s -> x{ref / stages['total']:.1f}")
+    return stages["total"], ref
 
 
 def bench_tour(results: dict, repeats: int = 3, terrain_of_area=None, ref_steps: int = 3) -> dict:
@@ -126,6 +151,10 @@ def bench_tour(results: dict, repeats: int = 3, terrain_of_area=None, ref_steps:
                     "tour_ratio_vs_all_cached_gains": ref_all / med,
                     "tour_select_s": stages["select"], "tour_order_s": stages["order"],
                     "tour_setup_s": stages["setup"], "tour_views": n, "tour_solver": last["solver"]})
+    for metric, selection, key in (("fisher-matched", "nearest", "tour_matched"),
+                                   ("fisher", "insertion", "tour_insertion")):
+        t, ref = _variant_line(terrain, metric, selection, f"tour: {metric}, {selection} selection")
+        results.update({f"{key}_s": t, f"{key}_ratio_vs_all_gains": ref / t})
     return results
 
 
