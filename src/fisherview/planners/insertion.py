@@ -21,9 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 from ..multirotor import leg_time_s
-from .tour import TourLegs, TourSelection
+from .tour import GainCache, TourLegs, TourSelection, log_step, refuse_unreachable
 
 __all__ = ["insert_views"]
 
@@ -109,32 +108,19 @@ def insert_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     v = legs.vehicle
     cap, budget = v.capture_s, v.battery_s
     avail = legs.reachable & (obs.n_cells() > 0)
-    if not np.any(avail & (legs.out_s + cap + legs.back_s <= budget)):
-        if not avail.any():
-            raise InputError("no candidate view is reachable from the take-off point within the clearance, the "
-                             "height limit and the geofence")
-        single = legs.out_s + cap + legs.back_s
-        raise InputError(f"a battery of {budget:.0f} s is too short for one view and back: the nearest view needs "
-                         f"{single[avail].min():.0f} s (take-off, flight, capture, return, landing)")
+    refuse_unreachable(avail, legs.out_s + cap + legs.back_s, budget)
     R = _Routes(legs, cap, budget)
     sel = TourSelection()
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
     measure = utility if hasattr(utility, "fraction_below") else imap
-    known, dirty = None, np.zeros(len(avail), dtype=bool)
-    local = getattr(utility, "local_gains", False)
+    gains = GainCache(utility, obs, len(avail))
     n_sel = 0
     while True:
         if max_views is not None and n_sel >= max_views:
             sel.stop = "views"
             break
-        if known is None or not local:
-            known = np.asarray(utility.gains(obs), dtype=np.float64)
-        elif dirty.any():
-            idx = np.flatnonzero(dirty)
-            known[idx] = np.asarray(utility.gains(obs.subset(idx)), dtype=np.float64)
-        dirty[:] = False
-        g = known
+        g = gains.current()
         if n_sel == 0 and imap.n_views == 0 and not (g[avail] > 0).any():
             g = coverage
         cost, where_r, where_k = R.insertions()
@@ -163,17 +149,10 @@ def insert_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
         R.insert(best, r, k, cost[best])
         avail[best] = False
         n_sel += 1
-        utility.commit(obs, [best])
-        if local:
-            dirty |= obs.sharing(best) & avail
+        gains.commit(best, avail)
         row = {"n_views": n_sel, "battery": r + 1, "candidate": best, "gain": float(g[best]),
-               "cost_s": float(cost[best]), "gain_per_s": float(rate[best]), "battery_s": R.time[r],
-               "uncertainty": measure.uncertainty(), "complete": measure.fraction_below(accuracy_m)}
-        sel.rows.append(row)
-        if on_step is not None:
-            on_step(row)
-        if row["complete"] >= complete_fraction:
-            sel.stop = "complete"
+               "cost_s": float(cost[best]), "gain_per_s": float(rate[best]), "battery_s": R.time[r]}
+        if log_step(sel, row, measure, accuracy_m, complete_fraction, on_step):
             break
     sel.batteries = [list(r) for r in R.routes if r]
     return sel

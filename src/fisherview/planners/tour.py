@@ -46,7 +46,8 @@ from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_
 from ..nbv import nbv_candidates
 from ..safety import SafetyChecker, _path_ok
 
-__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection",
+__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection", "GainCache",
+           "log_step", "refuse_unreachable",
            "split_sequence"]
 
 
@@ -198,6 +199,55 @@ def _first_safe(legs: TourLegs, cur, rate, chunk: int = 16) -> int:
     return -1
 
 
+def refuse_unreachable(avail, single, budget):
+    """InputError when no available candidate gets there and back within one battery
+    (``single``: take-off leg + capture + return leg per candidate, s)."""
+    if np.any(avail & (single <= budget)):
+        return
+    if not avail.any():
+        raise InputError("no candidate view is reachable from the take-off point within the clearance, the "
+                         "height limit and the geofence")
+    raise InputError(f"a battery of {budget:.0f} s is too short for one view and back: the nearest view needs "
+                     f"{single[avail].min():.0f} s (take-off, flight, capture, return, landing)")
+
+
+class GainCache:
+    """The utility's gains of every candidate; after a commit, a utility with
+    ``local_gains`` has only the gains of the candidates sharing a cell with the committed
+    view recomputed (exact, tested), others all of them."""
+
+    def __init__(self, utility, obs, n: int):
+        self.utility, self.obs = utility, obs
+        self.local = getattr(utility, "local_gains", False)
+        self.known, self.dirty = None, np.zeros(n, dtype=bool)
+
+    def current(self) -> np.ndarray:
+        if self.known is None or not self.local:
+            self.known = np.asarray(self.utility.gains(self.obs), dtype=np.float64)
+        elif self.dirty.any():
+            idx = np.flatnonzero(self.dirty)
+            self.known[idx] = np.asarray(self.utility.gains(self.obs.subset(idx)), dtype=np.float64)
+        self.dirty[:] = False
+        return self.known
+
+    def commit(self, best: int, avail):
+        self.utility.commit(self.obs, [best])
+        if self.local:
+            self.dirty |= self.obs.sharing(best) & avail
+
+
+def log_step(sel: TourSelection, row: dict, measure, bound_m: float, complete_fraction: float, on_step) -> bool:
+    """Complete a progress row with the map's state, record it; True when the map is complete."""
+    row.update(uncertainty=measure.uncertainty(), complete=measure.fraction_below(bound_m))
+    sel.rows.append(row)
+    if on_step is not None:
+        on_step(row)
+    if row["complete"] >= complete_fraction:
+        sel.stop = "complete"
+        return True
+    return False
+
+
 def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float, complete_fraction: float,
                  max_views: int | None = None, on_step=None, start=None, exclude=None) -> TourSelection:
     """Greedy selection by gain per second of flight (module docstring, step 3).
@@ -211,14 +261,8 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     avail = legs.reachable & (obs.n_cells() > 0)
     if exclude is not None:
         avail &= ~np.asarray(exclude, dtype=bool)
-    single = legs.out_s + cap + legs.back_s
-    if start is None and exclude is None and not np.any(avail & (single <= budget)):
-        cand = np.flatnonzero(avail)
-        if not len(cand):
-            raise InputError("no candidate view is reachable from the take-off point within the clearance, the "
-                             "height limit and the geofence")
-        raise InputError(f"a battery of {budget:.0f} s is too short for one view and back: the nearest view needs "
-                         f"{single[cand].min():.0f} s (take-off, flight, capture, return, landing)")
+    if start is None and exclude is None:
+        refuse_unreachable(avail, legs.out_s + cap + legs.back_s, budget)
     sel = TourSelection(batteries=[[]])
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
@@ -226,19 +270,12 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     # (fisher-matched: the matched information), else the paper's map's
     measure = utility if hasattr(utility, "fraction_below") else imap
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
-    known, dirty = None, np.zeros(len(avail), dtype=bool)    # gains of the current map, stale ones
-    local = getattr(utility, "local_gains", False)
+    gains = GainCache(utility, obs, len(avail))
     while True:
         if max_views is not None and sum(map(len, sel.batteries)) >= max_views:
             sel.stop = "views"
             break
-        if known is None or not local:
-            known = np.asarray(utility.gains(obs), dtype=np.float64)
-        elif dirty.any():     # a commit changes only the gains of views sharing a cell with it
-            idx = np.flatnonzero(dirty)
-            known[idx] = np.asarray(utility.gains(obs.subset(idx)), dtype=np.float64)
-        dirty[:] = False
-        g = known
+        g = gains.current()
         if not sel.rows and imap.n_views == 0 and not (g[avail] > 0).any():
             g = coverage          # the first Fisher step: no single view lowers a bound (see docstring)
         cost = (legs.out_s if cur is None else legs.from_view(cur)) + cap
@@ -263,18 +300,11 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
         cur = best
         avail[best] = False
         sel.batteries[-1].append(best)
-        utility.commit(obs, [best])
-        if local:
-            dirty |= obs.sharing(best) & avail
+        gains.commit(best, avail)
         row = {"n_views": sum(map(len, sel.batteries)), "battery": len(sel.batteries), "candidate": best,
                "gain": float(g[best]), "cost_s": float(cost[best]), "gain_per_s": float(rate[best]),
-               "battery_s": t + float(legs.back_s[best]), "uncertainty": measure.uncertainty(),
-               "complete": measure.fraction_below(accuracy_m)}
-        sel.rows.append(row)
-        if on_step is not None:
-            on_step(row)
-        if row["complete"] >= complete_fraction:
-            sel.stop = "complete"
+               "battery_s": t + float(legs.back_s[best])}
+        if log_step(sel, row, measure, accuracy_m, complete_fraction, on_step):
             break
     if not sel.batteries[-1]:
         sel.batteries.pop()
