@@ -154,3 +154,51 @@ def test_bad_replanning_options(tmp_path, capsys, extra, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
     assert not out.exists()
+
+
+def test_the_matched_utility_replans_from_its_own_gathered_map(case):
+    """fisher-matched: the first plan is the one-shot matched tour, every image taken is
+    committed to the matched map (which the completion test reads), each replan selects on
+    a copy of it; lost images are flown again."""
+    from fisherview.matching import MatchedFisherUtility
+    obs, legs = case["obs"], case["legs"]
+    imap = case["fresh"]()
+    sel = select_views(MatchedFisherUtility(imap), obs, legs, BATTERIES, ACC, 0.95)
+    routes, _, _ = order_batteries(legs, sel.batteries, BATTERIES)
+    assert len(routes) >= 2
+    imap = case["fresh"]()
+    own = MatchedFisherUtility(imap)
+    rt = receding_tour(None, imap, obs, legs, BATTERIES, ACC, 0.95, own=own)
+    assert rt.first == routes and rt.routes[0] == routes[0]
+    assert_safe_within_batteries(case, rt.routes, rt.times)
+    replay = MatchedFisherUtility(case["fresh"]())
+    replay.commit(obs, [c for r in rt.routes for c in r])
+    assert own.uncertainty() == pytest.approx(replay.uncertainty(), rel=1e-12)
+    assert rt.replans[-1]["complete"] <= own.fraction_below(ACC) + 1e-12
+    assert imap.n_views == sum(map(len, rt.routes))        # the paper's map gathers too
+    lost = set(routes[0][1:])
+    lossy = receding_tour(None, case["fresh"](), obs, legs, BATTERIES, ACC, 0.95,
+                          captured=lambda cs: [c not in lost for c in cs], own=MatchedFisherUtility(case["fresh"]()))
+    assert lossy.routes[0] == routes[0] and lossy.routes[1:] != rt.routes[1:]
+
+
+def test_a_matched_copy_is_independent(case):
+    from fisherview.matching import MatchedFisherUtility
+    obs = case["obs"]
+    u = MatchedFisherUtility(case["fresh"]())
+    u.commit(obs, [0, 5])
+    before = (u.uncertainty(), u.gains(obs))
+    c = u.copy()
+    c.commit(obs, [9, 11, 40])
+    assert u.uncertainty() == before[0] and np.array_equal(u.gains(obs), before[1])
+    fresh = MatchedFisherUtility(case["fresh"]())
+    fresh.commit(obs, [0, 5, 9, 11, 40])
+    assert c.uncertainty() == pytest.approx(fresh.uncertainty(), rel=1e-12)
+    assert np.allclose(c.gains(obs), fresh.gains(obs), rtol=1e-9, atol=1e-15)
+
+
+def test_cli_replans_a_matched_tour(tmp_path):
+    out = tmp_path / "run"
+    assert main([*TOUR, "--metric", "fisher-matched", "--receding", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["receding"] is True and s["replans"] >= 1 and all(t <= 240 + 1e-6 for t in s["flight_s"])

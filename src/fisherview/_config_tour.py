@@ -248,9 +248,6 @@ class TourConfig(Config):
         if self.selection != "nearest" and self.replans:
             raise InputError("the receding horizon continues each battery from the last view flown (selection "
                              "nearest); drop --receding / --replan-every or use --selection nearest")
-        if self.metric != "fisher" and self.replans:
-            raise InputError("the receding horizon replans with the paper's Fisher utility only; drop --receding / "
-                             "--replan-every or use --metric fisher")
         if self.evaluator not in ("none", "fast"):
             raise InputError(f"unknown evaluator {self.evaluator!r}; choose none or fast")
         if self.solver not in ("auto", "ortools", "2-opt"):

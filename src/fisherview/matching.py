@@ -30,6 +30,7 @@ against it.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numba as nb
@@ -147,6 +148,15 @@ class MatchedFisherUtility:
         self._version += 1
         matched_commit(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.slots, self.nmem,
                        self.counts, sel, *self._lim())
+
+    def copy(self, imap: InformationMap | None = None) -> "MatchedFisherUtility":
+        """An independent copy of the matched state (commits to it leave this one as it
+        is), over ``imap`` (default this one's paper map, shared)."""
+        c = copy.copy(self)
+        c.imap = self.imap if imap is None else imap
+        c.F, c.b, c.slots, c.nmem, c.counts = (a.copy() for a in (self.F, self.b, self.slots, self.nmem, self.counts))
+        c._kept, c._scratch = None, {}
+        return c
 
     def uncertainty(self) -> float:
         """Eq. 19 on the matched information, metres."""

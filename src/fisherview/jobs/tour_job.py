@@ -153,9 +153,10 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         obs = imap.observations((P, R))
         legs = TourLegs(vehicle, checker, home, P, heading)
         if cfg.replans:     # fly and replan; the gathered map is the predicted one (no link here)
+            own = make_utility(cfg.metric, imap, sc.seed) if cfg.metric != "fisher" else None
             rt = receding_tour(lambda m: make_utility("fisher", m, sc.seed), imap, obs, legs, cfg.batteries,
                                bound, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
-                               on_step=on_step)
+                               on_step=on_step, own=own)
             routes, times, solver, replans = rt.routes, rt.times, rt.solver, rt.replans
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:

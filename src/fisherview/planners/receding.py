@@ -17,7 +17,8 @@ ordering). Then, repeatedly:
    start at the aircraft's position (the first leg safety-checked), the later batteries
    by :func:`~fisherview.planners.tour.order_batteries` (OR-Tools or 2-opt).
 
-It stops when the gathered map reaches the completion fraction, at ``max_views`` views
+A utility with its own map (``fisher-matched``) gathers into that map too, and it is the
+completion test's. It stops when the gathered map reaches the completion fraction, at ``max_views`` views
 flown, when the batteries are used, or when a replanning finds nothing worth flying.
 Every leg flown is one the planner checked: the greedy steps take only safe legs from
 the current position, the 2-opt and the ordering forbid unsafe ones.
@@ -62,12 +63,17 @@ def _continue_order(legs: TourLegs, cur: int, route) -> list:
 
 def receding_tour(make_utility, imap, obs, legs: TourLegs, batteries: int, accuracy_m: float,
                   complete_fraction: float, max_views: int | None = None, replan_every: int | None = None,
-                  solver: str = "auto", captured=None, on_step=None) -> RecedingTour:
+                  solver: str = "auto", captured=None, on_step=None, own=None) -> RecedingTour:
     """Fly and replan (module docstring). ``make_utility(map)`` gives the utility over a
     map; ``imap`` is the (empty) map of the information gathered, updated in place;
     ``obs`` the candidates' observations; ``captured(candidates) -> bool array`` which
-    images of a flown part were taken (None: all). ``on_step`` sees the first plan's steps."""
+    images of a flown part were taken (None: all). ``on_step`` sees the first plan's steps.
+
+    ``own``: a utility keeping its own map (``fisher-matched``, its state empty), instead of
+    ``make_utility``: the images taken are committed to it as well, each replanning selects
+    on a copy of it (``own.copy(plan_map)``) and its map is the completion test's."""
     v = legs.vehicle
+    measure = imap if own is None else own
     cap, budget = v.capture_s, v.battery_s
     flown = np.zeros(len(legs.P), dtype=bool)
     out = RecedingTour()
@@ -79,7 +85,8 @@ def receding_tour(make_utility, imap, obs, legs: TourLegs, batteries: int, accur
             out.stop = "batteries"
             break
         plan_map = imap.copy()
-        sel = select_views(make_utility(plan_map), obs, legs, left, accuracy_m, complete_fraction,
+        utility = make_utility(plan_map) if own is None else own.copy(plan_map)
+        sel = select_views(utility, obs, legs, left, accuracy_m, complete_fraction,
                            None if max_views is None else max_views - n_flown, on_step if not out.replans else None,
                            None if cur is None else (t, cur), flown if out.replans else None)
         if cur is None:
@@ -92,7 +99,7 @@ def receding_tour(make_utility, imap, obs, legs: TourLegs, batteries: int, accur
             out.first, out.solver, out.rows = [list(r) for r in routes], used, sel.rows
         out.replans.append({"replan": len(out.replans), "views_flown": n_flown,
                             "battery": len(out.routes) + (cur is None), "battery_s_used": t,
-                            "complete": imap.fraction_below(accuracy_m), "uncertainty": imap.uncertainty(),
+                            "complete": measure.fraction_below(accuracy_m), "uncertainty": measure.uncertainty(),
                             "planned_views": len(now) + sum(map(len, routes)),
                             "planned_batteries": len(routes) + bool(now), "stop": sel.stop})
         if cur is not None and not now:      # nothing more on this battery: it flies home
@@ -117,11 +124,14 @@ def receding_tour(make_utility, imap, obs, legs: TourLegs, batteries: int, accur
         out.captured[-1].extend(bool(x) for x in took)
         flown[part] = True
         if took.any():
-            imap.add_observed(obs, [c for c, k in zip(part, took) if k])
+            ids = [c for c, k in zip(part, took) if k]
+            imap.add_observed(obs, ids)
+            if own is not None:
+                own.commit(obs, ids)
         if len(part) == len(now):            # the battery's plan is flown: home
             out.times.append(t + float(legs.back_s[cur]))
             t, cur = 0.0, None
-        if imap.fraction_below(accuracy_m) >= complete_fraction:
+        if measure.fraction_below(accuracy_m) >= complete_fraction:
             out.stop = "complete"
             break
         if max_views is not None and int(flown.sum()) >= max_views:
