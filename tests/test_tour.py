@@ -160,7 +160,7 @@ def test_tour_run_folder(tour_run):
     assert s["min_clearance_m"] >= 30.0 and s["vertical_datum"] == "AMSL"
     assert [int(r["order"]) for r in views] == list(range(len(views)))
     pitch = np.array([float(r["gimbal_pitch_deg"]) for r in views])
-    assert np.all((pitch >= -90) & (pitch <= -60))                   # default obliques up to 30 degrees
+    assert np.all((pitch >= -90) & (pitch <= -45))                   # default obliques up to 45 degrees
     agl = np.array([float(r["agl"]) for r in views])
     assert np.all((agl >= 35) & (agl <= 120))
 
@@ -179,8 +179,9 @@ def _waypoints(path, fmt, z0):
         return out
     if fmt == "litchi":
         with open(path, newline="") as fh:
-            return [(float(r["latitude"]), float(r["longitude"]), float(r["altitude(m)"]), r["actiontype2"] == "1")
-                    for r in csv.DictReader(fh)]                                 # stay, then photo
+            return [(float(r["latitude"]), float(r["longitude"]), float(r["altitude(m)"]),
+                     any(r[f"actiontype{k}"] == "1" for k in range(1, 16) if f"actiontype{k}" in r))
+                    for r in csv.DictReader(fh)]          # a photo action (after a stay when hovering)
     plan = json.loads(path.read_text())
     items = plan["mission"]["items"]
     assert items[0]["command"] == 22 and items[-1]["command"] == 21

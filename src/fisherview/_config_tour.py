@@ -140,16 +140,18 @@ class TourConfig(Config):
     """The pinhole camera (set from ``camera_preset``)."""
     camera_preset: str | None = "dji-mavic3e"
     """Bundled camera preset: its gimbal range (a preset without one is body-fixed)."""
-    vehicle: MultirotorConfig = field(default_factory=MultirotorConfig)
-    """The multirotor (its gimbal range is replaced by the preset's)."""
+    vehicle: MultirotorConfig = field(default_factory=lambda: MultirotorConfig(capture="fly-through"))
+    """The multirotor (its gimbal range is replaced by the preset's); photos flown through,
+    as the baselines take theirs (``--capture hover`` stops at each view)."""
     safety: "SafetyConfig" = field(default_factory=_default_safety)
     """Terrain clearance, height ceiling (120 m: the usual legal limit) and geofence margin."""
     planner: str = "fisher"
     """``fisher`` (views by Fisher gain per second), or the DJI-style baselines ``nadir-grid``
     and ``oblique`` (the nadir grid plus four oblique grids), flown through at the accuracy's height."""
-    metric: str = "fisher"
-    """Fisher planner's utility: ``fisher`` (the paper's information) or ``fisher-matched``
-    (only the observations feature matching can use, :mod:`fisherview.matching`)."""
+    metric: str = "fisher-matched"
+    """Fisher planner's utility: ``fisher-matched`` (only the observations feature matching
+    can use, :mod:`fisherview.matching`; the default since session 15, measured best) or
+    ``fisher`` (the paper's information)."""
     selection: str = "nearest"
     """Fisher planner's view cost: ``nearest`` (the flight from the last view chosen,
     :func:`~fisherview.planners.tour.select_views`) or ``insertion`` (the cheapest detour
@@ -158,16 +160,17 @@ class TourConfig(Config):
     """Vertical accuracy required, metres: the views' height range and the completion bound."""
     batteries: int = 1
     """Batteries (flights) available."""
-    candidates: int = 500
-    """Candidate views drawn."""
+    candidates: int = 2000
+    """Candidate views drawn (4,000 did no better on the calibration seeds)."""
     max_views: int | None = None
     """At most this many views; None: until complete or out of batteries."""
     agl_range_m: tuple[float, ...] | None = None
     """Fisher planner's candidate heights above ground ``(lo, hi)``, metres, drawn uniformly;
     the baselines fly at ``hi``. None: ``hi`` the accuracy's height capped 20 m below the
     ceiling, ``lo`` the larger of 0.6 ``hi`` and the clearance plus 5 m."""
-    max_tilt_deg: float = 30.0
-    """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only)."""
+    max_tilt_deg: float = 45.0
+    """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only; 45
+    measured best on the calibration seeds, against 30, 40, 50 and 60)."""
     complete_fraction: float = 0.98
     """Stop when this ROI fraction has a bound below ``complete_bound_m`` (the survey's 0.98)."""
     complete_bound_m: float | None = None
@@ -205,8 +208,6 @@ class TourConfig(Config):
                 del d[k]
         if not d["receding"]:      # one-shot tours keep the config.yaml they had
             del d["receding"]
-        if d["metric"] == "fisher":
-            del d["metric"]
         if d["selection"] == "nearest":
             del d["selection"]
         return d
