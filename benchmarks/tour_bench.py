@@ -93,9 +93,11 @@ def _variant_line(terrain, metric, selection, label):
     """One timed run of a variant of the case; reference: every step's gains of all
     candidates (the variant's utility, cached visibility) at the final map."""
     stages, last = plan_once(terrain, 2000, 200, metric=metric, selection=selection)
-    obs, g = last["obs"], last["gains"]
+    obs, g, u = last["obs"], last["gains"], last["utility"]
     ts = []
     for _ in range(3):
+        if hasattr(u, "_version"):       # the matched utility keeps its last gains until a commit
+            u._version += 1
         t0 = time.perf_counter()
         g(obs)
         ts.append(time.perf_counter() - t0)
