@@ -20,7 +20,7 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
    capture time, among the candidates that still leave time to fly home within the
    battery; when none fits, the next battery starts at the take-off point. It stops when
    the batteries are used, no candidate gains, or the ROI fraction whose bound is below
-   the completion bound (the job's ``complete_bound_m``, by default the accuracy) reaches
+   the completion bound (the job's ``complete_bound_m``, by default a quarter of the accuracy) reaches
    the target; a utility with its own map (``fisher-matched``) is tested on that map. The first step, where no single view lowers any
    Fisher bound (a cell needs two), ranks by ROI cells observed per second instead, as the
    NBV greedy breaks that tie.
