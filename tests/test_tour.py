@@ -160,7 +160,7 @@ def test_tour_run_folder(tour_run):
     assert s["min_clearance_m"] >= 30.0 and s["vertical_datum"] == "AMSL"
     assert [int(r["order"]) for r in views] == list(range(len(views)))
     pitch = np.array([float(r["gimbal_pitch_deg"]) for r in views])
-    assert np.all((pitch >= -90) & (pitch <= -60))                   # default obliques up to 30 degrees
+    assert np.all((pitch >= -90) & (pitch <= -45))                   # default obliques up to 45 degrees
     agl = np.array([float(r["agl"]) for r in views])
     assert np.all((agl >= 35) & (agl <= 120))
 

@@ -168,10 +168,10 @@ class TourConfig(Config):
     """Fisher planner's candidate heights above ground ``(lo, hi)``, metres, drawn uniformly;
     the baselines fly at ``hi``. None: ``hi`` the accuracy's height capped 20 m below the
     ceiling, ``lo`` the larger of 0.6 ``hi`` and the clearance plus 5 m."""
-    max_tilt_deg: float = 30.0
-    """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only). 45 was
-    the fastest by the fast judge on the calibration seeds (against 30, 40, 50 and 60), but
-    COLMAP saw its tours less complete or less precise than 30's on Hinwil and the valley."""
+    max_tilt_deg: float = 45.0
+    """Oblique views: gimbal pitch from -90 up to -90 + this, degrees (0: nadir only). 45: the
+    fastest on the calibration seeds (fast judge; against 30, 40, 50 and 60). COLMAP on a
+    result seed saw it far ahead of 30 on the slope and behind on Hinwil (README)."""
     complete_fraction: float = 0.98
     """Stop when this ROI fraction has a bound below ``complete_bound_m`` (the survey's 0.98)."""
     complete_bound_m: float | None = None
