@@ -4,6 +4,7 @@ dataclasses), calls into the job and the exporter."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from ._config_tour import TourConfig
@@ -12,10 +13,8 @@ from .cli_options import Opt, add_options, config_from_args
 __all__ = ["TOUR", "add_tour_parser", "add_tour_export_options", "cmd_tour", "export_tour_run"]
 
 
-
 def _metres_pair(text: str) -> tuple[float, float]:
     """``LO,HI`` metres (argparse type: a malformed pair is a usage error)."""
-    import argparse
     try:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:

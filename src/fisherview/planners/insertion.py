@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..multirotor import leg_time_s
-from .tour import GainCache, TourLegs, TourSelection, log_step, refuse_unreachable
+from .tour import GainCache, TourLegs, TourSelection, completion_measure, log_step, refuse_unreachable
 
 __all__ = ["insert_views"]
 
@@ -113,7 +113,7 @@ def insert_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     sel = TourSelection()
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
-    measure = utility if hasattr(utility, "fraction_below") else imap
+    measure = completion_measure(utility)
     gains = GainCache(utility, obs, len(avail))
     n_sel = 0
     while True:

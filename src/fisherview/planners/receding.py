@@ -18,8 +18,9 @@ ordering). Then, repeatedly:
    by :func:`~fisherview.planners.tour.order_batteries` (OR-Tools or 2-opt).
 
 A utility with its own map (``fisher-matched``) gathers into that map too, and it is the
-completion test's. It stops when the gathered map reaches the completion fraction, at ``max_views`` views
-flown, when the batteries are used, or when a replanning finds nothing worth flying.
+completion test's. It stops when the gathered map reaches the completion fraction, at
+``max_views`` views flown, when the batteries are used, or when a replanning finds nothing
+worth flying.
 Every leg flown is one the planner checked: the greedy steps take only safe legs from
 the current position, the 2-opt and the ordering forbid unsafe ones.
 """

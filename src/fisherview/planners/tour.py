@@ -20,10 +20,10 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
    capture time, among the candidates that still leave time to fly home within the
    battery; when none fits, the next battery starts at the take-off point. It stops when
    the batteries are used, no candidate gains, or the ROI fraction whose bound is below
-   the completion bound (the job's ``complete_bound_m``, by default a quarter of the accuracy) reaches
-   the target; a utility with its own map (``fisher-matched``) is tested on that map. The first step, where no single view lowers any
-   Fisher bound (a cell needs two), ranks by ROI cells observed per second instead, as the
-   NBV greedy breaks that tie.
+   the completion bound (the job's ``complete_bound_m``, by default a quarter of the
+   accuracy) reaches the target; a utility with its own map (``fisher-matched``) is tested
+   on that map. The first step, where no single view lowers any Fisher bound (a cell needs
+   two), ranks by ROI cells observed per second instead, as the NBV greedy breaks that tie.
 4. **Ordering** (:func:`order_batteries`): the selected views are routed again as a
    vehicle-routing problem (one vehicle per battery, a time dimension whose capacity is
    the battery's flight time, the take-off point as depot, unsafe legs forbidden) with
@@ -46,9 +46,8 @@ from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_
 from ..nbv import nbv_candidates
 from ..safety import SafetyChecker, _path_ok
 
-__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection", "GainCache",
-           "log_step", "refuse_unreachable",
-           "split_sequence"]
+__all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection",
+           "GainCache", "completion_measure", "log_step", "refuse_unreachable", "split_sequence"]
 
 
 def gimbal_candidates(terrain, vehicle: Multirotor, n: int, seed: int, agl_m, max_tilt_deg: float):
@@ -236,6 +235,12 @@ class GainCache:
             self.dirty |= self.obs.sharing(best) & avail
 
 
+def completion_measure(utility):
+    """The map the completion test and the logged bound read: the utility's own when it
+    keeps one (``fisher-matched``: the matched information), else its paper map."""
+    return utility if hasattr(utility, "fraction_below") else utility.imap
+
+
 def log_step(sel: TourSelection, row: dict, measure, bound_m: float, complete_fraction: float, on_step) -> bool:
     """Complete a progress row with the map's state, record it; True when the map is complete."""
     row.update(uncertainty=measure.uncertainty(), complete=measure.fraction_below(bound_m))
@@ -266,9 +271,7 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     sel = TourSelection(batteries=[[]])
     coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
-    # the completion test and the logged bound are the utility's own when it keeps a map
-    # (fisher-matched: the matched information), else the paper's map's
-    measure = utility if hasattr(utility, "fraction_below") else imap
+    measure = completion_measure(utility)
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
     gains = GainCache(utility, obs, len(avail))
     while True:
