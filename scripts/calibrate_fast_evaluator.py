@@ -88,10 +88,10 @@ def _image_scale(run_dir: Path, given):
 
 
 def load_run(run_dir, e_max: float, image_scale=None) -> Run:
-    from fisherview.io.runs import read_config, read_csv
-    from fisherview.jobs.evaluate_job import load_views
+    from fisherview.io.runs import read_csv
+    from fisherview.jobs.evaluate_job import judged_config, load_views
     run_dir = Path(run_dir)
-    cfg = read_config(run_dir)
+    cfg = judged_config(run_dir)     # a tour's terrain and seed are in its scenario part
     f = run_dir / "eval_colmap.csv"
     if not f.is_file():
         raise _error(f"{run_dir} has no eval_colmap.csv: run `fisherview evaluate {run_dir} --evaluator colmap` first")

@@ -412,6 +412,31 @@ def test_a_tour_run_is_judged_by_evaluate_like_its_summary(tour_run, tmp_path, c
     assert len(err) == 1 and err[0].startswith("error:") and "for a tour use" in err[0]
 
 
+def test_the_judges_take_a_tours_camera_from_its_preset(tour_run, tmp_path, capsys):
+    """A folder whose config.yaml records another camera than its preset's (written before
+    session 15) is judged with the camera the tour flew, and a note says so."""
+    import shutil
+    from fisherview.io.runs import read_config, write_config
+    from fisherview.jobs.evaluate_job import judged_config
+    from fisherview.jobs.tour_job import _camera
+    from fisherview._config_tour import TourConfig
+    run = tmp_path / "old"
+    shutil.copytree(tour_run, run)
+    cfg = read_config(run)
+    assert cfg["camera_preset"]
+    flown = _camera(TourConfig.from_dict({k: v for k, v in cfg.items() if k != "command"}))[0]
+    capsys.readouterr()
+    assert judged_config(run)["camera"]["width"] == flown.width
+    assert capsys.readouterr().err == ""                       # a current folder: no note
+    write_config(run / "config.yaml", {**cfg, "camera": {"width": 1440, "height": 1080, "hfov_deg": 90.0,
+                                                         "sigma_px": 0.8}})
+    cam = judged_config(run)["camera"]
+    assert (cam["width"], cam["height"]) == (flown.width, flown.height)
+    assert cam["hfov_deg"] == pytest.approx(flown.hfov_deg) and cam["sigma_px"] == 0.8
+    err = capsys.readouterr().err
+    assert err.startswith("note:") and "1440 x 1080" in err and cfg["camera_preset"] in err
+
+
 @pytest.mark.parametrize("preset", ["dji-mavic3e", "dji-m30-wide", "sony-rx1r-ii"])
 def test_the_config_records_the_camera_the_tour_flies(preset):
     """A configuration built in Python (not by the CLI) records its preset's camera, so

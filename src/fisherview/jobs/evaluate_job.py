@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,13 +35,30 @@ def load_views(run_dir: Path):
 def judged_config(run_dir) -> dict:
     """The run folder's configuration as the judges read it: survey and NBV configurations
     are flat; a tour's (``command: tour``) keeps terrain, ROI and seed in its ``scenario``
-    part, so they are lifted to the top (its camera is the preset's pinhole)."""
+    part, so they are lifted to the top. A tour with a ``camera_preset`` flew the preset's
+    camera: the judges take its size and field of view from the preset (folders written
+    before session 15 recorded the default camera instead; a note on stderr says so)."""
     cfg = read_config(run_dir)
     if cfg.get("command") != "tour":
         return cfg
     if not isinstance(cfg.get("scenario"), dict) or not isinstance(cfg.get("camera"), dict):
         raise InputError(f"{run_dir}/config.yaml is not a complete tour configuration")
-    return {**cfg["scenario"], "camera": cfg["camera"], "command": "tour", "vehicle": cfg.get("vehicle", {})}
+    cam = dict(cfg["camera"])
+    if cfg.get("camera_preset"):
+        from ..presets import camera_from_preset
+        flown = camera_from_preset(str(cfg["camera_preset"]))
+        want = {"width": flown.width, "height": flown.height, "hfov_deg": flown.hfov_deg}
+        try:
+            same = all(math.isclose(float(cam.get(k, "nan")), v, rel_tol=1e-9) for k, v in want.items())
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            print(f"note: {run_dir}/config.yaml records the camera {cam.get('width')} x {cam.get('height')} px, "
+                  f"{cam.get('hfov_deg')} deg, but the tour flew preset {cfg['camera_preset']}'s "
+                  f"({flown.width} x {flown.height} px, {flown.hfov_deg:.2f} deg): judging with the preset's",
+                  file=sys.stderr)
+        cam.update(want)
+    return {**cfg["scenario"], "camera": cam, "command": "tour", "vehicle": cfg.get("vehicle", {})}
 
 
 def view_velocities(run_dir: Path, P):
