@@ -50,6 +50,7 @@ BOUNDS = {
     "noise_growth": (0.0, 3.0, False, 0.4),
     "noise_scale": (0.1, 3.0, True, math.log(1.6)),
     "repeatability": (0.1, 1.0, False, -0.3),
+    "pose_sigma_m": (0.0, 0.5, False, 0.05),
 }
 
 
@@ -87,7 +88,13 @@ def _image_scale(run_dir: Path, given):
         raise _error(f"{run_dir}/colmap/scale{scales[0]} does not name an image scale; give --image-scale") from None
 
 
-def load_run(run_dir, e_max: float, image_scale=None) -> Run:
+#: evaluated steps where COLMAP registered fewer of the images are left out of the fit and
+#: the scores: the fast judge models the reconstruction of registered images, not whether
+#: they register (the fraction is reported with every COLMAP evaluation)
+MIN_REGISTERED = 0.95
+
+
+def load_run(run_dir, e_max: float, image_scale=None, min_registered: float = MIN_REGISTERED) -> Run:
     from fisherview.io.runs import read_csv
     from fisherview.jobs.evaluate_job import judged_config, load_views
     run_dir = Path(run_dir)
@@ -98,6 +105,14 @@ def load_run(run_dir, e_max: float, image_scale=None) -> Run:
     rows = read_csv(f)
     try:
         rows = [r for r in rows if abs(float(r["e_max"]) - e_max) < 1e-9]
+        short = [r for r in rows if float(r.get("registered_fraction") or 1.0) < min_registered]
+        if short and len(short) == len(rows):
+            raise _error(f"{f}: COLMAP registered under {min_registered:.0%} of the images at every step")
+        if short:
+            print(f"note: {run_dir}: COLMAP registered under {min_registered:.0%} of the images at "
+                  f"{', '.join(str(int(float(r['n_images']))) for r in short)} images; those steps are left out",
+                  file=sys.stderr)
+            rows = [r for r in rows if r not in short]
         rows.sort(key=lambda r: int(float(r["n_images"])))
         steps = np.array([int(float(r["n_images"])) for r in rows])
         comp = np.array([float(r["completeness"]) for r in rows])

@@ -95,7 +95,8 @@ def test_evaluator_errors_follow_its_own_bound():
     cam = fv.Camera(720, 540, 60.0, sigma_px=1.0)
     views = [fv.Viewpoint.from_rpy((-55, 0, 70), 0, 38, 0), fv.Viewpoint.from_rpy((-45, 25, 75), 0, 32, -15)]
     cfg = FastEvaluatorConfig(landmarks_per_cell=1, max_reprojection_px=1e9, detection_factor=1e3,
-                              max_features_per_image=1e12, noise_growth=1.0, noise_scale=1.0, repeatability=1.0)
+                              max_features_per_image=1e12, noise_growth=1.0, noise_scale=1.0, repeatability=1.0,
+                              pose_sigma_m=0.0)
     ev = FastEvaluator(t, cam, cfg)
     P = np.stack([v.position for v in views])
     R = np.stack([v.world_from_camera for v in views])
@@ -325,11 +326,75 @@ def test_a_pair_at_5x_scale_ratio_gives_under_a_tenth():
     assert five_wide < 0.1 * one
 
 
+def test_two_view_tracks_make_points_only_in_the_initial_pair():
+    """COLMAP's default (``ignore_two_view_tracks``): ground seen in exactly two images makes
+    no point, except in the initial pair. Three nadir views in a row, no ground in all
+    three: the closer pair (1, 2) holds more two-view tracks and is the initial pair; the
+    overlap of 0 and 1 then stays empty, and is reconstructed when the rule is off."""
+    views = [fv.Viewpoint.nadir((0, 0, 100)), fv.Viewpoint.nadir((50, 0, 100)), fv.Viewpoint.nadir((85, 0, 100))]
+    P, R = _pair(views)
+    cfg = dict(landmarks_per_cell=1, detection_factor=3.0, repeatability=1.0)
+    on = FastEvaluator(_FLAT, _CAM, FastEvaluatorConfig(**cfg))
+    off = on.with_config(FastEvaluatorConfig(ignore_two_view_tracks=False, **cfg))
+    X_on, nobs, _ = on.reconstruct(P, R)
+    X_off = off.reconstruct(P, R)[0]
+    x = on.landmarks[:, 0]
+    assert nobs.max() == 2                                     # no ground in all three views
+    first, second = (x > 16) & (x < 34), (x > 51) & (x < 84)   # inside the overlaps of 0-1 and 1-2
+    ok_on, ok_off = np.isfinite(X_on[:, 0]), np.isfinite(X_off[:, 0])
+    assert ok_off[first].sum() > 200 and ok_off[second].sum() > 200
+    assert ok_on[first].sum() == 0
+    np.testing.assert_array_equal(X_on[second], X_off[second])
+    # the rule only removes points: what it keeps is what the judge without it finds
+    assert not (ok_on & ~ok_off).any()
+    np.testing.assert_array_equal(X_on[ok_on], X_off[ok_on])
+    # a third view over the first overlap makes tracks of three there
+    P4, R4 = _pair(views + [fv.Viewpoint.nadir((25, 0, 100))])
+    assert np.isfinite(on.reconstruct(P4, R4)[0][first, 0]).mean() > 0.5 * ok_off[first].mean()
+
+
+def test_pose_error_is_a_smooth_field_that_tilts_into_vertical_error_on_slopes():
+    """The block's error (``pose_sigma_m``): rms sigma per axis over the area, smooth over
+    ``pose_length_m``, seeded; on a plane of slope theta the surface of exact points moved
+    by it is off by dz - tan(theta) dx, rms sigma sqrt(1 + tan^2 theta)."""
+    sigma, L = 0.1, 50.0
+    big = fv.Terrain.flat((0, 0, 2000, 2000), 10.0)
+    ev = FastEvaluator(big, _CAM, FastEvaluatorConfig(pose_sigma_m=sigma, pose_length_m=L))
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(0, 2000, (20000, 2)), np.zeros(20000)])
+    d = ev.pose_displacement(X)
+    assert np.sqrt((d ** 2).mean(axis=0)) == pytest.approx([sigma] * 3, rel=0.15)
+    near = ev.pose_displacement(X + [0.5, 0.0, 0.0])
+    assert np.abs(near - d).max() < 12 * sigma * 0.5 / L
+    np.testing.assert_array_equal(d, ev.pose_displacement(X))
+    other = FastEvaluator(big, _CAM, FastEvaluatorConfig(pose_sigma_m=sigma, seed=1)).pose_displacement(X)
+    assert not np.allclose(other, d)
+    for slope_deg in (0.0, 40.0):
+        k = math.tan(math.radians(slope_deg))
+        x = np.arange(0.0, 1200.0, 2.0)
+        plane = fv.Terrain(np.tile(k * (x + 1.0), (600, 1)), 2.0, 0.0, 0.0)
+        e = FastEvaluator(plane, _CAM, FastEvaluatorConfig(landmarks_per_cell=1, pose_sigma_m=sigma))
+        err = e.error_map(e.landmarks + e.pose_displacement(e.landmarks))
+        inner = np.zeros_like(err, bool)
+        inner[50:-50, 50:-50] = True
+        rms = np.sqrt(np.nanmean(err[inner] ** 2))
+        assert rms == pytest.approx(sigma * math.sqrt(1 + k * k), rel=0.2)
+        assert np.nanmax(e.error_map(e.landmarks)[inner]) < 1e-6
+
+
+def test_initial_pair_is_the_most_frequent_two_view_pair():
+    from fisherview.evaluation.fast import initial_pair
+    assert initial_pair(np.zeros((0, 2), int)) == (-1, -1)
+    assert initial_pair([[3, 7], [1, 2], [7, 3], [1, 2], [3, 7]]) == (3, 7)
+    assert initial_pair([[4, 5], [0, 9]]) == (0, 9)            # a tie: the lowest pair
+
+
 def test_bad_parameters_are_input_errors():
     for bad in (dict(detection_factor=0), dict(max_view_angle_deg=-1), dict(max_scale_ratio=1.0),
                 dict(noise_growth=-0.5), dict(max_edge_m=float("nan")), dict(landmarks_per_cell=0),
                 dict(detection_factor="many"), dict(noise_scale=0), dict(max_features_per_image=-1),
-                dict(repeatability=1.5)):
+                dict(repeatability=1.5), dict(ignore_two_view_tracks="no"), dict(pose_sigma_m=-0.1),
+                dict(pose_length_m=0)):
         with pytest.raises(fv.InputError):
             FastEvaluatorConfig(**bad)
 
@@ -417,11 +482,31 @@ def test_calibration_script_fits_and_records_its_flights(tmp_path, capsys):
     assert prov["objective_fitted"] < prov["objective_start"]
     assert d["parameters"]["detection_factor"] > 1.5 * k0
     assert set(d["parameters"]) == {"detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth",
-                                    "noise_scale", "repeatability"}
+                                    "noise_scale", "repeatability", "pose_sigma_m"}
     # the defaults can be built from what it wrote
     FastEvaluatorConfig(**d["parameters"])
     # calibration and validation flights apart; a folder without COLMAP results refused
     assert cal.main([str(a), "--validate", str(a), "--out", str(out)]) == 2
+    # a tour's folder (terrain and seed in its scenario part) is read as the judges read it
+    import shutil
+    from fisherview.io.runs import read_config, write_config
+    tour = tmp_path / "tour"
+    tour.mkdir()
+    flat = read_config(a)
+    write_config(tour / "config.yaml", {"command": "tour", "camera": flat["camera"],
+                                        "scenario": {k: flat[k] for k in ("terrain", "resolution", "seed")}})
+    for f in ("views.csv", "eval_colmap.csv"):
+        shutil.copy(a / f, tour / f)
+    run = cal.load_run(tour, 1.0)
+    assert run.cfg["terrain"] == "flat" and len(run.P) == 6 and list(run.steps) == [2, 4, 6]
+    # a step where COLMAP registered few of the images is left out (the judge does not model it)
+    from fisherview.io.runs import read_csv, write_csv
+    rows = read_csv(tour / "eval_colmap.csv")
+    for r, frac in zip(rows, (1.0, 0.5, 0.96)):
+        r["registered_fraction"] = frac
+    write_csv(tour / "eval_colmap.csv", list(rows[0]), rows)
+    assert list(cal.load_run(tour, 1.0).steps) == [2, 6]
+    assert "left out" in capsys.readouterr().err
     (tmp_path / "bare").mkdir()
     (tmp_path / "bare" / "config.yaml").write_text((a / "config.yaml").read_text())
     assert cal.main([str(tmp_path / "bare"), "--out", str(out)]) == 2

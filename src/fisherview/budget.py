@@ -68,8 +68,10 @@ LANDMARK_BYTES = 128
 #: axis and norms (~32) besides the kept arrays; measured peak 233 for 8.0 M landmarks
 LANDMARK_BUILD_BYTES = 235
 #: one evaluation (``FastEvaluator.evaluate``), per landmark: the reconstructed positions
-#: (24), visible observations and track lengths (2 x 8) of ``reconstruct_landmarks``
-EVAL_BYTES_PER_LANDMARK = 40
+#: (24), visible observations and track lengths (2 x 8) and the two-view pair (16) of
+#: ``reconstruct_landmarks``, the two-view masks (~3) and the pose error of the
+#: reconstructed ones (its interpolation's temporaries, ~70; estimated, not measured)
+EVAL_BYTES_PER_LANDMARK = 110
 #: ... per truth cell: the surface raster, its difference to the truth and the error map
 #: (3 x 8, ``error_map``), and the previous evaluation's error map the survey still holds (8)
 EVAL_BYTES_PER_CELL = 32

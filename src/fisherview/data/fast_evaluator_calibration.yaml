@@ -2,16 +2,17 @@
 # built-in texture's measured feature density (texture_builtin).
 # Written by scripts/calibrate_fast_evaluator.py; FastEvaluatorConfig's defaults read it.
 parameters:
-  detection_factor: 0.94719
+  detection_factor: 1.3262
   max_view_angle_deg: 55.0
   max_scale_ratio: 5.7771
-  noise_growth: 0.1467
-  noise_scale: 0.32695
-  repeatability: 0.33508
+  noise_growth: 0.45437
+  noise_scale: 0.47433
+  repeatability: 0.52576
+  pose_sigma_m: 0.015685
 provenance:
   fitted: true
-  date_utc: '2026-12-18T15:33:05Z'
-  fisherview_commit: 63fd0a49c7c98b98249f15873ccaf5ea83f184d2
+  date_utc: '2026-12-20T07:51:19Z'
+  fisherview_commit: 4a8c3d2b48c2568654b463ab55f6efefedb54b56
   objective: mean over runs of the mean over evaluated steps of (|dc| + |dp|) / 2
     against COLMAP
   e_max_m: 0.5
@@ -19,15 +20,18 @@ provenance:
   - detection_factor
   - repeatability
   - noise_scale
-  objective_start: 0.07012
-  objective_fitted: 0.0445
+  - noise_growth
+  - pose_sigma_m
+  objective_start: 0.07136
+  objective_fitted: 0.03705
   start:
-    detection_factor: 1.0646
+    detection_factor: 0.94719
     max_view_angle_deg: 55.0
     max_scale_ratio: 5.7771
     noise_growth: 0.1467
-    noise_scale: 0.50791
-    repeatability: 0.6
+    noise_scale: 0.32695
+    repeatability: 0.33508
+    pose_sigma_m: 0.0
   calibration_runs:
   - run: benchmarks/calibration/nbv_fisher_valley_s1
     terrain: valley
@@ -39,10 +43,10 @@ provenance:
     - 30
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0362
-    mae_precision_start: 0.1247
-    mae_completeness_fitted: 0.01
-    mae_precision_fitted: 0.0383
+    mae_completeness_start: 0.0939
+    mae_precision_start: 0.036
+    mae_completeness_fitted: 0.0408
+    mae_precision_fitted: 0.0485
   - run: benchmarks/calibration/active_slope_s1
     terrain: slope
     command: survey
@@ -55,10 +59,10 @@ provenance:
     - 95
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0327
-    mae_precision_start: 0.0716
-    mae_completeness_fitted: 0.0378
-    mae_precision_fitted: 0.0255
+    mae_completeness_start: 0.2029
+    mae_precision_start: 0.0565
+    mae_completeness_fitted: 0.0385
+    mae_precision_fitted: 0.0302
   - run: benchmarks/calibration/coverage_slope_150m
     terrain: slope
     command: survey
@@ -73,24 +77,22 @@ provenance:
     - 70
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0565
-    mae_precision_start: 0.0714
-    mae_completeness_fitted: 0.0093
-    mae_precision_fitted: 0.0908
+    mae_completeness_start: 0.0251
+    mae_precision_start: 0.1541
+    mae_completeness_fitted: 0.0197
+    mae_precision_fitted: 0.0885
   - run: benchmarks/calibration/active_sertig_d075_s100
     terrain: ../shared/data/dem/sertig.tif
     command: survey
     n_images: 120
     steps:
-    - 40
-    - 80
     - 120
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.0271
-    mae_precision_start: 0.0538
-    mae_completeness_fitted: 0.0238
-    mae_precision_fitted: 0.0481
+    mae_completeness_start: 0.1046
+    mae_precision_start: 0.0457
+    mae_completeness_fitted: 0.0241
+    mae_precision_fitted: 0.0371
   - run: benchmarks/calibration/active_hinwil_d075_s100
     terrain: ../shared/data/dem/hinwil.tif
     command: survey
@@ -101,23 +103,61 @@ provenance:
     - 60
     image_scale: 0.5
     colmap_poses: estimated
-    mae_completeness_start: 0.1568
-    mae_precision_start: 0.0704
-    mae_completeness_fitted: 0.1411
-    mae_precision_fitted: 0.0204
+    mae_completeness_start: 0.0995
+    mae_precision_start: 0.0053
+    mae_completeness_fitted: 0.0429
+    mae_precision_fitted: 0.0165
+  - run: benchmarks/calibration/grid_slope_1440px_s100
+    terrain: slope
+    command: tour
+    n_images: 120
+    steps:
+    - 30
+    - 60
+    - 90
+    - 120
+    image_scale: 0.5
+    colmap_poses: estimated
+    mae_completeness_start: 0.1628
+    mae_precision_start: 0.0852
+    mae_completeness_fitted: 0.0151
+    mae_precision_fitted: 0.0626
+  - run: benchmarks/calibration/tour45_valley_s100
+    terrain: valley
+    command: tour
+    n_images: 95
+    steps:
+    - 24
+    - 95
+    image_scale: 0.5
+    colmap_poses: estimated
+    mae_completeness_start: 0.0105
+    mae_precision_start: 0.0092
+    mae_completeness_fitted: 0.0538
+    mae_precision_fitted: 0.0053
+  - run: benchmarks/calibration/tour45_hinwil_s100
+    terrain: /work/shared/data/dem/hinwil.tif
+    command: tour
+    n_images: 67
+    steps:
+    - 22
+    - 44
+    - 66
+    - 67
+    image_scale: 0.5
+    colmap_poses: estimated
+    mae_completeness_start: 0.0466
+    mae_precision_start: 0.0037
+    mae_completeness_fitted: 0.0652
+    mae_precision_fitted: 0.0042
   validation_runs: []
   command: scripts/calibrate_fast_evaluator.py benchmarks/calibration/nbv_fisher_valley_s1
     benchmarks/calibration/active_slope_s1 benchmarks/calibration/coverage_slope_150m
     benchmarks/calibration/active_sertig_d075_s100 benchmarks/calibration/active_hinwil_d075_s100
-    --e-max 0.5 --image-scale 0.5 --fit detection_factor,repeatability,noise_scale
-    --max-evals 18 --out src/fisherview/data/fast_evaluator_calibration.yaml
-  note: 'session 10 model: detection from the scene''s measured feature density (texture_builtin
-    on the built-in terrains, measured per DEM + orthophoto with its map), COLMAP''s
-    cap on features per image, noise_scale and repeatability. Fits of the session:
-    without the map (detection_factor, noise_scale, noise_growth; J 0.0678 -> 0.0664,
-    sets noise_growth); with the map (detection_factor, noise_scale; 0.0703); this
-    one adds repeatability (detection_factor, repeatability, noise_scale; 0.0701 ->
-    0.0445). max_view_angle_deg and max_scale_ratio are kept from the session-5 fit.'
+    benchmarks/calibration/grid_slope_1440px_s100 benchmarks/calibration/tour45_valley_s100
+    benchmarks/calibration/tour45_hinwil_s100 --e-max 0.5 --image-scale 0.5 --fit
+    detection_factor,repeatability,noise_scale,noise_growth,pose_sigma_m --max-evals
+    40 --out /work/studies/s16/cal_on.yaml
 texture_builtin:
   footprint_m:
   - 0.035

@@ -386,11 +386,13 @@ def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, rep, P, R, n_v
     views (the model of :mod:`.fast`).
 
     Returns (X (N, 3) NaN where not reconstructed, n_obs (N,) visible observations,
-    n_track (N,) observations in the landmark's track)."""
+    n_track (N,) observations in the landmark's track, pair (N, 2) the two views of a
+    two-view track, -1 otherwise)."""
     N = LM.shape[0]
     out = np.full((N, 3), np.nan)
     nobs = np.zeros(N, dtype=np.int64)
     ntrack = np.zeros(N, dtype=np.int64)
+    pair = np.full((N, 2), -1, dtype=np.int64)
     Hb, Wb = depth.shape[1], depth.shape[2]
     per = (N + n_chunks - 1) // n_chunks
     cx0 = W / 2.0
@@ -492,9 +494,12 @@ def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, rep, P, R, n_v
                     tsig[mt] = sig[q]
                     mt += 1
             ntrack[l] = mt
+            if mt == 2:
+                pair[l, 0] = tidx[0]
+                pair[l, 1] = tidx[1]
             ok, X, Y, Z, nu = triangulate(P, R, tidx, mt, tuv, tsig, f, cx0, cy0, 8, max_reproj, min_tri_cos)
             if ok:
                 out[l, 0] = X
                 out[l, 1] = Y
                 out[l, 2] = Z
-    return out, nobs, ntrack
+    return out, nobs, ntrack, pair

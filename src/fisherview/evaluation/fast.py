@@ -54,7 +54,17 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   foreshortening; a counter-based draw per (landmark, view pair). A track is one
   anchor observation (the one with the most matches) and the observations that match
   it: no chaining of tracks through intermediate views.
-* **Triangulation**: tracks of >= 2 views; linear least squares on the bearings, then
+* **Two-view tracks are not triangulated** (``ignore_two_view_tracks``, COLMAP's default
+  ``IncrementalTriangulator`` option, which our COLMAP route keeps): a landmark whose track
+  has two observations makes no point, except in the *initial pair*, whose matches COLMAP's
+  mapper triangulates directly. The judge takes the view pair holding the most two-view
+  tracks as that pair (COLMAP picks the pair with the most verified matches: an
+  approximation that matters only while a flight has few images). Measured: COLMAP's
+  sparse models of our flights have 0-1 % two-view points, where the judge without the
+  rule had 46-54 %; a nadir grid at 60 % forward and 40 % side overlap sees most ground in
+  two images only, and COLMAP leaves it with holes (0.57 complete at 0.5 m on the slope
+  where the judge without the rule said 0.97).
+* **Triangulation**: tracks of >= 2 views (>= 3 outside the initial pair); linear least squares on the bearings, then
   weighted Gauss-Newton on the reprojection error (the ML estimate);
   observations over ``max_reprojection_px`` dropped (COLMAP's 4 px); rejected when the
   largest triangulation angle is below ``min_triangulation_deg`` (COLMAP's 1.5°).
@@ -62,8 +72,16 @@ images (``scripts/calibrate_fast_evaluator.py`` writes
   max(``max_edge_m``, 2.5 cells) dropped: 8 m, as the COLMAP judge) rasterised at the
   evaluation cell centres; e = |z_rec - z_gt|, NaN where there is no surface.
 
-Not modelled (yet): pose errors (the COLMAP judge estimates poses and aligns them to
-GNSS priors) and images that fail to register.
+* **Pose and georegistration error**: COLMAP estimates the poses and aligns the model to
+  the GNSS priors, so its points carry the error of the block (measured: camera centres
+  0.02-0.09 m rms from the truth on our flights). The judge adds a smooth random
+  displacement to every reconstructed point: three independent fields (x, y, z), seeded,
+  of rms ``pose_sigma_m`` per axis (fitted), bilinear between nodes ``pose_length_m``
+  apart (about an image footprint of a survey). On a slope a horizontal shift is a
+  vertical error of shift x tan(slope), which is where COLMAP's errors grow and the judge's
+  did not.
+
+Not modelled (yet): images that fail to register.
 """
 
 from __future__ import annotations
@@ -86,14 +104,14 @@ from .surface import rasterize_points
 from .texture import SIFT_MAX_LOCATIONS, FeatureDensity, ShadingResponse, shading_map
 
 __all__ = ["FastEvaluator", "FastEvaluatorConfig", "CALIBRATED", "calibration", "builtin_density", "render_depth",
-           "triangulate", "observation_sigma"]
+           "triangulate", "observation_sigma", "initial_pair"]
 
 #: the parameters fitted to COLMAP (``fast_evaluator_calibration.yaml``)
 CALIBRATED = ("detection_factor", "max_view_angle_deg", "max_scale_ratio", "noise_growth", "noise_scale",
-              "repeatability")
+              "repeatability", "pose_sigma_m")
 #: physically motivated values, used where the calibration file gives none
 _PRIOR = {"detection_factor": 1.0, "max_view_angle_deg": 50.0, "max_scale_ratio": 4.0, "noise_growth": 1.0,
-          "noise_scale": 1.0, "repeatability": 1.0}
+          "noise_scale": 1.0, "repeatability": 1.0, "pose_sigma_m": 0.0}
 
 
 @lru_cache(maxsize=1)
@@ -165,6 +183,9 @@ class FastEvaluatorConfig:
     depth_tolerance_m: float = 0.5
     depth_tolerance_rel: float = 0.01
     max_edge_m: float = 8.0
+    ignore_two_view_tracks: bool = True
+    pose_sigma_m: float = _cal("pose_sigma_m")
+    pose_length_m: float = 50.0
     seed: int = 0
 
     def __post_init__(self):
@@ -194,15 +215,31 @@ class FastEvaluatorConfig:
             raise InputError(f"max_scale_ratio must be > 1, got {self.max_scale_ratio}")
         if not num("noise_growth") >= 0:
             raise InputError(f"noise_growth must be >= 0, got {self.noise_growth}")
-        for name in ("min_triangulation_deg", "max_reprojection_px", "max_edge_m"):
+        for name in ("min_triangulation_deg", "max_reprojection_px", "max_edge_m", "pose_length_m"):
             if not num(name) > 0:
                 raise InputError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("depth_tolerance_m", "depth_tolerance_rel"):
+        for name in ("depth_tolerance_m", "depth_tolerance_rel", "pose_sigma_m"):
             if not num(name) >= 0:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not isinstance(self.ignore_two_view_tracks, (bool, np.bool_)):
+            raise InputError(f"ignore_two_view_tracks must be true or false, got {self.ignore_two_view_tracks!r}")
 
     def to_dict(self):
         return asdict(self)
+
+
+def initial_pair(pairs: np.ndarray) -> tuple[int, int]:
+    """The view pair ``(a, b)`` (a < b) that occurs most often among the rows of ``pairs``
+    (the two views of each reconstructed two-view track), the lowest on ties; ``(-1, -1)``
+    when there is none. The fast judge's stand-in for the initial pair of COLMAP's
+    incremental mapper, whose two-view matches it triangulates directly."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return -1, -1
+    a, b = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    keys, counts = np.unique(a * (int(b.max()) + 1) + b, return_counts=True)
+    k = int(keys[np.argmax(counts)])
+    return k // (int(b.max()) + 1), k % (int(b.max()) + 1)
 
 
 # ---------------------------------------------------------------------- the evaluator
@@ -300,7 +337,8 @@ class FastEvaluator:
         """``(X, n_obs, n_track)``: reconstructed landmark positions (N, 3) (NaN = not
         reconstructed), how many views see each landmark (visible, before detection) and
         how many observations its track has, using the first ``n_views`` of the views
-        (all by default)."""
+        (all by default). With ``ignore_two_view_tracks`` a two-view track makes a point
+        only in the initial pair (:func:`initial_pair`)."""
         P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
         R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 3, 3)
         n = len(P) if n_views is None else int(n_views)
@@ -309,7 +347,7 @@ class FastEvaluator:
         depth = self._render(P, R)
         logc = np.ascontiguousarray(np.log(np.minimum(1.0, cfg.max_features_per_image
                                                       / np.maximum(self.view_features(P, R), 1e-9))))
-        X, nobs, ntrack = reconstruct_landmarks(
+        X, nobs, ntrack, pair = reconstruct_landmarks(
             self.landmarks, self.landmark_normals, self._t1, self._t2, self._threshold, self._lfp, self._lrho, logc,
             float(cfg.repeatability),
             P, R, n, depth,
@@ -318,7 +356,35 @@ class FastEvaluator:
             float(cfg.noise_growth), math.radians(cfg.max_view_angle_deg), math.log(cfg.max_scale_ratio),
             math.cos(math.radians(cfg.min_triangulation_deg)), cfg.max_reprojection_px, cfg.depth_tolerance_m,
             cfg.depth_tolerance_rel, max(1, nb.get_num_threads() * 8))
+        if cfg.ignore_two_view_tracks:
+            two = pair[:, 0] >= 0
+            init = initial_pair(pair[two & np.isfinite(X[:, 0])])
+            drop = two & ~((pair[:, 0] == init[0]) & (pair[:, 1] == init[1]))
+            X[drop] = np.nan
+        if cfg.pose_sigma_m > 0:
+            ok = np.isfinite(X[:, 0])
+            X[ok] += self.pose_displacement(X[ok])
         return X, nobs, ntrack
+
+    def pose_displacement(self, X: np.ndarray) -> np.ndarray:
+        """The block's error at the points ``X`` (N, 3), metres: three seeded random fields
+        (x, y, z), bilinear between nodes ``pose_length_m`` apart over the truth's extent,
+        scaled so that their rms over the area is ``pose_sigma_m`` per axis (bilinear
+        weights keep 2/3 of a node's rms on average). NaN rows stay NaN."""
+        cfg, t = self.config, self.truth
+        L = float(cfg.pose_length_m)
+        nx = int(math.ceil(t.shape[1] * t.resolution / L)) + 2
+        ny = int(math.ceil(t.shape[0] * t.resolution / L)) + 2
+        nodes = np.random.default_rng([cfg.seed, 0x905E]).standard_normal((3, ny, nx)) * (1.5 * cfg.pose_sigma_m)
+        u = np.clip((X[:, 0] - t.x0) / L, 0.0, nx - 1.000001)
+        v = np.clip((X[:, 1] - t.y0) / L, 0.0, ny - 1.000001)
+        ok = np.isfinite(u) & np.isfinite(v)
+        u, v = np.where(ok, u, 0.0), np.where(ok, v, 0.0)
+        i, j = u.astype(np.int64), v.astype(np.int64)
+        a, b = u - i, v - j
+        d = ((1 - a) * (1 - b) * nodes[:, j, i] + a * (1 - b) * nodes[:, j, i + 1]
+             + (1 - a) * b * nodes[:, j + 1, i] + a * b * nodes[:, j + 1, i + 1])
+        return d.T
 
     def error_map(self, X: np.ndarray) -> np.ndarray:
         """|z_surface - z_true| (m) at every ROI cell centre of the truth grid, where the
