@@ -456,13 +456,8 @@ def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, rep, P, R, n_v
                 uv[m, 0] = u + s * g1
                 uv[m, 1] = v + s * g2
                 sig[m] = s
-                dirs[m, 0] = -dx / d
-                dirs[m, 1] = -dy / d
-                dirs[m, 2] = -dz / d
-                J[m, 0] = ja
-                J[m, 1] = jb
-                J[m, 2] = jc
-                J[m, 3] = jd
+                dirs[m, 0], dirs[m, 1], dirs[m, 2] = -dx / d, -dy / d, -dz / d
+                J[m, 0], J[m, 1], J[m, 2], J[m, 3] = ja, jb, jc, jd
                 m += 1
             nobs[l] = nvis
             if m < 2:
@@ -495,8 +490,7 @@ def reconstruct_landmarks(LM, NRM, T1, T2, TLOG, lfp, lrho, logc, rep, P, R, n_v
                     mt += 1
             ntrack[l] = mt
             if mt == 2:
-                pair[l, 0] = tidx[0]
-                pair[l, 1] = tidx[1]
+                pair[l, 0], pair[l, 1] = tidx[0], tidx[1]
             ok, X, Y, Z, nu = triangulate(P, R, tidx, mt, tuv, tsig, f, cx0, cy0, 8, max_reproj, min_tri_cos)
             if ok:
                 out[l, 0] = X
