@@ -69,17 +69,17 @@ LANDMARK_BYTES = 128
 LANDMARK_BUILD_BYTES = 235
 #: one evaluation (``FastEvaluator.evaluate``), per landmark: the reconstructed positions
 #: (24), visible observations and track lengths (2 x 8) and the two-view pair (16) of
-#: ``reconstruct_landmarks``, the two-view masks (~3) and the pose error of the
-#: reconstructed ones (its interpolation's temporaries, ~70; estimated, not measured)
-EVAL_BYTES_PER_LANDMARK = 110
+#: ``reconstruct_landmarks`` and the two-view masks (~3)
+EVAL_BYTES_PER_LANDMARK = 60
 #: ... per truth cell: the surface raster, its difference to the truth and the error map
 #: (3 x 8, ``error_map``), and the previous evaluation's error map the survey still holds (8)
 EVAL_BYTES_PER_CELL = 32
 #: ... per reconstructed landmark, the surface (``surface.rasterize_points``): the finite
 #: and de-duplicated copies (~150), qhull's Delaunay triangulation (simplices, neighbours,
 #: equations ~110, plus its own facets and vertices), the triangles' corners and edge
-#: lengths (~130); measured 733-759 on 1 M and 4 M points
-SURFACE_BYTES_PER_POINT = 760
+#: lengths (~130); measured 733-759 on 1 M and 4 M points; plus the pose error's
+#: interpolation temporaries before it (~70, session 16: estimated, not measured)
+SURFACE_BYTES_PER_POINT = 830
 #: ... per image pixel: the z-buffers kept for every view (float32 at 1/4 of the image's
 #: resolution: ``depth_buffer_scale`` 0.25, so 4 / 16 bytes)
 DEPTH_BYTES_PER_PIXEL = 0.25
