@@ -237,9 +237,10 @@ def initial_pair(pairs: np.ndarray) -> tuple[int, int]:
     if len(pairs) == 0:
         return -1, -1
     a, b = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-    keys, counts = np.unique(a * (int(b.max()) + 1) + b, return_counts=True)
+    base = int(b.max()) + 1
+    keys, counts = np.unique(a * base + b, return_counts=True)
     k = int(keys[np.argmax(counts)])
-    return k // (int(b.max()) + 1), k % (int(b.max()) + 1)
+    return k // base, k % base
 
 
 # ---------------------------------------------------------------------- the evaluator
