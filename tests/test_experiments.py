@@ -112,6 +112,8 @@ def test_survey_fair_quick_protocol_end_to_end(tmp_path):
     for planner in ("active", "tuned", "paper"):
         cfg = yaml.safe_load((root / planner / "s0" / "config.yaml").read_text())
         assert cfg["seed"] == 0 and cfg["evaluation"]["e_max"] == [1.0] and cfg["duration_s"] == tuned["budget_s"]
+        if planner == "active":     # the preset's camera trigger (1 s), not the paper's 2 s interval
+            assert cfg["active"]["view_interval_s"] == 1.0
     table = (out / "survey_fair_summary.md").read_text()
     assert all(f"| valley | 1 | {pl} | " in table for pl in ("active", "tuned", "paper")), table
     assert table in p.stdout

@@ -100,6 +100,9 @@ quick:
     max_budget_s: 400
     eval_every: 10
     colmap_seeds: 0
+    # the camera's fastest trigger, as in the paper preset (active images every second;
+    # the lawnmower's sweep also tries the overlap that fires that often)
+    trigger_interval_s: 1.0
     depth: 2
     resolution: 10.0
     eval_resolution: 4.0
