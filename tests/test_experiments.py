@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 
 
 def run_cli(*args, **kw):
@@ -42,6 +43,37 @@ def test_a_refused_task_does_not_stop_the_sweep(tmp_path):
     assert sorted(p.parent.name for p in tmp_path.glob("*/timing.json")) == ["0", "2", "4"]
     # the workers' single thread is not left in this process's environment (Numba here keeps its own)
     assert os.environ.get("NUMBA_NUM_THREADS") == before
+
+
+def test_a_slow_cluster_shutdown_is_a_note_not_a_failure(capsys):
+    """Seen in session 17: all 75 tasks of `experiment nbv` done, then a worker slow to
+    stop on a loaded machine made Dask raise TimeoutError from cluster.close(), a
+    traceback and no summary table. The shutdown now says so in one note and returns."""
+    import logging
+    from fisherview.jobs.sweep import shutdown
+
+    class Closing:
+        def __init__(self, exc=None):
+            self.exc, self.closed = exc, False
+
+        def close(self):
+            self.closed = True
+            logging.getLogger("distributed.nanny").warning("Worker process still alive, killing")
+            if self.exc:
+                raise self.exc
+
+    before = logging.getLogger("distributed").level
+    client, cluster = Closing(), Closing(TimeoutError())
+    shutdown(client, cluster)
+    err = capsys.readouterr().err
+    assert client.closed and cluster.closed
+    assert err.count("\n") == 1 and err.startswith("note: the Dask local cluster did not shut down cleanly")
+    assert "Traceback" not in err and "still alive" not in err
+    assert logging.getLogger("distributed").level == before             # put back
+    shutdown(Closing(), None)                                           # an external scheduler: no cluster
+    assert capsys.readouterr().err == ""
+    with pytest.raises(ZeroDivisionError):                              # a real error still surfaces
+        shutdown(Closing(ZeroDivisionError()), None)
 
 
 def test_killed_sweep_resumes_without_losing_or_duplicating(tmp_path):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 
 import yaml
@@ -68,6 +69,30 @@ def _timing_task(cfg: TimingConfig, d: Path):
     atomic_write_text(d / "timing.json", json.dumps(res, indent=2))
 
 
+def shutdown(client, cluster) -> None:
+    """Close the Dask ``client`` and the local ``cluster`` (None with an external
+    scheduler). By then every task has ended and written its folder, so a worker process
+    slow to stop (on a loaded machine the nanny's few seconds run out and Dask raises a
+    TimeoutError) is not a failure of the run: a ``note:`` line on stderr, no traceback."""
+    import logging
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado")]   # their shutdown tracebacks
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        for what, obj in (("client", client), ("local cluster", cluster)):
+            if obj is None:
+                continue
+            try:
+                obj.close()
+            except (TimeoutError, OSError, RuntimeError) as exc:
+                print(f"note: the Dask {what} did not shut down cleanly ({type(exc).__name__}); every task had "
+                      f"ended and its results are written", file=sys.stderr)
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
+
+
 def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True, runner=run_task) -> None:
     """Run the unfinished ``tasks`` on Dask (``cfg.scheduler`` or a local cluster of
     ``cfg.workers`` single-threaded processes); finished ones are skipped. Tasks refused
@@ -99,9 +124,7 @@ def run_tasks(tasks, cfg: ExperimentConfig, label: str, show_progress=True, runn
                     failed.append((where[fut.key], str(e)))
                 adv()
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        shutdown(client, cluster)
         if saved is None:        # this process's Numba keeps its own thread count
             os.environ.pop("NUMBA_NUM_THREADS", None)
         else:
