@@ -17,7 +17,11 @@ def run_cli(*args, **kw):
 
 
 def finished(out):
-    return sorted(p.parent for p in Path(out).glob("nbv/*/*/*/progress.csv"))
+    """The runs a rerun must not touch: the sweep's own rule (``sweep.task_done``), its
+    marker file and the config, which a run writes last. (Seen in session 17's CI on a
+    loaded machine: counting progress.csv alone, a run killed after it and before its
+    config was counted finished, and rightly run again.)"""
+    return sorted(p.parent for p in Path(out).glob("nbv/*/*/*/progress.csv") if (p.parent / "config.yaml").is_file())
 
 
 def _refuse_odd(task):

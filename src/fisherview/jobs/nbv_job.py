@@ -97,7 +97,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
     cols += evaluation_columns(e_max)
     write_csv(out / "progress.csv", cols, res.rows)
     write_terrain_source(out, terrain)
-    write_config(out / "config.yaml", d)
     from ..viz import plot_nbv_progress
     plot_nbv_progress(res.rows, out / "progress.png", title=f"{sc.terrain} · {cfg.metric} · seed {sc.seed}")
+    write_config(out / "config.yaml", d)        # last: with progress.csv, what marks the run finished
     return out
