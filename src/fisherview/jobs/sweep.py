@@ -12,6 +12,7 @@ line naming how many failed and the first, and a rerun retries only those.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -74,7 +75,6 @@ def shutdown(client, cluster) -> None:
     scheduler). By then every task has ended and written its folder, so a worker process
     slow to stop (on a loaded machine the nanny's few seconds run out and Dask raises a
     TimeoutError) is not a failure of the run: a ``note:`` line on stderr, no traceback."""
-    import logging
     loggers = [logging.getLogger(n) for n in ("distributed", "tornado")]   # their shutdown tracebacks
     levels = [lg.level for lg in loggers]
     for lg in loggers:
