@@ -1,5 +1,6 @@
 """The matched-observation Fisher utility against its slow per-cell oracle."""
 
+import itertools
 import math
 import subprocess
 import sys
@@ -33,7 +34,7 @@ def test_match_probability_analytic_cases():
     assert match_probability(z, 100.0, _unit(90), 100.0) == 0.0
 
 
-def _oracle_state(terrain, imap, obs, order):
+def _oracle_state(terrain, imap, obs, order, min_track=3):
     """(n_window_cells, 6) information from the slow per-cell oracle."""
     wny, wnx = imap.window[2:]
     F = imap.prior_information().reshape(-1, 6).copy()
@@ -42,16 +43,17 @@ def _oracle_state(terrain, imap, obs, order):
         for e in range(obs.offsets[k], obs.offsets[k + 1]):
             per_cell.setdefault(int(obs.cells[e]), []).append((obs.dirs[e], obs.dists[e], obs.info6[e]))
     for c, lst in per_cell.items():
-        F[c] = matched_information_reference(F[c], lst)
+        F[c] = matched_information_reference(F[c], lst, min_track=min_track)
     return F
 
 
+@pytest.mark.parametrize("min_track", [2, 3])
 @pytest.mark.parametrize("prior", [None, 2.0])
-def test_incremental_kernels_match_the_per_cell_oracle(small_camera, prior):
+def test_incremental_kernels_match_the_per_cell_oracle(small_camera, prior, min_track):
     terrain = hills_terrain(11)
     imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0, prior_sigma_m=prior)
     views = random_views(terrain, 8, seed=110, tilt_deg=30)
-    u = MatchedFisherUtility(imap)
+    u = MatchedFisherUtility(imap, min_track=min_track)
     obs = u.observe(views)
     order = [3, 0, 6, 1, 7, 2]
     for step, k in enumerate(order):
@@ -60,7 +62,7 @@ def test_incremental_kernels_match_the_per_cell_oracle(small_camera, prior):
         for j in (k, order[0]):
             assert g[j] == pytest.approx(u._set_gain(obs, [j]), rel=1e-9, abs=1e-13)
         u.commit(obs, [k])
-        F = _oracle_state(terrain, imap, obs, order[:step + 1])
+        F = _oracle_state(terrain, imap, obs, order[:step + 1], min_track)
         np.testing.assert_allclose(u.F, F, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(F).max()))
     idx = [[0, 1, 2], [1, 3, 4], [2, 4, 5]]
     wny, wnx = imap.window[2:]
@@ -78,10 +80,75 @@ def _look_at(pos, target=(0.0, 0.0, 0.0)):
     return fv.Viewpoint(pos, np.column_stack([x, np.cross(f, x), f]))
 
 
+def _enumerated_information(obs_list, min_track):
+    """E[Σ_e 1{deg_e >= min_track - 1} F_e] by enumerating every outcome of the pairwise
+    match draws (independent, of probability ``match_probability``)."""
+    n = len(obs_list)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    p = [match_probability(obs_list[a][0], obs_list[a][1], obs_list[b][0], obs_list[b][1]) for a, b in pairs]
+    F = np.zeros(6)
+    for bits in itertools.product((0, 1), repeat=len(pairs)):
+        w = math.prod(pk if x else 1 - pk for pk, x in zip(p, bits))
+        deg = [0] * n
+        for (a, b), x in zip(pairs, bits):
+            deg[a] += x
+            deg[b] += x
+        F += w * sum(np.asarray(obs_list[e][2]) for e in range(n) if deg[e] >= min_track - 1)
+    return F
+
+
+@pytest.mark.parametrize("min_track", [2, 3])
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), n=st.integers(1, 5))
+def test_the_oracle_is_the_expectation_over_every_match_outcome(seed, n, min_track):
+    """The incremental degree distributions are exact for independent match draws: the
+    oracle equals enumerating all 2^(n(n-1)/2) outcomes (a few observations within the
+    matching limits, random information matrices)."""
+    rng = np.random.default_rng(seed)
+    obs_list = []
+    for _ in range(n):
+        d = _unit(rng.uniform(-30, 30))
+        A = rng.normal(size=(3, 3))
+        M = A @ A.T
+        obs_list.append((d, float(rng.uniform(80, 200)), M[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]))
+    got = matched_information_reference(np.zeros(6), obs_list, min_track=min_track)
+    np.testing.assert_allclose(got, _enumerated_information(obs_list, min_track), rtol=1e-9, atol=1e-12)
+    if n <= 2 and min_track == 3:
+        assert not got.any()        # no track of three: nothing is used
+
+
+def test_three_views_give_what_two_do_not():
+    """Tracks of 3 (COLMAP's default): two matchable views of a cell leave its bound at
+    the clamp, a third near them lowers it; tracks of 2 count the pair already."""
+    t = fv.Terrain(np.full((30, 30), 0.0), 2.0, -30.0, -30.0, np.ones((30, 30), bool))
+    cam = fv.Camera(640, 480, 60.0)
+    views = [_look_at(60 * _unit(d)) for d in (-12, 12, 0)]
+    j, i = t.cell_index(1.0, 1.0)
+
+    def centre(min_track, k):
+        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0), min_track=min_track)
+        u.commit(u.observe(views[:k]), np.arange(k))
+        return u.cell_map()[int(j), int(i)]
+    assert centre(3, 2) == 5.0 and centre(2, 2) < 5.0
+    assert centre(3, 3) < 5.0 and centre(2, 3) <= centre(3, 3)
+
+
+def test_the_pairs_utility_is_the_matched_one_with_tracks_of_two(small_camera):
+    imap = fv.InformationMap(hills_terrain(3), small_camera, sigma_max=10.0)
+    u, v = make_utility("fisher-matched-pairs", imap), MatchedFisherUtility(imap, min_track=2)
+    obs = u.observe(random_views(hills_terrain(3), 6, seed=31, tilt_deg=25))
+    u.commit(obs, [0, 1])
+    v.commit(obs, [0, 1])
+    assert u.name == "fisher-matched-pairs" and u.min_track == 2
+    np.testing.assert_array_equal(u.gains(obs), v.gains(obs))
+    with pytest.raises(fv.InputError):
+        MatchedFisherUtility(imap, min_track=4)
+
+
 def test_a_wide_pair_is_worth_less_than_a_matchable_one():
     """Over flat ground, two views 80° apart have the paper's best geometry but almost
     never match; two views 25° apart match. The paper's utility prefers the first pair,
-    the matched one the second."""
+    the matched one (tracks of 2) the second."""
     t = fv.Terrain(np.full((30, 30), 0.0), 2.0, -30.0, -30.0, np.ones((30, 30), bool))
     cam = fv.Camera(640, 480, 60.0)
     a, wide, near = (_look_at(60 * _unit(d)) for d in (-35, 35, -10))
@@ -89,7 +156,7 @@ def test_a_wide_pair_is_worth_less_than_a_matchable_one():
     def centre(views):     # the bound of the cell under the look-at point, both models
         paper = fv.InformationMap(t, cam, sigma_max=5.0)
         paper.add(views)
-        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0))
+        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0), min_track=2)
         u.commit(u.observe(views), np.arange(len(views)))
         j, i = t.cell_index(1.0, 1.0)
         return paper.bound_at(1.0, 1.0), u.cell_map()[int(j), int(i)]
@@ -150,12 +217,13 @@ def test_bad_matching_limits_are_input_errors(small_camera):
         MatchedFisherUtility(imap, max_scale_ratio=1.0)
 
 
+@pytest.mark.parametrize("min_track", [2, 3])
 @pytest.mark.parametrize("prior", [None, 2.0])
-def test_pair_gains_kernel_matches_committing_each_pair(small_camera, prior):
+def test_pair_gains_kernel_matches_committing_each_pair(small_camera, prior, min_track):
     terrain = hills_terrain(12)
     imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0, prior_sigma_m=prior)
     views = random_views(terrain, 9, seed=120, tilt_deg=30)
-    u = MatchedFisherUtility(imap)
+    u = MatchedFisherUtility(imap, min_track=min_track)
     obs = u.observe(views)
     u.commit(obs, [4, 7])
     firsts = np.array([0, 3, 4])
@@ -201,11 +269,12 @@ def test_pair_gains_with_full_slots_do_not_match_the_unremembered_first_view(sma
     np.testing.assert_allclose(got, u.pair_gains_reference(obs, [3, 5]), rtol=1e-9, atol=1e-13)
 
 
-def test_set_gains_equal_committing_each_set_and_leave_the_state_unchanged(small_camera):
+@pytest.mark.parametrize("min_track", [2, 3])
+def test_set_gains_equal_committing_each_set_and_leave_the_state_unchanged(small_camera, min_track):
     terrain = hills_terrain(14)
     imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
     views = random_views(terrain, 10, seed=140, tilt_deg=30)
-    u = MatchedFisherUtility(imap)
+    u = MatchedFisherUtility(imap, min_track=min_track)
     obs = u.observe(views)
     u.commit(obs, [0, 1])
     before = [a.copy() for a in (u.F, u.b, u.mem, u.nmem)]

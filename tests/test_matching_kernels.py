@@ -2,7 +2,7 @@
 
 ``_gains_loop`` and ``_pair_gains_loop`` are the single-loop kernels the pass-structured
 ones in ``fisherview._matching_kernels`` replaced (issue 15): one cell at a time, the
-scalar bound, the cell-major slot memory ``u.mem`` (n, SLOTS, 11). The fast kernels must give the same bits, whatever the number of
+scalar bound, the cell-major slot memory ``u.mem`` (n, SLOTS, 12). The fast kernels must give the same bits, whatever the number of
 threads, on states that exercise every shortcut (slots the first view did not raise,
 cosines below the limit, full slots, other criteria)."""
 
@@ -25,27 +25,29 @@ _J = dict(cache=False, nogil=True, error_model="numpy")
 
 
 @nb.njit(inline="always", **_J)
-def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax):
+def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3):
     for r in range(6):
         Sx[r] = 0.0
     q = 1.0
+    w = 0.0
     for m in range(nmem[c]):
         pm = MK._p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], mem[c, m, 0], mem[c, m, 1], mem[c, m, 2],
                          mem[c, m, 3], cos_max, th_max, ln_rmax)
         pmo[m] = pm
         dp[m] = 0.0
         if pm > 0.0:
+            w = w * (1.0 - pm) + q * pm
             q *= 1.0 - pm
-            d = (1.0 - mem[c, m, 4]) * pm
+            d = (mem[c, m, 11] if t3 else 1.0 - mem[c, m, 4]) * pm
             dp[m] = d
             for r in range(6):
                 Sx[r] += d * mem[c, m, 5 + r]
-    return q
+    return q, w
 
 
 @nb.njit(**_J)
-def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, S1, q1, poff, pmc, crit, smax,
-                cos_max, th_max, ln_rmax):
+def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, S1, q1, w1, poff, pmc, crit,
+                smax, cos_max, th_max, ln_rmax, t3):
     n = offsets.shape[0] - 1
     out = np.zeros(n)
     Fn = np.empty(6)
@@ -54,10 +56,11 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
         g = 0.0
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
-            q = _slot_terms_loop(e, c, dirs, dists, mem, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
-                                 th_max, ln_rmax)
+            q, w = _slot_terms_loop(e, c, dirs, dists, mem, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
+                                    th_max, ln_rmax, t3)
             q1[e] = q
-            pe = 1.0 - q
+            w1[e] = w
+            pe = 1.0 - q - w if t3 else 1.0 - q
             for r in range(6):
                 Fn[r] = F[c, r] + S1[e, r] + pe * info6[e, r]
             bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
@@ -68,8 +71,11 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
 
 
 @nb.njit(**_J)
-def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, S1, q1, poff, pmc,
-                     wnx, crit, smax, cos_max, th_max, ln_rmax):
+def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, S1, q1, w1, poff,
+                     pmc, wnx, crit, smax, cos_max, th_max, ln_rmax, t3):
+    """Per shared cell: the slots' rises for the second view as the first left them (a
+    slot's rise is P(no match) for tracks of 2, P(one match) for tracks of 3), the first
+    view as a slot with its own rise, the second view's degree distribution."""
     n = offsets.shape[0] - 1
     S = mem.shape[1]
     ncell = F.shape[0]
@@ -82,19 +88,21 @@ def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem,
     mark = np.full(ncell, -1, dtype=np.int64)
     Fa = np.zeros((ncell, 6))
     dpa = np.zeros((ncell, S))
-    pea = np.zeros(ncell)
+    risea = np.zeros(ncell)
     Fk = np.empty(6)
     for q in range(firsts.shape[0]):
         a = firsts[q]
         for e in range(offsets[a], offsets[a + 1]):
             c = cells[e]
-            pe = 1.0 - q1[e]
-            pea[c] = pe
+            pe = 1.0 - q1[e] - w1[e] if t3 else 1.0 - q1[e]
+            risea[c] = w1[e] if t3 else q1[e]
             for r in range(6):
                 Fa[c, r] = F[c, r] + S1[e, r] + pe * info6[e, r]
             o = poff[e]
-            for m in range(nmem[c]):
-                dpa[c, m] = (1.0 - mem[c, m, 4]) * pmc[o + m]
+            for m in range(nmem[c]):     # how much the first view lowered each slot's rise
+                pa = pmc[o + m]
+                q0m = 1.0 - mem[c, m, 4]
+                dpa[c, m] = pa * (mem[c, m, 11] - q0m) if t3 else q0m * pa
             mark[c] = e
         out[q, a] = gsum[a] / total
         for k in range(n):
@@ -114,19 +122,21 @@ def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem,
                 o = poff[e]
                 for m in range(nmem[c]):
                     d = dpa[c, m] * pmc[o + m]
-                    if d > 0.0:
+                    if d != 0.0:
                         for r in range(6):
                             Fk[r] -= d * mem[c, m, 5 + r]
                 qk = q1[e]
+                wk = w1[e]
                 if nmem[c] < S:
                     pm = MK._p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], dirs[ea, 0], dirs[ea, 1],
                                      dirs[ea, 2], dists[ea], cos_max, th_max, ln_rmax)
                     if pm > 0.0:
+                        wk = wk * (1.0 - pm) + qk * pm
                         qk *= 1.0 - pm
-                        d = (1.0 - pea[c]) * pm
+                        d = risea[c] * pm
                         for r in range(6):
                             Fk[r] += d * info6[ea, r]
-                pe = 1.0 - qk
+                pe = 1.0 - qk - wk if t3 else 1.0 - qk
                 for r in range(6):
                     Fk[r] += pe * info6[e, r]
                 bn = K.bound_from_info(Fk[0], Fk[1], Fk[2], Fk[3], Fk[4], Fk[5], crit, smax)
@@ -139,13 +149,13 @@ def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem,
 
 def _loop_terms(u, obs):
     ne = len(obs.cells)
-    dec, S1, q1 = np.zeros(ne), np.zeros((ne, 6)), np.ones(ne)
+    dec, S1, q1, w1 = np.zeros(ne), np.zeros((ne, 6)), np.ones(ne), np.zeros(ne)
     poff = np.zeros(ne + 1, dtype=np.int64)
     np.cumsum(u.nmem[obs.cells], out=poff[1:])
     pmc = np.zeros(poff[-1])
     g = _gains_loop(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, u.F, u.b, u.area, u.total, u.mem, u.nmem,
-                    dec, S1, q1, poff, pmc, *u._lim())
-    return g, (dec, S1, q1, poff, pmc)
+                    dec, S1, q1, w1, poff, pmc, *u._lim())
+    return g, (dec, S1, q1, w1, poff, pmc)
 
 
 def _assert_kernels_equal_the_loops(u, obs, firsts):
@@ -156,9 +166,9 @@ def _assert_kernels_equal_the_loops(u, obs, firsts):
     u._kept = None
     g, kept = u._gains_and_decreases(obs)
     np.testing.assert_array_equal(g, g_loop)
-    for a, b in zip(kept[:5], kept_loop):
+    for a, b in zip(kept[:6], kept_loop):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(kept[6], K.view_boxes(obs.offsets, obs.cells, u.imap.window[3]))
+    np.testing.assert_array_equal(kept[7], K.view_boxes(obs.offsets, obs.cells, u.imap.window[3]))
     for T in (1, nb.get_num_threads()):      # the split over threads changes nothing
         old = nb.get_num_threads()
         nb.set_num_threads(T)
@@ -173,15 +183,17 @@ def _shortcut_counts(u, obs, firsts, kept):
     """How often the pair kernel's shortcuts fire: (slots of a first view's cells it did
     not raise, shared cells whose cosine fails, shared cells with full slots, shared
     cells without slots whose cosine fails: the dropped ones)."""
-    dec, S1, q1, poff, pmc = kept[:5]
+    dec, S1, q1, w1, poff, pmc = kept[:6]
     cos_max, S = u.cos_max, u.mem.shape[1]
+    t3 = u.min_track == 3
     unraised = cos_fail = full = dropped = 0
     for a in firsts:
         seen = {}
         for e in range(obs.offsets[a], obs.offsets[a + 1]):
             c = obs.cells[e]
             seen[c] = e
-            unraised += sum((1.0 - u.mem[c, m, 4]) * pmc[poff[e] + m] == 0.0 for m in range(u.nmem[c]))
+            unraised += sum(pmc[poff[e] + m] * ((u.mem[c, m, 11] if t3 else 0.0) - (1.0 - u.mem[c, m, 4])) == 0.0
+                            for m in range(u.nmem[c]))
         for e in range(len(obs.cells)):
             ea = seen.get(obs.cells[e])
             if ea is None or ea == e:
@@ -193,29 +205,33 @@ def _shortcut_counts(u, obs, firsts, kept):
     return unraised, cos_fail, full, dropped
 
 
+@pytest.mark.parametrize("min_track", [2, 3])
 @pytest.mark.parametrize("case", ["hills", "prior", "three-slots", "criterion-A", "valley"])
-def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, case):
+def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, case, min_track):
     if case == "valley":
         t = fv.Terrain.synthetic("valley", resolution=10.0)
         P, R, _ = nbv_candidates(t, 40, seed=2)
         imap = fv.InformationMap(t, fv.Camera(320, 240, 60.0))
-        views, commits = (P, R), [[0, 1, 2, 3, 4], [7, 9]]
+        views, commits = (P, R), [[0, 1, 2, 3, 4], [7, 9], list(range(10, 25))]
     else:
         t = hills_terrain(21)
         imap = fv.InformationMap(t, small_camera, sigma_max=10.0, prior_sigma_m=2.0 if case == "prior" else None,
                                  criterion="A" if case == "criterion-A" else "E")
         views, commits = random_views(t, 14, seed=210, tilt_deg=35), [[0, 1], [2, 5, 6], [3]]
-    u = MatchedFisherUtility(imap)
+    u = MatchedFisherUtility(imap, min_track=min_track)
     if case == "three-slots":
         u.mem = u.mem[:, :3].copy()
     obs = u.observe(views)
-    firsts = [8, 10, 4, 11] if case != "valley" else [5, 6, 20, 33]
+    firsts = [8, 10, 4, 11] if case != "valley" else [5, 6, 30, 33]
     counts = np.zeros(4)
+    best = []
     for sel in commits:
         u.commit(obs, sel)
         kept, pg = _assert_kernels_equal_the_loops(u, obs, firsts)
         counts += _shortcut_counts(u, obs, firsts, kept)
-        assert pg.max() > 0
+        best.append(pg.max())
+    # tracks of 3: the valley's spread candidates give a pair no gain until cells hold views
+    assert best[-1] > 0 and (min_track == 3 or min(best) > 0)
     assert counts[0] > 0 and counts[1] > 0 and counts[3] > 0       # the shortcuts were taken
     if case == "three-slots":
         assert counts[2] > 0

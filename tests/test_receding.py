@@ -202,3 +202,24 @@ def test_cli_replans_a_matched_tour(tmp_path):
     assert main([*TOUR, "--metric", "fisher-matched", "--receding", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["receding"] is True and s["replans"] >= 1 and all(t <= 240 + 1e-6 for t in s["flight_s"])
+
+
+@pytest.mark.parametrize("metric", ["fisher-matched", "fisher-matched-pairs"])
+def test_a_step_without_single_gains_is_scored_by_pairs(case, metric):
+    """Tracks of 3: after the first view no single view gains (a cell seen twice makes no
+    point), so the second is the first view of the best pair among the shortlist; the tour
+    goes on instead of stopping for no gain. Tracks of 2 never need it after the first."""
+    obs, legs = case["obs"], case["legs"]
+    sel = select_views(make_utility(metric, case["fresh"]()), obs, legs, BATTERIES, ACC, 0.95)
+    first, second = sel.rows[0]["candidate"], sel.rows[1]["candidate"]
+    u = make_utility(metric, case["fresh"]())
+    u.commit(obs, [first])
+    g = u.gains(obs)
+    assert len(sel.rows) > 4 and sel.stop != "no gain"
+    if metric == "fisher-matched":
+        assert not (g > 0).any()
+        pg = u.pair_gains(obs, [second])[0]
+        pg[[first, second]] = 0.0
+        assert sel.rows[1]["gain"] == pytest.approx(pg.max(), rel=1e-12) and pg.max() > 0
+    else:
+        assert g[second] == sel.rows[1]["gain"] > 0

@@ -341,11 +341,13 @@ def _progress(run):
 
 def test_a_stricter_completion_bound_extends_the_same_greedy_sequence(tmp_path):
     """The default stop (98 % of the ROI below a quarter of the accuracy) flies on where
-    the paper's stop (95 % below the accuracy) ends, along the same greedy sequence."""
+    the paper's stop (95 % below the accuracy) ends, along the same greedy sequence. (The
+    matched map with tracks of 2: with tracks of 3 these 120 candidates never reach 95 %.)"""
     base, strict = tmp_path / "base", tmp_path / "strict"
-    assert main([*TOUR, "--batteries", "3", "--complete-bound", "0.2", "--complete-fraction", "0.95",
+    pairs = ["--metric", "fisher-matched-pairs"]
+    assert main([*TOUR, *pairs, "--batteries", "3", "--complete-bound", "0.2", "--complete-fraction", "0.95",
                  "--out", str(base)]) == 0
-    assert main([*TOUR, "--batteries", "3", "--out", str(strict)]) == 0
+    assert main([*TOUR, *pairs, "--batteries", "3", "--out", str(strict)]) == 0
     a, b = _progress(base), _progress(strict)
     assert len(b) > len(a)
     assert [r["candidate"] for r in b[:len(a)]] == [r["candidate"] for r in a]   # greedy: same prefix

@@ -150,8 +150,9 @@ class TourConfig(Config):
     and ``oblique`` (the nadir grid plus four oblique grids), flown through at the accuracy's height."""
     metric: str = "fisher-matched"
     """Fisher planner's utility: ``fisher-matched`` (only the observations feature matching
-    can use, :mod:`fisherview.matching`; the default since session 15, measured best) or
-    ``fisher`` (the paper's information)."""
+    can use, in tracks of 3 or more, :mod:`fisherview.matching`; the default since session
+    15, measured best), ``fisher-matched-pairs`` (tracks of 2 count, the model before
+    session 18) or ``fisher`` (the paper's information)."""
     selection: str = "nearest"
     """Fisher planner's view cost: ``nearest`` (the flight from the last view chosen,
     :func:`~fisherview.planners.tour.select_views`) or ``insertion`` (the cheapest detour
@@ -243,8 +244,9 @@ class TourConfig(Config):
             raise InputError(f"the completion fraction must be in (0, 1], got {self.complete_fraction}")
         if self.planner not in ("fisher", "nadir-grid", "oblique"):
             raise InputError(f"unknown tour planner {self.planner!r}; choose fisher, nadir-grid or oblique")
-        if self.metric not in ("fisher", "fisher-matched"):
-            raise InputError(f"unknown tour metric {self.metric!r}; choose fisher or fisher-matched")
+        if self.metric not in ("fisher", "fisher-matched", "fisher-matched-pairs"):
+            raise InputError(f"unknown tour metric {self.metric!r}; choose fisher, fisher-matched or "
+                             "fisher-matched-pairs")
         if self.selection not in ("nearest", "insertion"):
             raise InputError(f"unknown tour selection {self.selection!r}; choose nearest or insertion")
         if self.selection != "nearest" and self.replans:

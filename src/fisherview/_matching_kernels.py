@@ -11,7 +11,7 @@ pair shares, compacted branch-free; their direction cosines; the match probabili
 buffered cell at once (:func:`fisherview.kernels._bound.bound_e_select`, the E bound without branches, which LLVM
 vectorises), summed in the observations' order. Views go to threads by estimated cost,
 costliest first (:func:`thread_bins`), each thread with its own buffers. The slot memory
-is stored slot by slot, ``slots[m, c]`` (slots, cells, 11), so a view's neighbouring cells
+is stored slot by slot, ``slots[m, c]`` (slots, cells, 12), so a view's neighbouring cells
 read neighbouring memory. Results equal the single loops' to the bit, whatever the
 number of threads (each gain is summed by one thread, in order).
 """
@@ -81,44 +81,61 @@ def thread_bins(cost, T):
 
 
 @nb.njit(inline="always", **_JIT)
-def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax):
+def _rise(slots, m, c, t3):
+    """What slot m's use probability rises by per unit match probability with a new
+    observation: P(no match yet) = 1 - p_m (tracks of 2, ``t3`` false) or P(exactly one
+    match yet) = slot 11 (tracks of 3)."""
+    return slots[m, c, 11] if t3 else 1.0 - slots[m, c, 4]
+
+
+@nb.njit(inline="always", **_JIT)
+def use_probability(q0, q1, t3):
+    """An observation's use probability from P(no match) ``q0`` and P(one match) ``q1``."""
+    return 1.0 - q0 - q1 if t3 else 1.0 - q0
+
+
+@nb.njit(inline="always", **_JIT)
+def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3):
     """Observation e against cell c's remembered slots: ``Sx`` = Σ_m dp[m] F_m with
-    ``dp[m]`` = (1 - p_m) p(e, m), the rise of slot m's use probability p_m, and
-    ``pmo[m]`` = p(e, m); returns Π_m (1 - p(e, m)) (e's own use probability is 1 minus it)."""
+    ``dp[m]`` = rise_m p(e, m), the rise of slot m's use probability (:func:`_rise`), and
+    ``pmo[m]`` = p(e, m); returns (Π_m (1 - p(e, m)), P(e matches exactly one slot)), e's
+    P(no match) and P(one match)."""
     for r in range(6):
         Sx[r] = 0.0
     q = 1.0
+    w = 0.0
     for m in range(nmem[c]):
         pm = _p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], slots[m, c, 0], slots[m, c, 1], slots[m, c, 2],
                       slots[m, c, 3], cos_max, th_max, ln_rmax)
         pmo[m] = pm
         dp[m] = 0.0
         if pm > 0.0:
+            w = w * (1.0 - pm) + q * pm
             q *= 1.0 - pm
-            d = (1.0 - slots[m, c, 4]) * pm
+            d = _rise(slots, m, c, t3) * pm
             dp[m] = d
             for r in range(6):
                 Sx[r] += d * slots[m, c, 5 + r]
-    return q
+    return q, w
 
 
 @nb.njit(inline="always", **_JIT)
-def _cell_update(e, c, dirs, dists, info6, F, slots, nmem, Fn, Sx, dp, pmo, cos_max, th_max, ln_rmax):
-    """Fn = the cell's information with observation e added (``Sx``, ``dp``, ``pmo`` as
-    :func:`_slot_terms` leaves them); returns e's own use probability."""
-    pe = 1.0 - _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax)
+def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max, ln_rmax,
+                 t3):
+    """Commit observation e to cell c: its information, bound, the slots' match
+    probabilities, and e remembered in a free slot (``Fn``, ``Sx``, ``dp``, ``pmo``: scratch)."""
+    q, w = _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3)
+    pe = use_probability(q, w, t3)
     for r in range(6):
         Fn[r] = F[c, r] + Sx[r] + pe * info6[e, r]
-    return pe
-
-
-@nb.njit(inline="always", **_JIT)
-def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max, ln_rmax):
-    """Commit observation e to cell c: its information, bound, the slots' use
-    probabilities, and e remembered in a free slot (``Fn``, ``Sx``, ``dp``, ``pmo``: scratch)."""
-    pe = _cell_update(e, c, dirs, dists, info6, F, slots, nmem, Fn, Sx, dp, pmo, cos_max, th_max, ln_rmax)
     for m in range(nmem[c]):
-        slots[m, c, 4] += dp[m]
+        if t3:
+            pm = pmo[m]
+            q0 = 1.0 - slots[m, c, 4]
+            slots[m, c, 11] = slots[m, c, 11] * (1.0 - pm) + q0 * pm
+            slots[m, c, 4] += q0 * pm
+        else:
+            slots[m, c, 4] += dp[m]
     for r in range(6):
         F[c, r] = Fn[r]
     b[c] = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
@@ -128,18 +145,19 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, c
         slots[m, c, 1] = dirs[e, 1]
         slots[m, c, 2] = dirs[e, 2]
         slots[m, c, 3] = dists[e]
-        slots[m, c, 4] = pe
+        slots[m, c, 4] = 1.0 - q
         for r in range(6):
             slots[m, c, 5 + r] = info6[e, r]
+        slots[m, c, 11] = w
         nmem[c] += 1
 
 
 @nb.njit(parallel=True, **_JIT)
-def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, dec, S1, q1, poff, pmc, gsum,
-                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax):
+def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, dec, S1, q1, w1, poff, pmc, gsum,
+                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax, t3):
     """Single-view gains (``T`` threads). Per observation e it keeps what a pair needs again
-    (:func:`matched_pair_gains`): ``dec[e]``, its area-weighted decrease; ``S1[e]`` and
-    ``q1[e]``, :func:`_slot_terms`' sum and product; ``pmc[poff[e]:poff[e] + nmem[c]]``,
+    (:func:`matched_pair_gains`): ``dec[e]``, its area-weighted decrease; ``S1[e]``,
+    ``q1[e]`` and ``w1[e]``, :func:`_slot_terms`' sum, product and P(one match); ``pmc[poff[e]:poff[e] + nmem[c]]``,
     its match probabilities with the cell's slots; per view, ``gsum[k]`` (Σ dec in
     order) and ``box[k]`` (as ``K.view_boxes``)."""
     n = offsets.shape[0] - 1
@@ -167,10 +185,11 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
                 box[k, 1] = max(box[k, 1], jj)
                 box[k, 2] = min(box[k, 2], ii)
                 box[k, 3] = max(box[k, 3], ii)
-                q = _slot_terms(e, c, dirs, dists, slots, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
-                                th_max, ln_rmax)
+                q, w = _slot_terms(e, c, dirs, dists, slots, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
+                                   th_max, ln_rmax, t3)
                 q1[e] = q
-                pe = 1.0 - q
+                w1[e] = w
+                pe = use_probability(q, w, t3)
                 j = e - o0
                 for r in range(6):
                     X[r, j] = F[c, r] + S1[e, r] + pe * info6[e, r]
@@ -188,7 +207,7 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
 
 @nb.njit(**_JIT)
 def matched_commit(offsets, cells, dirs, dists, info6, F, b, slots, nmem, counts, sel, crit, smax, cos_max, th_max,
-                   ln_rmax):
+                   ln_rmax, t3):
     Fn = np.empty(6)
     Sx = np.empty(6)
     dp = np.empty(slots.shape[0])
@@ -198,18 +217,29 @@ def matched_commit(offsets, cells, dirs, dists, info6, F, b, slots, nmem, counts
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
             _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
-                         ln_rmax)
+                         ln_rmax, t3)
             counts[c] += 1
 
 
 @nb.njit(**_JIT)
-def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, poff, pmc):
+def _slot_shift(slots, m, c, pa, t3):
+    """How much observation ea, matching slot m with probability ``pa``, lowers the slot's
+    rise (:func:`_rise`) for a later observation: (1 - p_m) pa, or for tracks of 3
+    pa (P(one match) - P(no match)) (negative while the slot more likely has no match)."""
+    if t3:
+        return pa * (slots[m, c, 11] - (1.0 - slots[m, c, 4]))
+    return (1.0 - slots[m, c, 4]) * pa
+
+
+@nb.njit(**_JIT)
+def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, w1, poff, pmc, t3):
     """What the pairs need of their first views, per observation ea of a first view
     (row t, in the firsts' order): ``mark[q, c]`` = t for the cell c that first view q
     sees (else -1), ``ea_of[t]`` = ea, ``Fa[t, :6]`` = the cell's information with ea
-    applied, ``Fa[t, 6]`` = 1 - its use probability, and the slots ea raised (rise
-    dp > 0; the others cannot change a pair): ``sm``, ``sd``, ``sF`` (slot, rise, its
-    information) at ``soff[t]:soff[t + 1]``."""
+    applied, ``Fa[t, 6]`` = ea's rise as a slot for the second view (:func:`_rise`),
+    and the slots whose rise ea changed
+    (:func:`_slot_shift` != 0; the others cannot change a pair): ``sm``, ``sd``, ``sF``
+    (slot, shift, its information) at ``soff[t]:soff[t + 1]``."""
     nq = firsts.shape[0]
     mark = np.full((nq, F.shape[0]), -1, dtype=np.int64)
     nfo = 0
@@ -219,7 +249,7 @@ def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, poff, pm
             c = cells[e]
             nfo += 1
             for m in range(nmem[c]):
-                if (1.0 - slots[m, c, 4]) * pmc[poff[e] + m] > 0.0:
+                if _slot_shift(slots, m, c, pmc[poff[e] + m], t3) != 0.0:
                     nsl += 1
     ea_of = np.empty(nfo, dtype=np.int64)
     Fa = np.empty((nfo, 7))
@@ -233,14 +263,14 @@ def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, poff, pm
         for e in range(offsets[firsts[q]], offsets[firsts[q] + 1]):
             c = cells[e]
             ea_of[t] = e
-            pe = 1.0 - q1[e]
+            pe = use_probability(q1[e], w1[e], t3)
             for r in range(6):
                 Fa[t, r] = F[c, r] + S1[e, r] + pe * info6[e, r]
-            Fa[t, 6] = 1.0 - pe
+            Fa[t, 6] = w1[e] if t3 else q1[e]
             soff[t] = s
             for m in range(nmem[c]):
-                d = (1.0 - slots[m, c, 4]) * pmc[poff[e] + m]
-                if d > 0.0:
+                d = _slot_shift(slots, m, c, pmc[poff[e] + m], t3)
+                if d != 0.0:
                     sm[s] = m
                     sd[s] = d
                     for r in range(6):
@@ -253,20 +283,21 @@ def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, poff, pm
 
 
 @nb.njit(parallel=True, **_JIT)
-def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, firsts, dec, S1, q1, poff,
-                       pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax):
+def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, firsts, dec, S1, q1, w1,
+                       poff, pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax, t3):
     """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain),
     from what :func:`matched_gains` kept per observation: only the cells both views see
     are scored again, the second view e after the first ea. Against the slots as ea left
-    them, e's slot sum is ``S1[e]`` less the rise ea gave each slot times p(e, m), and
-    its product ``q1[e]`` times (1 - p(e, ea)) when ea is remembered; so no match
+    them, e's slot sum is ``S1[e]`` less the shift ea gave each slot's rise times p(e, m),
+    and its product ``q1[e]`` times (1 - p(e, ea)) when ea is remembered; so no match
     probability but p(e, ea) is computed again. One unit per second view k, all first
     views in turn, so k's observations stay in cache; ``T`` threads."""
     n = offsets.shape[0] - 1
     S = slots.shape[0]
     nq = firsts.shape[0]
     out = np.zeros((nq, n))
-    mark, ea_of, Fa, soff, sm, sd, sF = _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, poff, pmc)
+    mark, ea_of, Fa, soff, sm, sd, sF = _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, w1, poff,
+                                                     pmc, t3)
     cost = np.zeros(n)
     nmax = 1
     for k in range(n):
@@ -343,7 +374,7 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
                     o = poff[e]
                     for s in range(soff[ta], soff[ta + 1]):
                         d = sd[s] * pmc[o + sm[s]]
-                        if d > 0.0:
+                        if d != 0.0:
                             f0 -= d * sF[s, 0]
                             f1 -= d * sF[s, 1]
                             f2 -= d * sF[s, 2]
@@ -351,8 +382,10 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
                             f4 -= d * sF[s, 4]
                             f5 -= d * sF[s, 5]
                     qk = q1[e]
+                    wk = w1[e]
                     pm = PM[j]
                     if pm > 0.0:
+                        wk = wk * (1.0 - pm) + qk * pm
                         qk *= 1.0 - pm
                         d = Fa[ta, 6] * pm
                         f0 += d * info6[ea, 0]
@@ -361,7 +394,7 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
                         f3 += d * info6[ea, 3]
                         f4 += d * info6[ea, 4]
                         f5 += d * info6[ea, 5]
-                    pe = 1.0 - qk
+                    pe = use_probability(qk, wk, t3)
                     X[0, j] = f0 + pe * info6[e, 0]
                     X[1, j] = f1 + pe * info6[e, 1]
                     X[2, j] = f2 + pe * info6[e, 2]
@@ -385,7 +418,7 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
 
 @nb.njit(**_JIT)
 def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, set_offsets, crit, smax,
-                      cos_max, th_max, ln_rmax):
+                      cos_max, th_max, ln_rmax, t3):
     """Gains of view sets (views ``set_offsets[s]:set_offsets[s+1]`` of the observation
     lists, applied in order): each set is committed in place with an undo log of the
     cells it touches, measured, and undone, so the state is unchanged afterwards."""
@@ -399,6 +432,7 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
     logb = np.empty(ncell)
     logn = np.empty(ncell, dtype=np.int64)
     logp = np.empty((ncell, S))
+    logw = np.empty((ncell, S))
     Fn = np.empty(6)
     Sx = np.empty(6)
     dp = np.empty(S)
@@ -417,9 +451,10 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
                     logn[nlog] = nmem[c]
                     for m in range(nmem[c]):
                         logp[nlog, m] = slots[m, c, 4]
+                        logw[nlog, m] = slots[m, c, 11]
                     nlog += 1
                 _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
-                             ln_rmax)
+                             ln_rmax, t3)
         g = 0.0
         for q in range(nlog):
             c = logc[q]
@@ -429,10 +464,11 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
                 F[c, r] = logF[q, r]
             b[c] = logb[q]
             for m in range(logn[q], nmem[c]):     # slots this set filled: empty again
-                for r in range(11):
+                for r in range(12):
                     slots[m, c, r] = 0.0
             nmem[c] = logn[q]
             for m in range(logn[q]):
                 slots[m, c, 4] = logp[q, m]
+                slots[m, c, 11] = logw[q, m]
         out[s] = g / total
     return out

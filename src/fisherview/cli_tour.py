@@ -35,9 +35,9 @@ TOUR = [
     Opt("--sigma-px", "camera.sigma_px", dict(type=float, help="bearing noise, pixels")),
     Opt("--planner", "planner", dict(choices=["fisher", "nadir-grid", "oblique"],
                                      help="views by Fisher gain per second, or a DJI-style baseline")),
-    Opt("--metric", "metric", dict(choices=["fisher", "fisher-matched"],
+    Opt("--metric", "metric", dict(choices=["fisher", "fisher-matched", "fisher-matched-pairs"],
                                    help="Fisher planner: the paper's information, or only what feature matching "
-                                        "can use")),
+                                        "can use (tracks of 3; -pairs: of 2)")),
     Opt("--accuracy", "accuracy_m", dict(type=float, help="vertical accuracy required, m")),
     Opt("--batteries", "batteries", dict(type=int, help="batteries (flights) available")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),

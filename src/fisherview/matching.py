@@ -14,18 +14,30 @@ a judge). Two observations e, m of a cell match with probability
     p(e, m) = max(0, 1 - (Δθ / θ_max)²) · max(0, 1 - (ln r / ln r_max)²)
 
 with Δθ the angle between their cell→camera directions and r = max(d_e, d_m) / min(d_e,
-d_m) their distance ratio (the scale change for one camera); θ_max = 45°, r_max = 4. An
-observation is used when it matches at least one other, with probability
-p_e = 1 - Π_m (1 - p(e, m)) over the cell's other observations, and a cell's information
-is the expected information of its used observations, F = F_prior + Σ_e p_e F_e (F_e the
-paper's eq. 2 with the incidence weight). Bounds, clamp and gains are the paper's
-(eq. 13-15, 19) on this F. Each cell remembers up to :data:`SLOTS` observations
-(direction, distance, p_e, F_e); further ones still add their information but are not
-remembered for later matches.
+d_m) their distance ratio (the scale change for one camera); θ_max = 45°, r_max = 4. The
+matches are independent draws, so an observation's number of matches (its degree) is a
+sum of independent Bernoulli draws, and P(deg = 0) = Π_m (1 - p(e, m)) and P(deg = 1)
+follow exactly, one match at a time. An observation is *used* when it belongs to a track
+photogrammetry triangulates:
+
+* ``min_track=3`` (the default): it matches at least two others, u_e = P(deg_e >= 2).
+  COLMAP does not triangulate two-view tracks (``ignore_two_view_tracks``, its default;
+  our COLMAP route keeps it), so a feature seen and matched in two images only makes no
+  point. Its lower bound on the star tracks of the fast judge: the two ends of a chain
+  a - b - c that do not match each other count only through b.
+* ``min_track=2`` (``fisher-matched-pairs``, the model before session 18): it matches at
+  least one other, u_e = P(deg_e >= 1).
+
+A cell's information is the expected information of its used observations,
+F = F_prior + Σ_e u_e F_e (F_e the paper's eq. 2 with the incidence weight). Bounds,
+clamp and gains are the paper's (eq. 13-15, 19) on this F. Each cell remembers up to
+:data:`SLOTS` observations (direction, distance, P(deg >= 1), F_e, P(deg = 1)); further
+ones still add their information but are not remembered for later matches.
 
 Oracle: :func:`matched_information_reference` (per cell, from all observations at once);
 ``tests/test_matching.py`` checks the incremental kernels (:mod:`fisherview._matching_kernels`)
-against it.
+against it, and ``tests/test_matching.py`` the oracle against enumerating every draw of
+the matches of a few observations.
 """
 
 from __future__ import annotations
@@ -42,7 +54,7 @@ from .errors import InputError
 from .information import InformationMap, Observations
 
 __all__ = ["MatchedFisherUtility", "match_probability", "matched_information_reference", "SLOTS",
-           "MAX_VIEW_ANGLE_DEG", "MAX_SCALE_RATIO"]
+           "MAX_VIEW_ANGLE_DEG", "MAX_SCALE_RATIO", "MIN_TRACK", "MatchedPairsFisherUtility"]
 
 #: observations remembered per cell
 SLOTS = 24
@@ -50,6 +62,10 @@ SLOTS = 24
 MAX_VIEW_ANGLE_DEG = 45.0
 #: distance (scale) ratio at which matching fails
 MAX_SCALE_RATIO = 4.0
+#: observations a track needs to be triangulated (COLMAP's default: no two-view tracks)
+MIN_TRACK = 3
+#: values remembered per observation: direction (3), distance, P(deg >= 1), F_e (6), P(deg = 1)
+SLOT_VALUES = 12
 
 def match_probability(dir_a, dist_a, dir_b, dist_b, max_view_angle_deg=MAX_VIEW_ANGLE_DEG,
                       max_scale_ratio=MAX_SCALE_RATIO) -> float:
@@ -70,11 +86,14 @@ class MatchedFisherUtility:
     local_gains = True      # as the paper's utility's
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
-                 max_scale_ratio: float = MAX_SCALE_RATIO):
+                 max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK):
         if not (0 < max_view_angle_deg <= 180):
             raise InputError(f"the matching limit must be between 0 and 180 degrees, got {max_view_angle_deg}")
         if not (max_scale_ratio > 1):
             raise InputError(f"the scale ratio limit must be above 1, got {max_scale_ratio}")
+        if min_track not in (2, 3):
+            raise InputError(f"a track needs 2 or 3 observations (min_track), got {min_track!r}")
+        self.min_track = int(min_track)
         self.imap = imap
         self.th_max = math.radians(max_view_angle_deg)
         self.cos_max = math.cos(self.th_max)
@@ -86,7 +105,7 @@ class MatchedFisherUtility:
         self.crit, self.smax = imap.params.crit, imap.params.smax
         self.F = imap.prior_information().reshape(n, 6).copy()
         self.b = np.where(imap.roi_w.ravel(), imap.sigma_max, np.nan)
-        self.slots = np.zeros((SLOTS, n, 11))
+        self.slots = np.zeros((SLOTS, n, SLOT_VALUES))
         self.nmem = np.zeros(n, dtype=np.int64)
         self.counts = np.zeros(n, dtype=np.int64)
         self._version = 0
@@ -95,9 +114,9 @@ class MatchedFisherUtility:
 
     @property
     def mem(self) -> np.ndarray:
-        """The remembered observations per cell, (n cells, slots, 11): direction (3),
-        distance, use probability, F_e (6); a view of :attr:`slots`, which is stored slot
-        by slot, (slots, n cells, 11), so neighbouring cells' slots are neighbours in
+        """The remembered observations per cell, (n cells, slots, 12): direction (3),
+        distance, P(deg >= 1), F_e (6), P(deg = 1); a view of :attr:`slots`, which is
+        stored slot by slot, (slots, n cells, 12), so neighbouring cells' slots are neighbours in
         memory (the kernels walk a view's cells row by row)."""
         return self.slots.swapaxes(0, 1)
 
@@ -114,7 +133,7 @@ class MatchedFisherUtility:
         return a[:shape[0]]
 
     def _lim(self):
-        return self.crit, self.smax, self.cos_max, self.th_max, self.ln_rmax
+        return self.crit, self.smax, self.cos_max, self.th_max, self.ln_rmax, self.min_track == 3
 
     def observe(self, views) -> Observations:
         return self.imap.observations(views)
@@ -132,15 +151,16 @@ class MatchedFisherUtility:
         # every entry is written by the kernel; the buffers are reused until a commit or
         # another obs needs them (the terms are kept only for the last call)
         dec, S1, q1 = self._buffer("dec", (ne,)), self._buffer("S1", (ne, 6)), self._buffer("q1", (ne,))
+        w1 = self._buffer("w1", (ne,))
         poff = self._buffer("poff", (ne + 1,), np.int64)
         poff[0] = 0
         np.cumsum(self.nmem[obs.cells], out=poff[1:])
         pmc = self._buffer("pmc", (int(poff[-1]),))
         gsum, box = self._buffer("gsum", (n,)), self._buffer("box", (n, 4), np.int64)
         g = matched_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
-                          self.total, self.slots, self.nmem, dec, S1, q1, poff, pmc, gsum, box, self.imap.window[3],
+                          self.total, self.slots, self.nmem, dec, S1, q1, w1, poff, pmc, gsum, box, self.imap.window[3],
                           nb.get_num_threads(), *self._lim())
-        self._kept = (obs, self._version, g, (dec, S1, q1, poff, pmc, gsum, box))
+        self._kept = (obs, self._version, g, (dec, S1, q1, w1, poff, pmc, gsum, box))
         return g, self._kept[3]
 
     def commit(self, obs: Observations, indices) -> None:
@@ -218,21 +238,38 @@ class MatchedFisherUtility:
         return self.imap.to_grid(self.b.reshape(wny, wnx))
 
 
+class MatchedPairsFisherUtility(MatchedFisherUtility):
+    """``fisher-matched-pairs``: the matched utility with tracks of two counted
+    (``min_track=2``, the model before session 18)."""
+
+    name = "fisher-matched-pairs"
+
+    def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
+                 max_scale_ratio: float = MAX_SCALE_RATIO):
+        super().__init__(imap, max_view_angle_deg, max_scale_ratio, min_track=2)
+
+
 def matched_information_reference(prior6, obs_list, max_view_angle_deg=MAX_VIEW_ANGLE_DEG,
-                                  max_scale_ratio=MAX_SCALE_RATIO, slots=SLOTS):
+                                  max_scale_ratio=MAX_SCALE_RATIO, slots=SLOTS, min_track=MIN_TRACK):
     """The slow oracle of one cell: its information (6,) after the observations
     ``obs_list`` = [(direction (3,), distance, info6 (6,)), ...] in commit order, each
-    matched against the (at most ``slots``) remembered earlier ones."""
+    matched against the (at most ``slots``) remembered earlier ones. Each remembered
+    observation keeps its degree distribution P(deg = 0), P(deg = 1); a new match of
+    probability p moves it: P0' = P0 (1 - p), P1' = P1 (1 - p) + P0 p."""
     F = np.array(prior6, float)
-    mem = []      # [direction, distance, p, info6]
+    mem = []      # [direction, distance, P(deg = 0), P(deg = 1), info6]
+
+    def used(p0, p1):
+        return 1 - p0 - p1 if min_track == 3 else 1 - p0
     for d, dist, f in obs_list:
         ps = [match_probability(d, dist, m[0], m[1], max_view_angle_deg, max_scale_ratio) for m in mem]
+        p0, p1 = 1.0, 0.0
         for m, p in zip(mem, ps):
-            dpm = (1 - m[2]) * p
-            F += dpm * np.asarray(m[3])
-            m[2] += dpm
-        pe = 1 - float(np.prod([1 - p for p in ps])) if ps else 0.0
-        F += pe * np.asarray(f)
+            before = used(m[2], m[3])
+            m[2], m[3] = m[2] * (1 - p), m[3] * (1 - p) + m[2] * p
+            F += (used(m[2], m[3]) - before) * np.asarray(m[4])
+            p0, p1 = p0 * (1 - p), p1 * (1 - p) + p0 * p
+        F += used(p0, p1) * np.asarray(f)
         if len(mem) < slots:
-            mem.append([np.asarray(d), dist, pe, f])
+            mem.append([np.asarray(d), dist, p0, p1, f])
     return F

@@ -455,12 +455,14 @@ class RandomUtility(_Base):
         return self.imap.bounds()
 
 
-from .matching import MatchedFisherUtility  # noqa: E402  (it builds on InformationMap only)
+from .matching import MatchedFisherUtility, MatchedPairsFisherUtility  # noqa: E402  (they build on InformationMap only)
 
 UTILITIES = {"fisher": FisherUtility, "spherical": SphericalUtility, "exploration": ExplorationUtility,
-             "geometric": GeometricUtility, "random": RandomUtility, "fisher-matched": MatchedFisherUtility}
+             "geometric": GeometricUtility, "random": RandomUtility, "fisher-matched": MatchedFisherUtility,
+             "fisher-matched-pairs": MatchedPairsFisherUtility}
 #: utilities the active (receding-horizon) planner can score planning trees with
-SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random", "fisher-matched")
+SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random", "fisher-matched",
+                    "fisher-matched-pairs")
 
 
 def make_utility(name: str, imap: InformationMap, seed: int = 0):

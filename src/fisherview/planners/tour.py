@@ -22,8 +22,13 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
    the batteries are used, no candidate gains, or the ROI fraction whose bound is below
    the completion bound (the job's ``complete_bound_m``, by default a quarter of the
    accuracy) reaches the target; a utility with its own map (``fisher-matched``) is tested
-   on that map. The first step, where no single view lowers any Fisher bound (a cell needs
-   two), ranks by ROI cells observed per second instead, as the NBV greedy breaks that tie.
+   on that map. The first step, where no single view lowers any bound (a cell needs two
+   views), ranks by the unfinished ROI area observed (bound at or above the completion
+   bound) per second instead, as the NBV greedy breaks that tie. A later step where no
+   single view gains (with tracks of 3, ``fisher-matched``, a cell seen once gains nothing
+   from a second view) scores the :data:`PLATEAU_SHORTLIST` candidates observing the most
+   unfinished area per second by their best pair with any other (``pair_gains``); it stops
+   only when no pair gains either.
 4. **Ordering** (:func:`order_batteries`): the selected views are routed again as a
    vehicle-routing problem (one vehicle per battery, a time dimension whose capacity is
    the battery's flight time, the take-off point as depot, unsafe legs forbidden) with
@@ -241,6 +246,36 @@ def completion_measure(utility):
     return utility if hasattr(utility, "fraction_below") else utility.imap
 
 
+#: candidates a step without single gains scores by their best pair (module docstring)
+PLATEAU_SHORTLIST = 8
+
+
+def plateau_gains(utility, obs, fits, avail, rank) -> np.ndarray:
+    """Gains for a step where no single view gains: the ``PLATEAU_SHORTLIST`` candidates
+    in ``fits`` of highest ``rank`` get the gain of their best pair with another ``avail``
+    one; every other candidate 0 (all of them when the utility scores no pairs)."""
+    g = np.zeros(len(fits))
+    idx = np.flatnonzero(fits & (rank > 0))
+    if not len(idx) or not hasattr(utility, "pair_gains"):
+        return g
+    firsts = idx[np.argsort(-rank[idx], kind="stable")[:PLATEAU_SHORTLIST]]
+    pg = np.asarray(utility.pair_gains(obs, firsts), dtype=np.float64)
+    pg[:, ~avail] = -np.inf         # the partner: any candidate not flown (it may fit a later battery)
+    pg[np.arange(len(firsts)), firsts] = -np.inf
+    g[firsts] = np.maximum(pg.max(axis=1), 0.0)
+    return g
+
+
+def unfinished_area(measure, obs, bound_m: float) -> np.ndarray:
+    """Per candidate, the ROI area (m²) it observes whose bound in ``measure`` (the
+    completion map) is at or above ``bound_m``."""
+    b = measure.b if hasattr(measure, "b") else measure.state.bcache.ravel()
+    with np.errstate(invalid="ignore"):
+        w = np.where(b >= bound_m, measure.area if hasattr(measure, "area") else measure.area_w.ravel(), 0.0)
+    cs = np.concatenate([[0.0], np.cumsum(w[obs.cells])])
+    return cs[obs.offsets[1:]] - cs[obs.offsets[:-1]]
+
+
 def log_step(sel: TourSelection, row: dict, measure, bound_m: float, complete_fraction: float, on_step) -> bool:
     """Complete a progress row with the map's state, record it; True when the map is complete."""
     row.update(uncertainty=measure.uncertainty(), complete=measure.fraction_below(bound_m))
@@ -269,7 +304,6 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     if start is None and exclude is None:
         refuse_unreachable(avail, legs.out_s + cap + legs.back_s, budget)
     sel = TourSelection(batteries=[[]])
-    coverage = obs.n_cells().astype(np.float64)
     imap = utility.imap
     measure = completion_measure(utility)
     t, cur = (0.0, None) if start is None else (float(start[0]), int(start[1]))
@@ -279,9 +313,11 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
             sel.stop = "views"
             break
         g = gains.current()
-        if not sel.rows and imap.n_views == 0 and not (g[avail] > 0).any():
-            g = coverage          # the first Fisher step: no single view lowers a bound (see docstring)
         cost = (legs.out_s if cur is None else legs.from_view(cur)) + cap
+        if not (g[avail] > 0).any():         # no single view lowers a bound (see docstring)
+            g = unfinished_area(measure, obs, accuracy_m)
+            if sel.rows or imap.n_views:
+                g = plateau_gains(utility, obs, avail & (t + cost + legs.back_s <= budget), avail, g / cost)
         fits = avail & (t + cost + legs.back_s <= budget) & (g > 0)
         if not fits.any():
             if cur is None or len(sel.batteries) >= batteries or not (avail & (g > 0)).any():
