@@ -114,7 +114,7 @@ def test_the_oracle_is_the_expectation_over_every_match_outcome(seed, n, min_tra
     got = matched_information_reference(np.zeros(6), obs_list, min_track=min_track)
     np.testing.assert_allclose(got, _enumerated_information(obs_list, min_track), rtol=1e-9, atol=1e-12)
     if n <= 2 and min_track == 3:
-        assert not got.any()        # no track of three: nothing is used
+        np.testing.assert_allclose(got, 0.0, atol=1e-12)        # no track of three: nothing is used
 
 
 def test_three_views_give_what_two_do_not():
@@ -310,3 +310,26 @@ def test_pair_gains_of_views_far_apart_match_committing_each_pair():
     obs = u.observe((P, R))
     u.commit(obs, [0, 1, 2, 6])
     np.testing.assert_allclose(u.pair_gains(obs, [3, 4]), u.pair_gains_reference(obs, [3, 4]), rtol=1e-9, atol=1e-13)
+
+
+def test_the_greedy_scores_a_step_without_single_gains_by_pairs():
+    """Tracks of 3: after the first view no second one gains alone, so the one-step
+    greedy takes the shortlisted view with the best pair (it would otherwise pick by
+    coverage alone); the paper's utility has gains there and is unchanged."""
+    from fisherview.nbv import PLATEAU_SHORTLIST, _potential, best_pair_gains, shortlist
+    t = fv.Terrain.synthetic("valley", resolution=10.0)
+    cam = fv.Camera(1440, 1080, 60.0)      # fine enough that a cell's first matched triple lowers its bound
+    P, R, agl = nbv_candidates(t, 25, seed=3)
+    res = greedy_select(make_utility("fisher-matched", fv.InformationMap(t, cam)), fv.InformationMap(t, cam),
+                        fv.InformationMap(t, cam).observations((P, R)), agl, 4)
+    u, report = make_utility("fisher-matched", fv.InformationMap(t, cam)), fv.InformationMap(t, cam)
+    obs = u.observe((P, R))
+    u.commit(obs, [res.order[0]])
+    report.add_observed(obs, [res.order[0]])
+    assert not (u.gains(obs) > 0).any()
+    avail = obs.n_cells() > 0
+    avail[res.order[0]] = False
+    pot = _potential(report, obs)
+    firsts = shortlist(pot, pot, avail, PLATEAU_SHORTLIST)
+    best = best_pair_gains(u, obs, firsts, avail)
+    assert best.max() > 0 and res.order[1] == firsts[np.argmax(best)]

@@ -55,6 +55,20 @@ class GreedyResult:
     skipped: list = field(default_factory=list)    # candidates that see no ROI cell
 
 
+#: candidates a step without single gains scores by their best pair (:func:`greedy_select`)
+PLATEAU_SHORTLIST = 8
+
+
+def best_pair_gains(utility, obs, firsts, partners) -> np.ndarray:
+    """Per first view, the gain of its best pair with one of the ``partners`` (bool
+    mask; never itself) by ``utility.pair_gains``, -inf where there is no partner."""
+    firsts = np.asarray(firsts, dtype=np.int64)
+    pg = np.asarray(utility.pair_gains(obs, firsts), dtype=np.float64)
+    pg[:, ~np.asarray(partners, dtype=bool)] = -np.inf
+    pg[np.arange(len(firsts)), firsts] = -np.inf
+    return pg.max(axis=1) if pg.shape[1] else np.full(len(firsts), -np.inf)
+
+
 def shortlist(g: np.ndarray, potential: np.ndarray, available: np.ndarray, size: int) -> np.ndarray:
     """The lookahead's first views: the ``ceil(size/2)`` best by single gain ``g`` and the
     rest by ``potential`` (uncertainty in view), among the ``available`` candidates,
@@ -87,6 +101,11 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     they see) by the gain of their best pair with any other available candidate and
     commits the best first view only (then selects again), so the first view of a good
     pair is worth what the pair is worth. ``utility.pair_gains`` scores the pairs.
+
+    A *plateau* (``lookahead`` 0, after the first step, no single view gains, the utility
+    scores pairs) is scored the same way over the :data:`PLATEAU_SHORTLIST` candidates
+    seeing the most bound: with tracks of 3 (``fisher-matched``) a second view of a cell
+    gains nothing, so the one-step greedy would pick it by coverage alone.
     """
     n = len(obs)
     if k > n:
@@ -104,13 +123,14 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
         g = np.asarray(utility.gains(obs), dtype=np.float64)
         g = np.where(available, np.nan_to_num(g, nan=-np.inf), -np.inf)
         score = g
-        if lookahead > 0 and available.sum() > 1:
-            firsts = shortlist(g, _potential(report_map, obs), available, lookahead)
-            pg = np.asarray(utility.pair_gains(obs, firsts), dtype=np.float64)
-            pg[:, ~available] = -np.inf
-            pg[np.arange(len(firsts)), firsts] = -np.inf
+        plateau = (lookahead == 0 and step > 0 and hasattr(utility, "pair_gains")
+                   and not (g[available] > 0).any())
+        if (lookahead > 0 or plateau) and available.sum() > 1:
+            pot = _potential(report_map, obs)
+            firsts = (shortlist(g, pot, available, lookahead) if lookahead > 0
+                      else shortlist(pot, pot, available, PLATEAU_SHORTLIST))
             score = np.full(n, -np.inf)
-            score[firsts] = pg.max(axis=1)
+            score[firsts] = best_pair_gains(utility, obs, firsts, available)
         top = np.flatnonzero(score >= score.max() - 1e-12 * max(abs(score.max()), 1e-300))
         best = int(top[np.argmax(coverage[top])])
         available[best] = False

@@ -48,7 +48,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_camera_gimbal
-from ..nbv import nbv_candidates
+from ..nbv import PLATEAU_SHORTLIST, best_pair_gains, nbv_candidates
 from ..safety import SafetyChecker, _path_ok
 
 __all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection",
@@ -246,10 +246,6 @@ def completion_measure(utility):
     return utility if hasattr(utility, "fraction_below") else utility.imap
 
 
-#: candidates a step without single gains scores by their best pair (module docstring)
-PLATEAU_SHORTLIST = 8
-
-
 def plateau_gains(utility, obs, fits, avail, rank) -> np.ndarray:
     """Gains for a step where no single view gains: the ``PLATEAU_SHORTLIST`` candidates
     in ``fits`` of highest ``rank`` get the gain of their best pair with another ``avail``
@@ -259,10 +255,8 @@ def plateau_gains(utility, obs, fits, avail, rank) -> np.ndarray:
     if not len(idx) or not hasattr(utility, "pair_gains"):
         return g
     firsts = idx[np.argsort(-rank[idx], kind="stable")[:PLATEAU_SHORTLIST]]
-    pg = np.asarray(utility.pair_gains(obs, firsts), dtype=np.float64)
-    pg[:, ~avail] = -np.inf         # the partner: any candidate not flown (it may fit a later battery)
-    pg[np.arange(len(firsts)), firsts] = -np.inf
-    g[firsts] = np.maximum(pg.max(axis=1), 0.0)
+    # the partner: any candidate not flown (it may fit a later battery)
+    g[firsts] = np.maximum(best_pair_gains(utility, obs, firsts, avail), 0.0)
     return g
 
 
