@@ -129,6 +129,16 @@ def bench_nbv_variants(results, repeats):
           + f"; commit-on-a-copy per candidate {tn * 1e3:.0f} ms -> x{tn / med:.1f}")
     results["nbv_step_matched_ms_5m"] = med * 1e3
     results["nbv_step_matched_ratio_vs_naive"] = tn / med
+    u2 = MatchedFisherUtility(imap, min_track=2)     # tracks of 2 (the model before session 18)
+    u2.commit(obs, [0, 1, 2, 3, 4])
+
+    def gains_pairs():
+        u2._kept = None
+        return u2.gains(obs)
+    med2, lo2, hi2 = timed(gains_pairs, repeats)
+    print(fmt("NBV step, matched Fisher with tracks of 2, 100 candidates, 5 m", med2, lo2, hi2)
+          + f"; tracks of 3 cost x{med / med2:.2f} of it")
+    results["nbv_step_matched_pairs_ms_5m"] = med2 * 1e3
     avail_m = np.ones(len(P), bool)
     avail_m[:5] = False
 

@@ -333,3 +333,8 @@ def test_the_greedy_scores_a_step_without_single_gains_by_pairs():
     firsts = shortlist(pot, pot, avail, PLATEAU_SHORTLIST)
     best = best_pair_gains(u, obs, firsts, avail)
     assert best.max() > 0 and res.order[1] == firsts[np.argmax(best)]
+    # tracks of 2 on the same plateau: the paper's tie-break (most ROI cells seen), no pairs
+    pairs = make_utility("fisher-matched-pairs", fv.InformationMap(t, cam))
+    pairs.pair_gains = None         # would raise if called
+    res2 = greedy_select(pairs, fv.InformationMap(t, cam), obs, agl, 2)
+    assert len(res2.order) == 2

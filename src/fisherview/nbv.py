@@ -102,10 +102,11 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     commits the best first view only (then selects again), so the first view of a good
     pair is worth what the pair is worth. ``utility.pair_gains`` scores the pairs.
 
-    A *plateau* (``lookahead`` 0, after the first step, no single view gains, the utility
-    scores pairs) is scored the same way over the :data:`PLATEAU_SHORTLIST` candidates
-    seeing the most bound: with tracks of 3 (``fisher-matched``) a second view of a cell
-    gains nothing, so the one-step greedy would pick it by coverage alone.
+    A *plateau* of a utility counting tracks of 3 (``fisher-matched``: a second view of a
+    cell gains nothing; ``lookahead`` 0, after the first step, no single view gains) is
+    scored the same way over the :data:`PLATEAU_SHORTLIST` candidates seeing the most
+    bound, where the one-step greedy would pick by coverage alone. Other utilities keep
+    the paper's greedy and its tie-break.
     """
     n = len(obs)
     if k > n:
@@ -123,7 +124,7 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
         g = np.asarray(utility.gains(obs), dtype=np.float64)
         g = np.where(available, np.nan_to_num(g, nan=-np.inf), -np.inf)
         score = g
-        plateau = (lookahead == 0 and step > 0 and hasattr(utility, "pair_gains")
+        plateau = (lookahead == 0 and step > 0 and getattr(utility, "min_track", 2) >= 3
                    and not (g[available] > 0).any())
         if (lookahead > 0 or plateau) and available.sum() > 1:
             pot = _potential(report_map, obs)
