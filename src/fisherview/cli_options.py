@@ -73,7 +73,8 @@ SCENARIO = [
 ]
 
 NBV = [
-    Opt("--metric", "metric", dict(help="fisher | spherical | exploration | geometric | random")),
+    Opt("--metric", "metric", dict(help="fisher | fisher-matched | fisher-matched-pairs | spherical | exploration | "
+                                        "geometric | random")),
     Opt("--candidates", "candidates", dict(type=int, help="candidate views")),
     Opt("--select", "select", dict(type=int, help="views to select")),
     Opt("--eval-every", "evaluation.every", dict(type=int, help="evaluate every N views")),

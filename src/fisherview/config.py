@@ -450,7 +450,8 @@ class NBVConfig(_StageConfig):
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     """Terrain, ROI, resolution and seed."""
     metric: str = "fisher"
-    """Utility: fisher | spherical | exploration | geometric | random."""
+    """Utility: fisher | fisher-matched (tracks of 3) | fisher-matched-pairs (tracks of 2) | spherical |
+    exploration | geometric | random."""
     candidates: int = 100
     """Random candidate views."""
     select: int = 50
