@@ -338,3 +338,52 @@ def test_the_greedy_scores_a_step_without_single_gains_by_pairs():
     pairs.pair_gains = None         # would raise if called
     res2 = greedy_select(pairs, fv.InformationMap(t, cam), obs, agl, 2)
     assert len(res2.order) == 2
+
+
+@pytest.mark.parametrize("min_track", [2, 3])
+def test_a_bound_floor_counts_bounds_only_down_to_it(small_camera, min_track):
+    """With floor_m every gain (single, pair, set) is the decrease of Σ a max(σ, floor),
+    measured by committing on a copy; the state (the exact bounds) is the floor-free one,
+    and a view over cells already at the floor gains nothing."""
+    terrain = hills_terrain(15)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
+    views = random_views(terrain, 10, seed=150, tilt_deg=30)
+    u0 = MatchedFisherUtility(imap, min_track=min_track)
+    obs = u0.observe(views)
+    u0.commit(obs, [0, 1, 2])
+    floor = float(np.nanquantile(u0.b[u0.b < 10.0], 0.5))     # half the seen cells are below it
+    u = MatchedFisherUtility(imap, min_track=min_track, floor_m=floor)
+    u.commit(obs, [0, 1, 2])
+    np.testing.assert_array_equal(u.b, u0.b)                  # the floor changes no state
+    g, g0 = u.gains(obs), u0.gains(obs)
+    want = [u._set_gain(obs, [k]) for k in range(len(views))]
+    np.testing.assert_allclose(g, want, rtol=1e-9, atol=1e-13)
+    assert (g <= g0 + 1e-15).all() and (g < g0 - 1e-9).any()
+    np.testing.assert_allclose(u.pair_gains(obs, [3, 6]), u.pair_gains_reference(obs, [3, 6]), rtol=1e-9, atol=1e-13)
+    offsets = np.array([3, 4, 7, 10])
+    np.testing.assert_allclose(u.gains_sets(obs, offsets),
+                               [u._set_gain(obs, np.arange(offsets[s], offsets[s + 1])) for s in range(3)],
+                               rtol=1e-9, atol=1e-13)
+    # a cell below the floor adds nothing: the gains equal those where its bound is the floor
+    u2 = MatchedFisherUtility(imap, min_track=min_track, floor_m=floor)
+    u2.commit(obs, [0, 1, 2])
+    u2.b = np.where(u2.b < floor, floor, u2.b)
+    u._kept = None
+    np.testing.assert_allclose(u.gains(obs), u2.gains(obs), rtol=1e-12, atol=1e-15)
+
+
+def test_the_floor_must_lie_below_the_clamp(small_camera):
+    imap = fv.InformationMap(hills_terrain(11), small_camera, sigma_max=1.0)
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(fv.InputError):
+            MatchedFisherUtility(imap, floor_m=bad)
+
+
+def test_make_utility_gives_the_floor_to_the_matched_utilities_only(small_camera):
+    from fisherview.utilities import make_utility
+    imap = fv.InformationMap(hills_terrain(11), small_camera, sigma_max=1.0)
+    assert make_utility("fisher-matched", imap, floor_m=0.25).floor_m == 0.25
+    assert make_utility("fisher-matched-pairs", imap, floor_m=0.25).min_track == 2
+    assert make_utility("fisher-matched", imap).floor_m == 0.0
+    with pytest.raises(fv.InputError, match="needs a matched utility"):
+        make_utility("geometric", imap, floor_m=0.25)

@@ -47,7 +47,7 @@ def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max,
 
 @nb.njit(**_J)
 def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, S1, q1, w1, poff, pmc, crit,
-                smax, cos_max, th_max, ln_rmax, t3):
+                smax, cos_max, th_max, ln_rmax, t3, fl):
     n = offsets.shape[0] - 1
     out = np.zeros(n)
     Fn = np.empty(6)
@@ -63,8 +63,9 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
             pe = 1.0 - q - w if t3 else 1.0 - q
             for r in range(6):
                 Fn[r] = F[c, r] + S1[e, r] + pe * info6[e, r]
-            bn = K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax)
-            dec[e] = (b[c] - bn) * area[c] if bn < b[c] else 0.0
+            bn = max(K.bound_from_info(Fn[0], Fn[1], Fn[2], Fn[3], Fn[4], Fn[5], crit, smax), fl)
+            bo = max(b[c], fl)
+            dec[e] = (bo - bn) * area[c] if bn < bo else 0.0
             g += dec[e]
         out[k] = g / total
     return out
@@ -72,7 +73,7 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
 
 @nb.njit(**_J)
 def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, S1, q1, w1, poff,
-                     pmc, wnx, crit, smax, cos_max, th_max, ln_rmax, t3):
+                     pmc, wnx, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
     """Per shared cell: the slots' rises for the second view as the first left them (a
     slot's rise is P(no match) for tracks of 2, P(one match) for tracks of 3), the first
     view as a slot with its own rise, the second view's degree distribution."""
@@ -139,8 +140,9 @@ def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem,
                 pe = 1.0 - qk - wk if t3 else 1.0 - qk
                 for r in range(6):
                     Fk[r] += pe * info6[e, r]
-                bn = K.bound_from_info(Fk[0], Fk[1], Fk[2], Fk[3], Fk[4], Fk[5], crit, smax)
-                g += ((b[c] - bn) * area[c] if bn < b[c] else 0.0) - dec[ea] - dec[e]
+                bn = max(K.bound_from_info(Fk[0], Fk[1], Fk[2], Fk[3], Fk[4], Fk[5], crit, smax), fl)
+                bo = max(b[c], fl)
+                g += ((bo - bn) * area[c] if bn < bo else 0.0) - dec[ea] - dec[e]
             out[q, k] = g / total
         for e in range(offsets[a], offsets[a + 1]):
             mark[cells[e]] = -1
@@ -206,7 +208,7 @@ def _shortcut_counts(u, obs, firsts, kept):
 
 
 @pytest.mark.parametrize("min_track", [2, 3])
-@pytest.mark.parametrize("case", ["hills", "prior", "three-slots", "criterion-A", "valley"])
+@pytest.mark.parametrize("case", ["hills", "prior", "three-slots", "criterion-A", "valley", "floor"])
 def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, case, min_track):
     if case == "valley":
         t = fv.Terrain.synthetic("valley", resolution=10.0)
@@ -218,7 +220,7 @@ def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, 
         imap = fv.InformationMap(t, small_camera, sigma_max=10.0, prior_sigma_m=2.0 if case == "prior" else None,
                                  criterion="A" if case == "criterion-A" else "E")
         views, commits = random_views(t, 14, seed=210, tilt_deg=35), [[0, 1], [2, 5, 6], [3]]
-    u = MatchedFisherUtility(imap, min_track=min_track)
+    u = MatchedFisherUtility(imap, min_track=min_track, floor_m=2.0 if case == "floor" else 0.0)
     if case == "three-slots":
         u.mem = u.mem[:, :3].copy()
     obs = u.observe(views)

@@ -223,6 +223,8 @@ def test_tour_exports_read_back(tour_run, tmp_path):
     (["--takeoff", "46.8013,9.8178,1500"], "lies in the terrain"),
     (["--complete-bound", "-1"], "complete_bound_m must be a positive number"),
     (["--density-range", "0"], "density_range_m must be a positive number"),
+    (["--bound-floor", "-0.1"], "the bound floor must be at least 0 m"),
+    (["--bound-floor", "0.05", "--metric", "fisher"], "a bound floor needs --metric fisher-matched"),
     (["--selection", "insertion", "--receding"], "selection nearest"),
     (["--agl-range", "20,80"], "below the terrain clearance plus 5 m (35 m): start it at 35 m"),
     (["--agl-range", "60,130"], "above the height ceiling (120 m): end it at 120 m"),

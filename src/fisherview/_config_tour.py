@@ -179,6 +179,10 @@ class TourConfig(Config):
     """Completion bound, metres; None: :data:`~fisherview.requirement.COMPLETE_FACTOR` (a quarter)
     of the accuracy, the survey's rule (the bound runs ahead of the judges: stopping at the
     accuracy itself left the judge at 0.76-0.87 completeness on the calibration seeds)."""
+    bound_floor_m: float = 0.0
+    """Fisher planner (matched metrics): a view's gain counts each cell's bound only down to
+    this, metres (:class:`~fisherview.matching.MatchedFisherUtility`'s ``floor_m``); 0: the
+    paper's gain."""
     density_range_m: float | None = None
     """Fisher planner's feature-density distance (``InformationMap(density_range_m=)``: a view
     from farther carries (d_ref / d)² of its information), metres; None: the paper's model."""
@@ -247,6 +251,11 @@ class TourConfig(Config):
         if self.metric not in ("fisher", "fisher-matched", "fisher-matched-pairs"):
             raise InputError(f"unknown tour metric {self.metric!r}; choose fisher, fisher-matched or "
                              "fisher-matched-pairs")
+        if not (0 <= self.bound_floor_m < 2.0 * self.accuracy_m):
+            raise InputError(f"the bound floor must be at least 0 m and below twice the accuracy (the clamp, "
+                             f"{2.0 * self.accuracy_m:g} m), got {self.bound_floor_m}")
+        if self.bound_floor_m and self.metric == "fisher":
+            raise InputError("a bound floor needs --metric fisher-matched or fisher-matched-pairs")
         if self.selection not in ("nearest", "insertion"):
             raise InputError(f"unknown tour selection {self.selection!r}; choose nearest or insertion")
         if self.selection != "nearest" and self.replans:

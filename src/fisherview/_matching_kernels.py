@@ -154,8 +154,8 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, c
 
 @nb.njit(parallel=True, **_JIT)
 def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, dec, S1, q1, w1, poff, pmc, gsum,
-                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax, t3):
-    """Single-view gains (``T`` threads). Per observation e it keeps what a pair needs again
+                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
+    """Single-view gains (``T`` threads); a bound counts only down to ``fl`` (the floor, m). Per observation e it keeps what a pair needs again
     (:func:`matched_pair_gains`): ``dec[e]``, its area-weighted decrease; ``S1[e]``,
     ``q1[e]`` and ``w1[e]``, :func:`_slot_terms`' sum, product and P(one match); ``pmc[poff[e]:poff[e] + nmem[c]]``,
     its match probabilities with the cell's slots; per view, ``gsum[k]`` (Σ dec in
@@ -197,8 +197,9 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
             g = 0.0
             for e in range(o0, offsets[k + 1]):
                 c = cells[e]
-                x = bn[e - o0]
-                dec[e] = (b[c] - x) * area[c] if x < b[c] else 0.0
+                x = max(bn[e - o0], fl)
+                bo = max(b[c], fl)
+                dec[e] = (bo - x) * area[c] if x < bo else 0.0
                 g += dec[e]
             gsum[k] = g
             out[k] = g / total
@@ -207,7 +208,8 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
 
 @nb.njit(**_JIT)
 def matched_commit(offsets, cells, dirs, dists, info6, F, b, slots, nmem, counts, sel, crit, smax, cos_max, th_max,
-                   ln_rmax, t3):
+                   ln_rmax, t3, fl):
+    """Commit the views ``sel`` (``fl``, the gains' floor, does not change the state)."""
     Fn = np.empty(6)
     Sx = np.empty(6)
     dp = np.empty(slots.shape[0])
@@ -284,7 +286,7 @@ def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, w1, poff
 
 @nb.njit(parallel=True, **_JIT)
 def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, firsts, dec, S1, q1, w1,
-                       poff, pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax, t3):
+                       poff, pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
     """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain),
     from what :func:`matched_gains` kept per observation: only the cells both views see
     are scored again, the second view e after the first ea. Against the slots as ea left
@@ -401,14 +403,14 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
                     X[3, j] = f3 + pe * info6[e, 3]
                     X[4, j] = f4 + pe * info6[e, 4]
                     X[5, j] = f5 + pe * info6[e, 5]
-                    X[6, j] = b[c]
+                    X[6, j] = max(b[c], fl)
                     X[7, j] = area[c]
                     X[8, j] = dec[ea]
                     X[9, j] = dec[e]
                 bounds_of_columns(X, ns, crit, smax, bn)
                 xb, xa, xda, xde = X[6], X[7], X[8], X[9]
                 for j in range(ns):
-                    x = bn[j]
+                    x = max(bn[j], fl)
                     bn[j] = ((xb[j] - x) * xa[j] if x < xb[j] else 0.0) - xda[j] - xde[j]
                 for j in range(ns):
                     g += bn[j]
@@ -418,7 +420,7 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
 
 @nb.njit(**_JIT)
 def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, set_offsets, crit, smax,
-                      cos_max, th_max, ln_rmax, t3):
+                      cos_max, th_max, ln_rmax, t3, fl):
     """Gains of view sets (views ``set_offsets[s]:set_offsets[s+1]`` of the observation
     lists, applied in order): each set is committed in place with an undo log of the
     cells it touches, measured, and undone, so the state is unchanged afterwards."""
@@ -458,8 +460,10 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
         g = 0.0
         for q in range(nlog):
             c = logc[q]
-            if b[c] < logb[q]:
-                g += (logb[q] - b[c]) * area[c]
+            bo = max(logb[q], fl)
+            bn = max(b[c], fl)
+            if bn < bo:
+                g += (bo - bn) * area[c]
             for r in range(6):
                 F[c, r] = logF[q, r]
             b[c] = logb[q]

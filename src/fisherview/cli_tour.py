@@ -54,6 +54,9 @@ TOUR = [
                                                                           "below --complete-bound")),
     Opt("--complete-bound", "complete_bound_m", dict(type=float, help="the completion bound, m (default a quarter "
                                                                       "of the accuracy)")),
+    Opt("--bound-floor", "bound_floor_m", dict(type=float, help="Fisher, matched metrics: a gain counts each "
+                                                                "cell's bound only down to this, m (default 0: the "
+                                                                "paper's gain)")),
     Opt("--density-range", "density_range_m", dict(type=float, help="Fisher: a view from farther than this many "
                                                                     "metres carries (d_ref/d)² of its information "
                                                                     "(default: the paper's model)")),

@@ -51,6 +51,12 @@ class Observations:
         return Observations(self.P[idx], self.R[idx], offsets, self.cells[take], self.weights[take],
                             self.info6[take], self.dirs[take], self.dists[take])
 
+    def cell_sums(self, per_cell: np.ndarray) -> np.ndarray:
+        """Per view, the sum of ``per_cell`` (a value per flat window cell) over the cells it
+        observes."""
+        cs = np.concatenate([[0.0], np.cumsum(np.asarray(per_cell, dtype=np.float64)[self.cells])])
+        return cs[self.offsets[1:]] - cs[self.offsets[:-1]]
+
     def sharing(self, k: int) -> np.ndarray:
         """Bool per view: it observes at least one cell view ``k`` observes (``k`` included)."""
         n = len(self)

@@ -30,7 +30,11 @@ photogrammetry triangulates:
 
 A cell's information is the expected information of its used observations,
 F = F_prior + Σ_e u_e F_e (F_e the paper's eq. 2 with the incidence weight). Bounds,
-clamp and gains are the paper's (eq. 13-15, 19) on this F. Each cell remembers up to
+clamp and gains are the paper's (eq. 13-15, 19) on this F, except that with a *floor*
+``floor_m`` > 0 a gain counts a cell's bound only down to the floor,
+Σ_c a_c (max(σ_c, f) - max(σ_c', f)): a cell already as precise as the requirement asks
+gains nothing more, so views go where the requirement is not met yet (the tours use the
+completion bound; ``floor_m=0``, the default, is the paper's gain). Each cell remembers up to
 :data:`SLOTS` observations (direction, distance, P(deg >= 1), F_e, P(deg = 1)); further
 ones still add their information but are not remembered for later matches.
 
@@ -86,14 +90,18 @@ class MatchedFisherUtility:
     local_gains = True      # as the paper's utility's
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
-                 max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK):
+                 max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK, floor_m: float = 0.0):
         if not (0 < max_view_angle_deg <= 180):
             raise InputError(f"the matching limit must be between 0 and 180 degrees, got {max_view_angle_deg}")
         if not (max_scale_ratio > 1):
             raise InputError(f"the scale ratio limit must be above 1, got {max_scale_ratio}")
         if min_track not in (2, 3):
             raise InputError(f"a track needs 2 or 3 observations (min_track), got {min_track!r}")
+        if not (0 <= floor_m < imap.sigma_max):
+            raise InputError(f"the bound floor must be at least 0 and below the clamp ({imap.sigma_max:g} m), "
+                             f"got {floor_m}")
         self.min_track = int(min_track)
+        self.floor_m = float(floor_m)
         self.imap = imap
         self.th_max = math.radians(max_view_angle_deg)
         self.cos_max = math.cos(self.th_max)
@@ -133,7 +141,7 @@ class MatchedFisherUtility:
         return a[:shape[0]]
 
     def _lim(self):
-        return self.crit, self.smax, self.cos_max, self.th_max, self.ln_rmax, self.min_track == 3
+        return self.crit, self.smax, self.cos_max, self.th_max, self.ln_rmax, self.min_track == 3, self.floor_m
 
     def observe(self, views) -> Observations:
         return self.imap.observations(views)
@@ -182,6 +190,10 @@ class MatchedFisherUtility:
         """Eq. 19 on the matched information, metres."""
         return float(np.nansum(self.b * self.area) / self.total)
 
+    def _floored_total(self) -> float:
+        """Eq. 19 with every bound raised to the floor (what the gains measure)."""
+        return float(np.nansum(np.maximum(self.b, self.floor_m) * self.area) / self.total)
+
     def fraction_below(self, threshold: float) -> float:
         """Area fraction of the ROI whose matched bound is below ``threshold`` metres."""
         with np.errstate(invalid="ignore"):
@@ -190,9 +202,9 @@ class MatchedFisherUtility:
 
     def _set_gain(self, obs, idx):
         saved = (self.F.copy(), self.b.copy(), self.slots.copy(), self.nmem.copy(), self.counts.copy(), self._version)
-        before = self.uncertainty()
+        before = self._floored_total()
         self.commit(obs, idx)
-        g = before - self.uncertainty()
+        g = before - self._floored_total()
         self.F, self.b, self.slots, self.nmem, self.counts, self._version = saved
         return g
 
@@ -245,8 +257,8 @@ class MatchedPairsFisherUtility(MatchedFisherUtility):
     name = "fisher-matched-pairs"
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
-                 max_scale_ratio: float = MAX_SCALE_RATIO):
-        super().__init__(imap, max_view_angle_deg, max_scale_ratio, min_track=2)
+                 max_scale_ratio: float = MAX_SCALE_RATIO, floor_m: float = 0.0):
+        super().__init__(imap, max_view_angle_deg, max_scale_ratio, min_track=2, floor_m=floor_m)
 
 
 def matched_information_reference(prior6, obs_list, max_view_angle_deg=MAX_VIEW_ANGLE_DEG,

@@ -154,6 +154,4 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
 def _potential(imap, obs) -> np.ndarray:
     """Per candidate, the area-weighted current bound of the cells it sees (m³): what it
     could lower at most."""
-    wb = np.nan_to_num(imap.state.bcache, nan=0.0).ravel() * imap.area_w.ravel()
-    cs = np.concatenate([[0.0], np.cumsum(wb[obs.cells])])
-    return cs[obs.offsets[1:]] - cs[obs.offsets[:-1]]
+    return obs.cell_sums(np.nan_to_num(imap.state.bcache, nan=0.0).ravel() * imap.area_w.ravel())

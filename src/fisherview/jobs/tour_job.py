@@ -153,7 +153,7 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         obs = imap.observations((P, R))
         legs = TourLegs(vehicle, checker, home, P, heading)
         if cfg.replans:     # fly and replan; the gathered map is the predicted one (no link here)
-            own = make_utility(cfg.metric, imap, sc.seed) if cfg.metric != "fisher" else None
+            own = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m) if cfg.metric != "fisher" else None
             rt = receding_tour(lambda m: make_utility("fisher", m, sc.seed), imap, obs, legs, cfg.batteries,
                                bound, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
                                on_step=on_step, own=own)
@@ -161,7 +161,7 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:
             select = insert_views if cfg.selection == "insertion" else select_views
-            sel = select(make_utility(cfg.metric, imap, sc.seed), obs, legs, cfg.batteries, bound,
+            sel = select(make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m), obs, legs, cfg.batteries, bound,
                          cfg.complete_fraction, cfg.max_views, on_step)
             routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
             if cfg.metric != "fisher":      # its utility keeps its own map: the summary reports the paper's too

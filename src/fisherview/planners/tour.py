@@ -266,8 +266,7 @@ def unfinished_area(measure, obs, bound_m: float) -> np.ndarray:
     b = measure.b if hasattr(measure, "b") else measure.state.bcache.ravel()
     with np.errstate(invalid="ignore"):
         w = np.where(b >= bound_m, measure.area if hasattr(measure, "area") else measure.area_w.ravel(), 0.0)
-    cs = np.concatenate([[0.0], np.cumsum(w[obs.cells])])
-    return cs[obs.offsets[1:]] - cs[obs.offsets[:-1]]
+    return obs.cell_sums(w)
 
 
 def log_step(sel: TourSelection, row: dict, measure, bound_m: float, complete_fraction: float, on_step) -> bool:
