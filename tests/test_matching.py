@@ -82,7 +82,8 @@ def _look_at(pos, target=(0.0, 0.0, 0.0)):
 
 def _enumerated_information(obs_list, min_track):
     """E[Σ_e 1{deg_e >= min_track - 1} F_e] by enumerating every outcome of the pairwise
-    match draws (independent, of probability ``match_probability``)."""
+    match draws (independent, of probability ``match_probability``); the matches of an
+    observation flagged double (4th entry) with earlier ones count twice in both degrees."""
     n = len(obs_list)
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
     p = [match_probability(obs_list[a][0], obs_list[a][1], obs_list[b][0], obs_list[b][1]) for a, b in pairs]
@@ -91,16 +92,17 @@ def _enumerated_information(obs_list, min_track):
         w = math.prod(pk if x else 1 - pk for pk, x in zip(p, bits))
         deg = [0] * n
         for (a, b), x in zip(pairs, bits):
-            deg[a] += x
-            deg[b] += x
+            k = 2 if len(obs_list[b]) > 3 and obs_list[b][3] else 1
+            deg[a] += k * x
+            deg[b] += k * x
         F += w * sum(np.asarray(obs_list[e][2]) for e in range(n) if deg[e] >= min_track - 1)
     return F
 
 
 @pytest.mark.parametrize("min_track", [2, 3])
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2 ** 31), n=st.integers(1, 5))
-def test_the_oracle_is_the_expectation_over_every_match_outcome(seed, n, min_track):
+@given(seed=st.integers(0, 2 ** 31), n=st.integers(1, 5), double=st.booleans())
+def test_the_oracle_is_the_expectation_over_every_match_outcome(seed, n, min_track, double):
     """The incremental degree distributions are exact for independent match draws: the
     oracle equals enumerating all 2^(n(n-1)/2) outcomes (a few observations within the
     matching limits, random information matrices)."""
@@ -111,9 +113,11 @@ def test_the_oracle_is_the_expectation_over_every_match_outcome(seed, n, min_tra
         A = rng.normal(size=(3, 3))
         M = A @ A.T
         obs_list.append((d, float(rng.uniform(80, 200)), M[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]))
+    if double and n >= 2:       # the second observation is the initial pair's (its match with the first counts twice)
+        obs_list[1] = (*obs_list[1], True)
     got = matched_information_reference(np.zeros(6), obs_list, min_track=min_track)
     np.testing.assert_allclose(got, _enumerated_information(obs_list, min_track), rtol=1e-9, atol=1e-12)
-    if n <= 2 and min_track == 3:
+    if n <= 2 and min_track == 3 and not (double and n == 2):
         np.testing.assert_allclose(got, 0.0, atol=1e-12)        # no track of three: nothing is used
 
 
@@ -387,3 +391,44 @@ def test_make_utility_gives_the_floor_to_the_matched_utilities_only(small_camera
     assert make_utility("fisher-matched", imap).floor_m == 0.0
     with pytest.raises(fv.InputError, match="needs a matched utility"):
         make_utility("geometric", imap, floor_m=0.25)
+
+
+
+def test_the_initial_pair_counts_its_two_view_tracks(small_camera):
+    """initial_pair: the second view committed makes two-view tracks with the first (the
+    oracle with that view's observations flagged), later views are tracks of three; gains
+    equal committing on a copy, pairs and sets too; the default is the model without it."""
+    terrain = hills_terrain(11)
+    imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
+    views = random_views(terrain, 8, seed=111, tilt_deg=30)
+    u = MatchedFisherUtility(imap, initial_pair=True)
+    assert MatchedFisherUtility(imap).initial_pair is False
+    obs = u.observe(views)
+    pg = u.pair_gains(obs, [3, 0])
+    np.testing.assert_allclose(pg, u.pair_gains_reference(obs, [3, 0]), rtol=1e-9, atol=1e-13)
+    second = int(np.argmax(pg[0]))
+    assert pg[0, second] > 0
+    order = [3, second] + [v for v in (6, 1, 7, 0, 2) if v != second][:3]
+    for step, k in enumerate(order):
+        g = u.gains(obs)
+        for j in (k, 5):
+            assert g[j] == pytest.approx(u._set_gain(obs, [j]), rel=1e-9, abs=1e-13)
+        if step == 1:
+            assert g[k] > 0        # the second view gains: the pair's two-view tracks count
+            np.testing.assert_allclose(u.pair_gains(obs, [0, 6]), u.pair_gains_reference(obs, [0, 6]), rtol=1e-9,
+                                       atol=1e-13)
+            offsets = np.array([0, 1, 4, 8])
+            np.testing.assert_allclose(u.gains_sets(obs, offsets),
+                                       [u._set_gain(obs, np.arange(offsets[s], offsets[s + 1])) for s in range(3)],
+                                       rtol=1e-9, atol=1e-13)
+        u.commit(obs, [k])
+        F = imap.prior_information().reshape(-1, 6).copy()
+        per_cell = {}
+        for i, v in enumerate(order[:step + 1]):
+            for e in range(obs.offsets[v], obs.offsets[v + 1]):
+                per_cell.setdefault(int(obs.cells[e]), []).append((obs.dirs[e], obs.dists[e], obs.info6[e], i == 1))
+        for c, lst in per_cell.items():
+            F[c] = matched_information_reference(F[c], lst)
+        np.testing.assert_allclose(u.F, F, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(F).max()))
+    with pytest.raises(fv.InputError, match="tracks of three"):
+        MatchedFisherUtility(imap, min_track=2, initial_pair=True)

@@ -25,7 +25,7 @@ _J = dict(cache=False, nogil=True, error_model="numpy")
 
 
 @nb.njit(inline="always", **_J)
-def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3):
+def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3, dbl):
     for r in range(6):
         Sx[r] = 0.0
     q = 1.0
@@ -35,10 +35,11 @@ def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max,
                          mem[c, m, 3], cos_max, th_max, ln_rmax)
         pmo[m] = pm
         dp[m] = 0.0
-        if pm > 0.0:
-            w = w * (1.0 - pm) + q * pm
+        if pm > 0.0:       # dbl: the initial pair, a match moves both ends to used
+            w = w * (1.0 - pm) + (0.0 if dbl else q * pm)
             q *= 1.0 - pm
-            d = (mem[c, m, 11] if t3 else 1.0 - mem[c, m, 4]) * pm
+            rise = 1.0 - mem[c, m, 4] + mem[c, m, 11] if dbl else (mem[c, m, 11] if t3 else 1.0 - mem[c, m, 4])
+            d = rise * pm
             dp[m] = d
             for r in range(6):
                 Sx[r] += d * mem[c, m, 5 + r]
@@ -47,7 +48,7 @@ def _slot_terms_loop(e, c, dirs, dists, mem, nmem, Sx, dp, pmo, cos_max, th_max,
 
 @nb.njit(**_J)
 def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, dec, S1, q1, w1, poff, pmc, crit,
-                smax, cos_max, th_max, ln_rmax, t3, fl):
+                smax, cos_max, th_max, ln_rmax, t3, fl, dbl):
     n = offsets.shape[0] - 1
     out = np.zeros(n)
     Fn = np.empty(6)
@@ -57,7 +58,7 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
             q, w = _slot_terms_loop(e, c, dirs, dists, mem, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
-                                    th_max, ln_rmax, t3)
+                                    th_max, ln_rmax, t3, dbl)
             q1[e] = q
             w1[e] = w
             pe = 1.0 - q - w if t3 else 1.0 - q
@@ -73,7 +74,7 @@ def _gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem
 
 @nb.njit(**_J)
 def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem, nmem, firsts, dec, S1, q1, w1, poff,
-                     pmc, wnx, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
+                     pmc, wnx, crit, smax, cos_max, th_max, ln_rmax, t3, fl, dbl):
     """Per shared cell: the slots' rises for the second view as the first left them (a
     slot's rise is P(no match) for tracks of 2, P(one match) for tracks of 3), the first
     view as a slot with its own rise, the second view's degree distribution."""
@@ -131,10 +132,10 @@ def _pair_gains_loop(offsets, cells, dirs, dists, info6, F, b, area, total, mem,
                 if nmem[c] < S:
                     pm = MK._p_match(dirs[e, 0], dirs[e, 1], dirs[e, 2], dists[e], dirs[ea, 0], dirs[ea, 1],
                                      dirs[ea, 2], dists[ea], cos_max, th_max, ln_rmax)
-                    if pm > 0.0:
-                        wk = wk * (1.0 - pm) + qk * pm
+                    if pm > 0.0:      # dbl (nothing committed): the initial pair
+                        wk = wk * (1.0 - pm) + (0.0 if dbl else qk * pm)
                         qk *= 1.0 - pm
-                        d = risea[c] * pm
+                        d = (1.0 if dbl else risea[c]) * pm
                         for r in range(6):
                             Fk[r] += d * info6[ea, r]
                 pe = 1.0 - qk - wk if t3 else 1.0 - qk
@@ -156,7 +157,7 @@ def _loop_terms(u, obs):
     np.cumsum(u.nmem[obs.cells], out=poff[1:])
     pmc = np.zeros(poff[-1])
     g = _gains_loop(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, u.F, u.b, u.area, u.total, u.mem, u.nmem,
-                    dec, S1, q1, w1, poff, pmc, *u._lim())
+                    dec, S1, q1, w1, poff, pmc, *u._lim(), u.initial_pair and u.n_views == 1)
     return g, (dec, S1, q1, w1, poff, pmc)
 
 
@@ -164,7 +165,7 @@ def _assert_kernels_equal_the_loops(u, obs, firsts):
     g_loop, kept_loop = _loop_terms(u, obs)
     pg_loop = _pair_gains_loop(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, u.F, u.b, u.area, u.total,
                                u.mem, u.nmem, np.asarray(firsts, dtype=np.int64), *kept_loop, u.imap.window[3],
-                               *u._lim())
+                               *u._lim(), u.initial_pair and u.n_views == 0)
     u._kept = None
     g, kept = u._gains_and_decreases(obs)
     np.testing.assert_array_equal(g, g_loop)
@@ -208,7 +209,7 @@ def _shortcut_counts(u, obs, firsts, kept):
 
 
 @pytest.mark.parametrize("min_track", [2, 3])
-@pytest.mark.parametrize("case", ["hills", "prior", "three-slots", "criterion-A", "valley", "floor"])
+@pytest.mark.parametrize("case", ["hills", "prior", "three-slots", "criterion-A", "valley", "floor", "initial-pair"])
 def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, case, min_track):
     if case == "valley":
         t = fv.Terrain.synthetic("valley", resolution=10.0)
@@ -220,7 +221,8 @@ def test_pass_kernels_equal_the_straightforward_loops_bit_for_bit(small_camera, 
         imap = fv.InformationMap(t, small_camera, sigma_max=10.0, prior_sigma_m=2.0 if case == "prior" else None,
                                  criterion="A" if case == "criterion-A" else "E")
         views, commits = random_views(t, 14, seed=210, tilt_deg=35), [[0, 1], [2, 5, 6], [3]]
-    u = MatchedFisherUtility(imap, min_track=min_track, floor_m=2.0 if case == "floor" else 0.0)
+    u = MatchedFisherUtility(imap, min_track=min_track, floor_m=2.0 if case == "floor" else 0.0,
+                             initial_pair=case == "initial-pair" and min_track == 3)
     if case == "three-slots":
         u.mem = u.mem[:, :3].copy()
     obs = u.observe(views)
@@ -291,3 +293,22 @@ def test_thread_bins_give_every_unit_once_costliest_first_to_the_least_loaded(co
     loads = [c[order[off[t]:off[t + 1]]].sum() for t in range(T)]
     if len(c):
         assert max(loads) <= c.sum() / T + c.max() + 1e-9 * c.sum()
+
+
+def test_the_initial_pair_kernels_equal_the_loops_bit_for_bit(small_camera):
+    """The initial pair's double count in the single gains (one view committed) and in the
+    pair kernel (none committed) equals the straightforward loops."""
+    t = hills_terrain(21)
+    imap = fv.InformationMap(t, small_camera, sigma_max=10.0)
+    u = MatchedFisherUtility(imap, initial_pair=True)
+    obs = u.observe(random_views(t, 14, seed=211, tilt_deg=35))
+    firsts = [8, 10, 4, 11]
+    _, pg = _assert_kernels_equal_the_loops(u, obs, firsts)       # nothing committed: the pair is the initial one
+    plain = MatchedFisherUtility(imap)
+    assert pg.max() > 0 and plain.pair_gains(obs, firsts).max() == 0.0    # tracks of 3 alone: no pair gains
+    u.commit(obs, [firsts[int(np.argmax(pg.max(axis=1)))]])
+    g_loop, _ = _loop_terms(u, obs)
+    u._kept = None
+    g = u.gains(obs)
+    np.testing.assert_array_equal(g, g_loop)
+    assert g.max() > 0

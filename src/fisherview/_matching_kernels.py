@@ -95,11 +95,13 @@ def use_probability(q0, q1, t3):
 
 
 @nb.njit(inline="always", **_JIT)
-def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3):
+def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3, dbl):
     """Observation e against cell c's remembered slots: ``Sx`` = Σ_m dp[m] F_m with
     ``dp[m]`` = rise_m p(e, m), the rise of slot m's use probability (:func:`_rise`), and
     ``pmo[m]`` = p(e, m); returns (Π_m (1 - p(e, m)), P(e matches exactly one slot)), e's
-    P(no match) and P(one match)."""
+    P(no match) and P(one match). ``dbl`` (tracks of 3: e is of the initial pair's second
+    view): a match counts twice, since COLMAP triangulates the initial pair's two-view
+    tracks; it moves both ends from fewer than two matches straight to used."""
     for r in range(6):
         Sx[r] = 0.0
     q = 1.0
@@ -110,9 +112,13 @@ def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln
         pmo[m] = pm
         dp[m] = 0.0
         if pm > 0.0:
-            w = w * (1.0 - pm) + q * pm
+            if dbl:
+                w = w * (1.0 - pm)
+                d = (1.0 - slots[m, c, 4] + slots[m, c, 11]) * pm
+            else:
+                w = w * (1.0 - pm) + q * pm
+                d = _rise(slots, m, c, t3) * pm
             q *= 1.0 - pm
-            d = _rise(slots, m, c, t3) * pm
             dp[m] = d
             for r in range(6):
                 Sx[r] += d * slots[m, c, 5 + r]
@@ -121,10 +127,10 @@ def _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln
 
 @nb.njit(inline="always", **_JIT)
 def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max, ln_rmax,
-                 t3):
+                 t3, dbl):
     """Commit observation e to cell c: its information, bound, the slots' match
     probabilities, and e remembered in a free slot (``Fn``, ``Sx``, ``dp``, ``pmo``: scratch)."""
-    q, w = _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3)
+    q, w = _slot_terms(e, c, dirs, dists, slots, nmem, Sx, dp, pmo, cos_max, th_max, ln_rmax, t3, dbl)
     pe = use_probability(q, w, t3)
     for r in range(6):
         Fn[r] = F[c, r] + Sx[r] + pe * info6[e, r]
@@ -132,7 +138,7 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, c
         if t3:
             pm = pmo[m]
             q0 = 1.0 - slots[m, c, 4]
-            slots[m, c, 11] = slots[m, c, 11] * (1.0 - pm) + q0 * pm
+            slots[m, c, 11] = slots[m, c, 11] * (1.0 - pm) + (0.0 if dbl else q0 * pm)
             slots[m, c, 4] += q0 * pm
         else:
             slots[m, c, 4] += dp[m]
@@ -154,8 +160,9 @@ def _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, c
 
 @nb.njit(parallel=True, **_JIT)
 def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, dec, S1, q1, w1, poff, pmc, gsum,
-                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
-    """Single-view gains (``T`` threads); a bound counts only down to ``fl`` (the floor, m). Per observation e it keeps what a pair needs again
+                  box, wnx, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl, dbl):
+    """Single-view gains (``T`` threads); a bound counts only down to ``fl`` (the floor, m);
+    ``dbl``: every view is scored as the initial pair's second (:func:`_slot_terms`). Per observation e it keeps what a pair needs again
     (:func:`matched_pair_gains`): ``dec[e]``, its area-weighted decrease; ``S1[e]``,
     ``q1[e]`` and ``w1[e]``, :func:`_slot_terms`' sum, product and P(one match); ``pmc[poff[e]:poff[e] + nmem[c]]``,
     its match probabilities with the cell's slots; per view, ``gsum[k]`` (Σ dec in
@@ -186,7 +193,7 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
                 box[k, 2] = min(box[k, 2], ii)
                 box[k, 3] = max(box[k, 3], ii)
                 q, w = _slot_terms(e, c, dirs, dists, slots, nmem, S1[e], dp, pmc[poff[e]:poff[e] + nmem[c]], cos_max,
-                                   th_max, ln_rmax, t3)
+                                   th_max, ln_rmax, t3, dbl)
                 q1[e] = q
                 w1[e] = w
                 pe = use_probability(q, w, t3)
@@ -208,18 +215,21 @@ def matched_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, 
 
 @nb.njit(**_JIT)
 def matched_commit(offsets, cells, dirs, dists, info6, F, b, slots, nmem, counts, sel, crit, smax, cos_max, th_max,
-                   ln_rmax, t3, fl):
-    """Commit the views ``sel`` (``fl``, the gains' floor, does not change the state)."""
+                   ln_rmax, t3, fl, n0, ip):
+    """Commit the views ``sel`` in order, ``n0`` views committed before (``ip``: the second
+    view overall is the initial pair's, :func:`_slot_terms`; ``fl``, the gains' floor, does
+    not change the state)."""
     Fn = np.empty(6)
     Sx = np.empty(6)
     dp = np.empty(slots.shape[0])
     pmo = np.empty(slots.shape[0])
     for q in range(sel.shape[0]):
         k = sel[q]
+        dbl = ip and n0 + q == 1
         for e in range(offsets[k], offsets[k + 1]):
             c = cells[e]
             _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
-                         ln_rmax, t3)
+                         ln_rmax, t3, dbl)
             counts[c] += 1
 
 
@@ -286,14 +296,16 @@ def _first_terms(offsets, cells, info6, F, slots, nmem, firsts, S1, q1, w1, poff
 
 @nb.njit(parallel=True, **_JIT)
 def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, firsts, dec, S1, q1, w1,
-                       poff, pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl):
+                       poff, pmc, gsum, box, T, crit, smax, cos_max, th_max, ln_rmax, t3, fl, dbl):
     """out[q, k]: gain of the pair {firsts[q], k} (column firsts[q]: its single gain),
     from what :func:`matched_gains` kept per observation: only the cells both views see
     are scored again, the second view e after the first ea. Against the slots as ea left
     them, e's slot sum is ``S1[e]`` less the shift ea gave each slot's rise times p(e, m),
     and its product ``q1[e]`` times (1 - p(e, ea)) when ea is remembered; so no match
     probability but p(e, ea) is computed again. One unit per second view k, all first
-    views in turn, so k's observations stay in cache; ``T`` threads."""
+    views in turn, so k's observations stay in cache; ``T`` threads. ``dbl`` (nothing
+    committed yet, tracks of 3): the pair is the initial pair, its matches count twice
+    (:func:`_slot_terms`); the caller passes it only then."""
     n = offsets.shape[0] - 1
     S = slots.shape[0]
     nq = firsts.shape[0]
@@ -387,9 +399,13 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
                     wk = w1[e]
                     pm = PM[j]
                     if pm > 0.0:
-                        wk = wk * (1.0 - pm) + qk * pm
+                        if dbl:     # no slots: ea had no match, its use rises by pm
+                            wk = wk * (1.0 - pm)
+                            d = pm
+                        else:
+                            wk = wk * (1.0 - pm) + qk * pm
+                            d = Fa[ta, 6] * pm
                         qk *= 1.0 - pm
-                        d = Fa[ta, 6] * pm
                         f0 += d * info6[ea, 0]
                         f1 += d * info6[ea, 1]
                         f2 += d * info6[ea, 2]
@@ -420,10 +436,11 @@ def matched_pair_gains(offsets, cells, dirs, dists, info6, F, b, area, total, sl
 
 @nb.njit(**_JIT)
 def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slots, nmem, set_offsets, crit, smax,
-                      cos_max, th_max, ln_rmax, t3, fl):
+                      cos_max, th_max, ln_rmax, t3, fl, n0, ip):
     """Gains of view sets (views ``set_offsets[s]:set_offsets[s+1]`` of the observation
-    lists, applied in order): each set is committed in place with an undo log of the
-    cells it touches, measured, and undone, so the state is unchanged afterwards."""
+    lists, applied in order, ``n0`` views committed before; ``ip`` as :func:`matched_commit`):
+    each set is committed in place with an undo log of the cells it touches, measured, and
+    undone, so the state is unchanged afterwards."""
     n_sets = set_offsets.shape[0] - 1
     S = slots.shape[0]
     ncell = F.shape[0]
@@ -442,6 +459,7 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
     for s in range(n_sets):
         nlog = 0
         for k in range(set_offsets[s], set_offsets[s + 1]):
+            dbl = ip and n0 + k - set_offsets[s] == 1
             for e in range(offsets[k], offsets[k + 1]):
                 c = cells[e]
                 if stamp[c] != s:
@@ -456,7 +474,7 @@ def matched_set_gains(offsets, cells, dirs, dists, info6, F, b, area, total, slo
                         logw[nlog, m] = slots[m, c, 11]
                     nlog += 1
                 _cell_commit(e, c, dirs, dists, info6, F, b, slots, nmem, Fn, Sx, dp, pmo, crit, smax, cos_max, th_max,
-                             ln_rmax, t3)
+                             ln_rmax, t3, dbl)
         g = 0.0
         for q in range(nlog):
             c = logc[q]

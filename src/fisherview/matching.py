@@ -34,7 +34,13 @@ clamp and gains are the paper's (eq. 13-15, 19) on this F, except that with a *f
 ``floor_m`` > 0 a gain counts a cell's bound only down to the floor,
 Σ_c a_c (max(σ_c, f) - max(σ_c', f)): a cell already as precise as the requirement asks
 gains nothing more, so views go where the requirement is not met yet (the tours use the
-completion bound; ``floor_m=0``, the default, is the paper's gain). Each cell remembers up to
+completion bound; ``floor_m=0``, the default, is the paper's gain).
+
+*Initial pair* (``initial_pair=True``, tracks of 3): COLMAP's mapper starts from one image
+pair and triangulates its two-view matches, the only two-view tracks it keeps. The first
+two views committed are taken as that pair: a match between them counts twice in both
+ends' degrees, so each is used once they match (P0' = P0 (1 - p), P1' = P1 (1 - p); the
+oracle takes a flag per observation). Each cell remembers up to
 :data:`SLOTS` observations (direction, distance, P(deg >= 1), F_e, P(deg = 1)); further
 ones still add their information but are not remembered for later matches.
 
@@ -90,7 +96,8 @@ class MatchedFisherUtility:
     local_gains = True      # as the paper's utility's
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
-                 max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK, floor_m: float = 0.0):
+                 max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK, floor_m: float = 0.0,
+                 initial_pair: bool = False):
         if not (0 < max_view_angle_deg <= 180):
             raise InputError(f"the matching limit must be between 0 and 180 degrees, got {max_view_angle_deg}")
         if not (max_scale_ratio > 1):
@@ -100,8 +107,12 @@ class MatchedFisherUtility:
         if not (0 <= floor_m < imap.sigma_max):
             raise InputError(f"the bound floor must be at least 0 and below the clamp ({imap.sigma_max:g} m), "
                              f"got {floor_m}")
+        if initial_pair and min_track != 3:
+            raise InputError("the initial pair counts two-view tracks: it needs tracks of three (min_track=3)")
         self.min_track = int(min_track)
         self.floor_m = float(floor_m)
+        self.initial_pair = bool(initial_pair)
+        self.n_views = 0        # views committed
         self.imap = imap
         self.th_max = math.radians(max_view_angle_deg)
         self.cos_max = math.cos(self.th_max)
@@ -167,7 +178,7 @@ class MatchedFisherUtility:
         gsum, box = self._buffer("gsum", (n,)), self._buffer("box", (n, 4), np.int64)
         g = matched_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
                           self.total, self.slots, self.nmem, dec, S1, q1, w1, poff, pmc, gsum, box, self.imap.window[3],
-                          nb.get_num_threads(), *self._lim())
+                          nb.get_num_threads(), *self._lim(), self.initial_pair and self.n_views == 1)
         self._kept = (obs, self._version, g, (dec, S1, q1, w1, poff, pmc, gsum, box))
         return g, self._kept[3]
 
@@ -175,7 +186,8 @@ class MatchedFisherUtility:
         sel = np.atleast_1d(np.asarray(indices, dtype=np.int64))
         self._version += 1
         matched_commit(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.slots, self.nmem,
-                       self.counts, sel, *self._lim())
+                       self.counts, sel, *self._lim(), self.n_views, self.initial_pair)
+        self.n_views += len(sel)
 
     def copy(self, imap: InformationMap | None = None) -> "MatchedFisherUtility":
         """An independent copy of the matched state (commits to it leave this one as it
@@ -201,11 +213,12 @@ class MatchedFisherUtility:
         return float((self.area * good).sum() / self.total)
 
     def _set_gain(self, obs, idx):
-        saved = (self.F.copy(), self.b.copy(), self.slots.copy(), self.nmem.copy(), self.counts.copy(), self._version)
+        saved = (self.F.copy(), self.b.copy(), self.slots.copy(), self.nmem.copy(), self.counts.copy(), self._version,
+                 self.n_views)
         before = self._floored_total()
         self.commit(obs, idx)
         g = before - self._floored_total()
-        self.F, self.b, self.slots, self.nmem, self.counts, self._version = saved
+        self.F, self.b, self.slots, self.nmem, self.counts, self._version, self.n_views = saved
         return g
 
     def gains_sets(self, obs, offsets) -> np.ndarray:
@@ -213,7 +226,7 @@ class MatchedFisherUtility:
         by an in-place commit with an undo log per set."""
         return matched_set_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
                                  self.total, self.slots, self.nmem, np.ascontiguousarray(offsets, dtype=np.int64),
-                                 *self._lim())
+                                 *self._lim(), self.n_views, self.initial_pair)
 
     # ------------------------------------------- what the active planner calls
     def commit_views(self, P, R) -> None:
@@ -234,10 +247,24 @@ class MatchedFisherUtility:
         """(len(firsts), len(obs)) gains of the pairs {firsts[q], k}, the second view
         matched against the cell's remembered views and the first."""
         firsts = np.ascontiguousarray(np.atleast_1d(firsts), dtype=np.int64)
+        if self.initial_pair and self.n_views == 1:     # the first view of a pair is the initial pair's second
+            return self._pair_gains_by_sets(obs, firsts)
         kept = self._gains_and_decreases(obs)[1]
         return matched_pair_gains(obs.offsets, obs.cells, obs.dirs, obs.dists, obs.info6, self.F, self.b, self.area,
                                   self.total, self.slots, self.nmem, firsts, *kept, nb.get_num_threads(),
-                                  *self._lim())
+                                  *self._lim(), self.initial_pair and self.n_views == 0)
+
+    def _pair_gains_by_sets(self, obs, firsts) -> np.ndarray:
+        """:meth:`pair_gains` as set gains of the pairs in order (exact for any state)."""
+        n = len(obs)
+        single = self.gains(obs)
+        out = np.empty((len(firsts), n))
+        offsets = np.arange(0, 2 * n + 1, 2, dtype=np.int64)
+        for q, a in enumerate(firsts):
+            idx = np.column_stack([np.full(n, a), np.arange(n)]).ravel()
+            out[q] = self.gains_sets(obs.subset(idx), offsets)
+            out[q, a] = single[a]
+        return out
 
     def pair_gains_reference(self, obs, firsts) -> np.ndarray:
         """:meth:`pair_gains` by committing each pair on a copy (the slow reference)."""
@@ -264,23 +291,27 @@ class MatchedPairsFisherUtility(MatchedFisherUtility):
 def matched_information_reference(prior6, obs_list, max_view_angle_deg=MAX_VIEW_ANGLE_DEG,
                                   max_scale_ratio=MAX_SCALE_RATIO, slots=SLOTS, min_track=MIN_TRACK):
     """The slow oracle of one cell: its information (6,) after the observations
-    ``obs_list`` = [(direction (3,), distance, info6 (6,)), ...] in commit order, each
-    matched against the (at most ``slots``) remembered earlier ones. Each remembered
+    ``obs_list`` = [(direction (3,), distance, info6 (6,)[, double]), ...] in commit order,
+    each matched against the (at most ``slots``) remembered earlier ones. Each remembered
     observation keeps its degree distribution P(deg = 0), P(deg = 1); a new match of
-    probability p moves it: P0' = P0 (1 - p), P1' = P1 (1 - p) + P0 p."""
+    probability p moves it: P0' = P0 (1 - p), P1' = P1 (1 - p) + P0 p. An observation
+    flagged ``double`` (the initial pair's second view) has its matches count twice:
+    P0' = P0 (1 - p), P1' = P1 (1 - p), on both ends."""
     F = np.array(prior6, float)
     mem = []      # [direction, distance, P(deg = 0), P(deg = 1), info6]
 
     def used(p0, p1):
         return 1 - p0 - p1 if min_track == 3 else 1 - p0
-    for d, dist, f in obs_list:
+    for ob in obs_list:
+        d, dist, f = ob[:3]
+        dbl = len(ob) > 3 and bool(ob[3])
         ps = [match_probability(d, dist, m[0], m[1], max_view_angle_deg, max_scale_ratio) for m in mem]
         p0, p1 = 1.0, 0.0
         for m, p in zip(mem, ps):
             before = used(m[2], m[3])
-            m[2], m[3] = m[2] * (1 - p), m[3] * (1 - p) + m[2] * p
+            m[2], m[3] = m[2] * (1 - p), m[3] * (1 - p) + (0.0 if dbl else m[2] * p)
             F += (used(m[2], m[3]) - before) * np.asarray(m[4])
-            p0, p1 = p0 * (1 - p), p1 * (1 - p) + p0 * p
+            p0, p1 = p0 * (1 - p), p1 * (1 - p) + (0.0 if dbl else p0 * p)
         F += used(p0, p1) * np.asarray(f)
         if len(mem) < slots:
             mem.append([np.asarray(d), dist, p0, p1, f])
