@@ -53,7 +53,7 @@ def test_incremental_kernels_match_the_per_cell_oracle(small_camera, prior, min_
     terrain = hills_terrain(11)
     imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0, prior_sigma_m=prior)
     views = random_views(terrain, 8, seed=110, tilt_deg=30)
-    u = MatchedFisherUtility(imap, min_track=min_track)
+    u = MatchedFisherUtility(imap, min_track=min_track, initial_pair=False)
     obs = u.observe(views)
     order = [3, 0, 6, 1, 7, 2]
     for step, k in enumerate(order):
@@ -129,12 +129,14 @@ def test_three_views_give_what_two_do_not():
     views = [_look_at(60 * _unit(d)) for d in (-12, 12, 0)]
     j, i = t.cell_index(1.0, 1.0)
 
-    def centre(min_track, k):
-        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0), min_track=min_track)
+    def centre(min_track, k, ip=False):
+        u = MatchedFisherUtility(fv.InformationMap(t, cam, sigma_max=5.0), min_track=min_track, initial_pair=ip)
         u.commit(u.observe(views[:k]), np.arange(k))
         return u.cell_map()[int(j), int(i)]
     assert centre(3, 2) == 5.0 and centre(2, 2) < 5.0
     assert centre(3, 3) < 5.0 and centre(2, 3) <= centre(3, 3)
+    # COLMAP's initial pair (the default) is the exception: its two-view tracks count
+    assert centre(3, 2, ip=True) == centre(2, 2)
 
 
 def test_the_pairs_utility_is_the_matched_one_with_tracks_of_two(small_camera):
@@ -324,9 +326,9 @@ def test_the_greedy_scores_a_step_without_single_gains_by_pairs():
     t = fv.Terrain.synthetic("valley", resolution=10.0)
     cam = fv.Camera(1440, 1080, 60.0)      # fine enough that a cell's first matched triple lowers its bound
     P, R, agl = nbv_candidates(t, 25, seed=3)
-    res = greedy_select(make_utility("fisher-matched", fv.InformationMap(t, cam)), fv.InformationMap(t, cam),
-                        fv.InformationMap(t, cam).observations((P, R)), agl, 4)
-    u, report = make_utility("fisher-matched", fv.InformationMap(t, cam)), fv.InformationMap(t, cam)
+    res = greedy_select(MatchedFisherUtility(fv.InformationMap(t, cam), initial_pair=False),
+                        fv.InformationMap(t, cam), fv.InformationMap(t, cam).observations((P, R)), agl, 4)
+    u, report = MatchedFisherUtility(fv.InformationMap(t, cam), initial_pair=False), fv.InformationMap(t, cam)
     obs = u.observe((P, R))
     u.commit(obs, [res.order[0]])
     report.add_observed(obs, [res.order[0]])
@@ -337,6 +339,16 @@ def test_the_greedy_scores_a_step_without_single_gains_by_pairs():
     firsts = shortlist(pot, pot, avail, PLATEAU_SHORTLIST)
     best = best_pair_gains(u, obs, firsts, avail)
     assert best.max() > 0 and res.order[1] == firsts[np.argmax(best)]
+    # with COLMAP's initial pair (the default) there is no plateau: the first view by the
+    # paper's tie-break (most ROI cells), then the partner whose two-view tracks gain most
+    u = make_utility("fisher-matched", fv.InformationMap(t, cam))
+    res_ip = greedy_select(u, fv.InformationMap(t, cam), obs, agl, 3)
+    u = make_utility("fisher-matched", fv.InformationMap(t, cam))
+    assert not (u.gains(obs) > 0).any() and res_ip.order[0] == int(np.argmax(obs.n_cells()))
+    u.commit(obs, [res_ip.order[0]])
+    g = u.gains(obs)
+    g[res_ip.order[0]] = -1
+    assert g.max() > 0 and res_ip.order[1] == int(np.argmax(g))
     # tracks of 2 on the same plateau: the paper's tie-break (most ROI cells seen), no pairs
     pairs = make_utility("fisher-matched-pairs", fv.InformationMap(t, cam))
     pairs.pair_gains = None         # would raise if called
@@ -402,7 +414,7 @@ def test_the_initial_pair_counts_its_two_view_tracks(small_camera):
     imap = fv.InformationMap(terrain, small_camera, sigma_max=10.0)
     views = random_views(terrain, 8, seed=111, tilt_deg=30)
     u = MatchedFisherUtility(imap, initial_pair=True)
-    assert MatchedFisherUtility(imap).initial_pair is False
+    assert MatchedFisherUtility(imap).initial_pair and not MatchedFisherUtility(imap, min_track=2).initial_pair
     obs = u.observe(views)
     pg = u.pair_gains(obs, [3, 0])
     np.testing.assert_allclose(pg, u.pair_gains_reference(obs, [3, 0]), rtol=1e-9, atol=1e-13)

@@ -304,7 +304,7 @@ def test_the_initial_pair_kernels_equal_the_loops_bit_for_bit(small_camera):
     obs = u.observe(random_views(t, 14, seed=211, tilt_deg=35))
     firsts = [8, 10, 4, 11]
     _, pg = _assert_kernels_equal_the_loops(u, obs, firsts)       # nothing committed: the pair is the initial one
-    plain = MatchedFisherUtility(imap)
+    plain = MatchedFisherUtility(imap, initial_pair=False)
     assert pg.max() > 0 and plain.pair_gains(obs, firsts).max() == 0.0    # tracks of 3 alone: no pair gains
     u.commit(obs, [firsts[int(np.argmax(pg.max(axis=1)))]])
     g_loop, _ = _loop_terms(u, obs)

@@ -204,19 +204,24 @@ def test_cli_replans_a_matched_tour(tmp_path):
     assert s["receding"] is True and s["replans"] >= 1 and all(t <= 240 + 1e-6 for t in s["flight_s"])
 
 
-@pytest.mark.parametrize("metric", ["fisher-matched", "fisher-matched-pairs"])
+@pytest.mark.parametrize("metric", ["tracks-of-3", "fisher-matched", "fisher-matched-pairs"])
 def test_a_step_without_single_gains_is_scored_by_pairs(case, metric):
-    """Tracks of 3: after the first view no single view gains (a cell seen twice makes no
-    point), so the second is the first view of the best pair among the shortlist; the tour
-    goes on instead of stopping for no gain. Tracks of 2 never need it after the first."""
+    """Tracks of 3 without COLMAP's initial pair: after the first view no single view
+    gains (a cell seen twice makes no point), so the second is the first view of the best
+    pair among the shortlist; the tour goes on instead of stopping for no gain. With the
+    initial pair (fisher-matched's default) and with tracks of 2 the second view gains."""
+    from fisherview.matching import MatchedFisherUtility
+
+    def make(m):
+        return (MatchedFisherUtility(m, initial_pair=False) if metric == "tracks-of-3" else make_utility(metric, m))
     obs, legs = case["obs"], case["legs"]
-    sel = select_views(make_utility(metric, case["fresh"]()), obs, legs, BATTERIES, ACC, 0.95)
+    sel = select_views(make(case["fresh"]()), obs, legs, BATTERIES, ACC, 0.95)
     first, second = sel.rows[0]["candidate"], sel.rows[1]["candidate"]
-    u = make_utility(metric, case["fresh"]())
+    u = make(case["fresh"]())
     u.commit(obs, [first])
     g = u.gains(obs)
     assert len(sel.rows) > 4 and sel.stop != "no gain"
-    if metric == "fisher-matched":
+    if metric == "tracks-of-3":
         assert not (g > 0).any()
         pg = u.pair_gains(obs, [second])[0]
         pg[[first, second]] = 0.0

@@ -5,11 +5,12 @@ plain dictionaries, and merge nested overrides."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 
 from .errors import InputError
 
-__all__ = ["Config", "merge", "default_of"]
+__all__ = ["Config", "merge", "default_of", "wind_vector"]
 
 
 def _coerce(name: str, value, ann: str):
@@ -129,3 +130,24 @@ def default_of(cls, path: str):
     for part in path.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+def wind_vector(text: str | None) -> tuple[float, float]:
+    """'SPEED[,DIR_DEG]': m/s, and the direction the wind comes FROM, degrees clockwise
+    from north (meteorological; default 90 = from the east). Returns (wx, wy) m/s.
+
+    >>> [round(v, 9) + 0.0 for v in wind_vector("5")]   # from the east: blowing west
+    [-5.0, 0.0]
+    """
+    if not text:
+        return 0.0, 0.0
+    parts = str(text).split(",")
+    try:
+        speed = float(parts[0])
+        direction = float(parts[1]) if len(parts) > 1 else 90.0
+    except ValueError:
+        raise InputError(f"--wind takes SPEED[,DIR_DEG], got {text!r}") from None
+    if not (0 <= speed < 100) or not math.isfinite(direction):
+        raise InputError(f"wind speed must be between 0 and 100 m/s, got {speed}")
+    to = math.radians(direction + 180.0)  # blowing towards
+    return speed * math.sin(to), speed * math.cos(to)

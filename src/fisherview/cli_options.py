@@ -80,6 +80,9 @@ NBV = [
     Opt("--eval-every", "evaluation.every", dict(type=int, help="evaluate every N views")),
     Opt("--lookahead", "lookahead", dict(type=int, help="0: greedy; L: two-step lookahead over L shortlisted views "
                                                         "(each scored by its best pair)")),
+    Opt("--bound-floor", "bound_floor_m", dict(type=float, help="fisher-matched: a gain counts each cell's bound only "
+                                                                "down to this, m (0: the paper's gain; default a "
+                                                                "quarter of the smallest --emax)")),
 ]
 
 SURVEY = [

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from ._config_base import Config, default_of, merge
+from ._config_base import Config, default_of, merge, wind_vector
 from ._config_jobs import EvaluateConfig, ExperimentConfig, TimingConfig, ValidateConfig
 from .errors import InputError
 
@@ -420,27 +420,6 @@ class SurveyConfig(_StageConfig):
         return wind_vector(self.wind)
 
 
-def wind_vector(text: str | None) -> tuple[float, float]:
-    """'SPEED[,DIR_DEG]': m/s, and the direction the wind comes FROM, degrees clockwise
-    from north (meteorological; default 90 = from the east). Returns (wx, wy) m/s.
-
-    >>> [round(v, 9) + 0.0 for v in wind_vector("5")]   # from the east: blowing west
-    [-5.0, 0.0]
-    """
-    if not text:
-        return 0.0, 0.0
-    parts = str(text).split(",")
-    try:
-        speed = float(parts[0])
-        direction = float(parts[1]) if len(parts) > 1 else 90.0
-    except ValueError:
-        raise InputError(f"--wind takes SPEED[,DIR_DEG], got {text!r}") from None
-    if not (0 <= speed < 100) or not math.isfinite(direction):
-        raise InputError(f"wind speed must be between 0 and 100 m/s, got {speed}")
-    to = math.radians(direction + 180.0)  # blowing towards
-    return speed * math.sin(to), speed * math.cos(to)
-
-
 @dataclass(frozen=True)
 class NBVConfig(_StageConfig):
     """``fisherview nbv``: greedy next-best-view selection from random candidates (paper Sec. IX)."""
@@ -467,16 +446,36 @@ class NBVConfig(_StageConfig):
     lookahead: int = 0
     """0: one-step greedy (the paper). L > 0: two-step lookahead over L shortlisted first
     views, each scored by its best pair (:func:`fisherview.nbv.greedy_select`)."""
+    bound_floor_m: float | None = None
+    """Matched metrics: a gain counts each cell's bound only down to this, metres (0: the
+    paper's gain); None: for ``fisher-matched`` :data:`~fisherview.requirement.COMPLETE_FACTOR`
+    (a quarter) of the smallest ``e_max``, the survey's completion rule, else 0."""
+
+    def bound_floor(self) -> float:
+        """The matched utility's bound floor (0 for the other metrics), metres."""
+        if self.bound_floor_m is not None:
+            return self.bound_floor_m
+        if self.metric != "fisher-matched":      # -pairs: session 17's model, unchanged
+            return 0.0
+        from .requirement import COMPLETE_FACTOR
+        return COMPLETE_FACTOR * min(min(self.evaluation.e_max), self.information.sigma_max)
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
-        if d["lookahead"] == 0:
-            del d["lookahead"]
+        for k, off in (("lookahead", 0), ("bound_floor_m", None)):
+            if d[k] == off:
+                del d[k]
         return d
 
     def validate(self):
         if self.lookahead < 0:
             raise InputError(f"--lookahead must be 0 (greedy) or a positive shortlist size, got {self.lookahead}")
+        f = self.bound_floor_m
+        if f is not None and not (0 <= f < self.information.sigma_max):
+            raise InputError(f"--bound-floor must be at least 0 m and below the clamp ({self.information.sigma_max:g} "
+                             f"m), got {f}")
+        if f and self.metric not in ("fisher-matched", "fisher-matched-pairs"):
+            raise InputError(f"--bound-floor needs --metric fisher-matched or fisher-matched-pairs, not {self.metric}")
         if self.candidates < 1:
             raise InputError("--candidates must be at least 1")
         if self.select < 1:

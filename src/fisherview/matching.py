@@ -36,7 +36,7 @@ clamp and gains are the paper's (eq. 13-15, 19) on this F, except that with a *f
 gains nothing more, so views go where the requirement is not met yet (the tours use the
 completion bound; ``floor_m=0``, the default, is the paper's gain).
 
-*Initial pair* (``initial_pair=True``, tracks of 3): COLMAP's mapper starts from one image
+*Initial pair* (``initial_pair``, by default on with tracks of 3): COLMAP's mapper starts from one image
 pair and triangulates its two-view matches, the only two-view tracks it keeps. The first
 two views committed are taken as that pair: a match between them counts twice in both
 ends' degrees, so each is used once they match (P0' = P0 (1 - p), P1' = P1 (1 - p); the
@@ -97,7 +97,7 @@ class MatchedFisherUtility:
 
     def __init__(self, imap: InformationMap, max_view_angle_deg: float = MAX_VIEW_ANGLE_DEG,
                  max_scale_ratio: float = MAX_SCALE_RATIO, min_track: int = MIN_TRACK, floor_m: float = 0.0,
-                 initial_pair: bool = False):
+                 initial_pair: bool | None = None):
         if not (0 < max_view_angle_deg <= 180):
             raise InputError(f"the matching limit must be between 0 and 180 degrees, got {max_view_angle_deg}")
         if not (max_scale_ratio > 1):
@@ -107,6 +107,7 @@ class MatchedFisherUtility:
         if not (0 <= floor_m < imap.sigma_max):
             raise InputError(f"the bound floor must be at least 0 and below the clamp ({imap.sigma_max:g} m), "
                              f"got {floor_m}")
+        initial_pair = min_track == 3 if initial_pair is None else initial_pair
         if initial_pair and min_track != 3:
             raise InputError("the initial pair counts two-view tracks: it needs tracks of three (min_track=3)")
         self.min_track = int(min_track)

@@ -105,8 +105,9 @@ def greedy_select(utility, report_map, obs, agl: np.ndarray, k: int, evaluate=No
     A *plateau* of a utility counting tracks of 3 (``fisher-matched``: a second view of a
     cell gains nothing; ``lookahead`` 0, after the first step, no single view gains) is
     scored the same way over the :data:`PLATEAU_SHORTLIST` candidates seeing the most
-    bound, where the one-step greedy would pick by coverage alone. Other utilities keep
-    the paper's greedy and its tie-break.
+    bound, where the one-step greedy would pick by coverage alone (with COLMAP's initial
+    pair, the matched utility's default, the second view gains, so a plateau comes later
+    if at all). Other utilities keep the paper's greedy and its tie-break.
     """
     n = len(obs)
     if k > n:

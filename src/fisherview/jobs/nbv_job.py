@@ -69,7 +69,7 @@ def run_nbv(cfg: NBVConfig, out: Path, overwrite: bool = False, show_progress: b
         save_npy(out / FEATURE_WEIGHT_FILE, fweight)
     mk = lambda: InformationMap.from_config(terrain, camera, info, fweight)
     imap = mk()
-    utility = make_utility(cfg.metric, imap, sc.seed)
+    utility = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor())
     report = imap if cfg.metric in ("fisher", "random") else mk()
     P, R, agl = nbv_candidates(terrain, cfg.candidates, sc.seed, tuple(cfg.agl_m), cfg.tilt_deg)
     obs = imap.observations((P, R))
