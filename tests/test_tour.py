@@ -378,7 +378,7 @@ def test_matched_tour_stops_on_its_own_bound(tmp_path):
     plan = plan_tour(cfg)
     used = [c for r in plan["routes"] for c in r]
     fresh = make_utility("fisher-matched", plan["imap"].__class__(
-        plan["terrain"], plan["camera"], "E", 2 * cfg.accuracy_m, 30.0, True))
+        plan["terrain"], plan["camera"], "E", 2 * cfg.accuracy_m, 30.0, True), initial_pair=False)
     obs = fresh.imap.observations((plan["P"][used], plan["R"][used]))
     with open(out / "flight.csv", newline="") as fh:
         flight = list(csv.DictReader(fh))
@@ -470,3 +470,18 @@ def test_the_height_range_is_the_users(tmp_path, planner):
         assert len(agl) == 12 and np.all((agl >= 70.0 - 1e-6) & (agl <= 90.0 + 1e-6))
     else:       # terrain following at the top of the range (the grid's photos, the local ground under each)
         assert np.median(agl) == pytest.approx(90.0, abs=1.0)
+
+
+def test_tours_plan_with_session_18s_matched_model(tmp_path, monkeypatch):
+    """The tour's fisher-matched has no initial pair (NBV's default): every matched utility
+    a tour builds, for selecting and for flight.csv, is made with initial_pair False."""
+    from fisherview.matching import MatchedFisherUtility
+    seen = []
+    orig = MatchedFisherUtility.__init__
+
+    def spy(self, *a, **k):
+        orig(self, *a, **k)
+        seen.append(self.initial_pair)
+    monkeypatch.setattr(MatchedFisherUtility, "__init__", spy)
+    assert main([*TOUR, "--max-views", "3", "--out", str(tmp_path / "r")]) == 0
+    assert len(seen) >= 2 and not any(seen)

@@ -465,15 +465,18 @@ SURVEY_UTILITIES = ("fisher", "spherical", "exploration", "geometric", "random",
                     "fisher-matched-pairs")
 
 
-def make_utility(name: str, imap: InformationMap, seed: int = 0, floor_m: float = 0.0):
+def make_utility(name: str, imap: InformationMap, seed: int = 0, floor_m: float = 0.0, initial_pair=None):
     """A utility by name over the visibility model of ``imap``; ``floor_m`` > 0: the bound
-    floor of the matched utilities (:class:`~fisherview.matching.MatchedFisherUtility`)."""
+    floor of the matched utilities (:class:`~fisherview.matching.MatchedFisherUtility`),
+    ``initial_pair`` (``fisher-matched``; None: its default) whether its first two views are
+    COLMAP's initial pair."""
     if name not in UTILITIES:
         raise InputError(f"unknown metric {name!r}; choose from {', '.join(UTILITIES)}")
+    if floor_m and name not in ("fisher-matched", "fisher-matched-pairs"):
+        raise InputError(f"a bound floor needs a matched utility (fisher-matched, fisher-matched-pairs), not {name!r}")
+    if name == "fisher-matched":
+        return MatchedFisherUtility(imap, floor_m=floor_m, initial_pair=initial_pair)
     if floor_m:
-        if name not in ("fisher-matched", "fisher-matched-pairs"):
-            raise InputError(f"a bound floor needs a matched utility (fisher-matched, fisher-matched-pairs), "
-                             f"not {name!r}")
         return UTILITIES[name](imap, floor_m=floor_m)
     if name == "random":
         return RandomUtility(imap, seed)

@@ -153,7 +153,7 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         obs = imap.observations((P, R))
         legs = TourLegs(vehicle, checker, home, P, heading)
         if cfg.replans:     # fly and replan; the gathered map is the predicted one (no link here)
-            own = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m) if cfg.metric != "fisher" else None
+            own = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m, False) if cfg.metric != "fisher" else None
             rt = receding_tour(lambda m: make_utility("fisher", m, sc.seed), imap, obs, legs, cfg.batteries,
                                bound, cfg.complete_fraction, cfg.max_views, cfg.replan_every, cfg.solver,
                                on_step=on_step, own=own)
@@ -161,8 +161,10 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:
             select = insert_views if cfg.selection == "insertion" else select_views
-            sel = select(make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m), obs, legs, cfg.batteries, bound,
-                         cfg.complete_fraction, cfg.max_views, on_step)
+            # tours keep the model their defaults were calibrated with (session 18's): COLMAP's
+            # initial pair was chosen for NBV and is a small share of a tour (README)
+            u = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m, False)
+            sel = select(u, obs, legs, cfg.batteries, bound, cfg.complete_fraction, cfg.max_views, on_step)
             routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
             if cfg.metric != "fisher":      # its utility keeps its own map: the summary reports the paper's too
                 imap.add_observed(obs, [c for r in routes for c in r])
@@ -212,7 +214,7 @@ def flight_progress(cfg: TourConfig, plan) -> list[dict]:
     obs = imap.observations((plan["P"][used], plan["R"][used]))
     # the Fisher planner's own measure (fisher-matched: the matched information); the baselines' the paper's
     own = cfg.planner == "fisher" and cfg.metric != "fisher"
-    m = make_utility(cfg.metric, imap) if own else imap
+    m = make_utility(cfg.metric, imap, initial_pair=False) if own else imap
     add = m.commit if own else m.add_observed
     rows, k, before = [], 0, 0.0
     for b, (route, ft) in enumerate(zip(plan["routes"], plan["times"]), start=1):
