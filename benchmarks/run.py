@@ -113,7 +113,7 @@ def bench_nbv_variants(results, repeats):
     imap = fv.InformationMap(t, fv.PAPER_CAMERA)
     P, R, agl = nbv_candidates(t, 100, seed=0)
     obs = imap.observations((P, R))
-    u = MatchedFisherUtility(imap)
+    u = MatchedFisherUtility(imap, floor_m=0.25)      # the NBV default: initial pair, floor e_max / 4
     u.commit(obs, [0, 1, 2, 3, 4])
 
     def gains_matched():
