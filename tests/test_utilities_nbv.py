@@ -256,3 +256,15 @@ def test_nbv_bad_lookahead(tmp_path):
     p = run_cli("nbv", "--out", tmp_path / "run", "--quiet", "--evaluator", "none", "--lookahead", "-1")
     assert p.returncode == 2 and p.stderr.startswith("error:") and "--lookahead" in p.stderr, p.stderr
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--bound-floor", "-0.1"], "the bound floor must be at least 0 m"),
+    (["--bound-floor", "1.0"], "below the clamp (1 m)"),
+    (["--bound-floor", "0.2", "--metric", "geometric"], "a bound floor needs --metric fisher-matched"),
+])
+def test_nbv_bad_bound_floor(tmp_path, extra, message):
+    p = run_cli("nbv", "--out", tmp_path / "run", "--quiet", "--evaluator", "none", "--metric", "fisher-matched",
+                *extra)
+    assert p.returncode == 2 and p.stderr.startswith("error:") and message in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 from .errors import InputError
 
-__all__ = ["Config", "merge", "default_of", "wind_vector"]
+__all__ = ["Config", "merge", "default_of", "wind_vector", "check_bound_floor", "MATCHED_METRICS"]
 
 
 def _coerce(name: str, value, ann: str):
@@ -151,3 +151,18 @@ def wind_vector(text: str | None) -> tuple[float, float]:
         raise InputError(f"wind speed must be between 0 and 100 m/s, got {speed}")
     to = math.radians(direction + 180.0)  # blowing towards
     return speed * math.sin(to), speed * math.cos(to)
+
+
+#: the metrics whose gains take a bound floor (:class:`fisherview.matching.MatchedFisherUtility`)
+MATCHED_METRICS = ("fisher-matched", "fisher-matched-pairs")
+
+
+def check_bound_floor(floor_m: float | None, clamp_m: float, metric: str) -> None:
+    """A run's bound floor: None or 0 <= floor < the bound's clamp, and above 0 only for a
+    matched metric; an ``error:`` line otherwise."""
+    if floor_m is None:
+        return
+    if not (0 <= floor_m < clamp_m):
+        raise InputError(f"the bound floor must be at least 0 m and below the clamp ({clamp_m:g} m), got {floor_m}")
+    if floor_m and metric not in MATCHED_METRICS:
+        raise InputError(f"a bound floor needs --metric fisher-matched or fisher-matched-pairs, not {metric}")

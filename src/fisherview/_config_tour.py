@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from ._config_base import Config
+from ._config_base import Config, check_bound_floor
 from .errors import InputError
 
 __all__ = ["MultirotorConfig", "TourConfig", "parse_latlon", "parse_takeoff"]
@@ -251,11 +251,7 @@ class TourConfig(Config):
         if self.metric not in ("fisher", "fisher-matched", "fisher-matched-pairs"):
             raise InputError(f"unknown tour metric {self.metric!r}; choose fisher, fisher-matched or "
                              "fisher-matched-pairs")
-        if not (0 <= self.bound_floor_m < 2.0 * self.accuracy_m):
-            raise InputError(f"the bound floor must be at least 0 m and below twice the accuracy (the clamp, "
-                             f"{2.0 * self.accuracy_m:g} m), got {self.bound_floor_m}")
-        if self.bound_floor_m and self.metric == "fisher":
-            raise InputError("a bound floor needs --metric fisher-matched or fisher-matched-pairs")
+        check_bound_floor(self.bound_floor_m, 2.0 * self.accuracy_m, self.metric)    # the clamp: twice the accuracy
         if self.selection not in ("nearest", "insertion"):
             raise InputError(f"unknown tour selection {self.selection!r}; choose nearest or insertion")
         if self.selection != "nearest" and self.replans:

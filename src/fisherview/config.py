@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from ._config_base import Config, default_of, merge, wind_vector
+from ._config_base import Config, check_bound_floor, default_of, merge, wind_vector
 from ._config_jobs import EvaluateConfig, ExperimentConfig, TimingConfig, ValidateConfig
 from .errors import InputError
 
@@ -470,12 +470,7 @@ class NBVConfig(_StageConfig):
     def validate(self):
         if self.lookahead < 0:
             raise InputError(f"--lookahead must be 0 (greedy) or a positive shortlist size, got {self.lookahead}")
-        f = self.bound_floor_m
-        if f is not None and not (0 <= f < self.information.sigma_max):
-            raise InputError(f"--bound-floor must be at least 0 m and below the clamp ({self.information.sigma_max:g} "
-                             f"m), got {f}")
-        if f and self.metric not in ("fisher-matched", "fisher-matched-pairs"):
-            raise InputError(f"--bound-floor needs --metric fisher-matched or fisher-matched-pairs, not {self.metric}")
+        check_bound_floor(self.bound_floor_m, self.information.sigma_max, self.metric)
         if self.candidates < 1:
             raise InputError("--candidates must be at least 1")
         if self.select < 1:

@@ -456,6 +456,7 @@ class RandomUtility(_Base):
 
 
 from .matching import MatchedFisherUtility, MatchedPairsFisherUtility  # noqa: E402  (they build on InformationMap only)
+from ._config_base import MATCHED_METRICS  # noqa: E402
 
 UTILITIES = {"fisher": FisherUtility, "spherical": SphericalUtility, "exploration": ExplorationUtility,
              "geometric": GeometricUtility, "random": RandomUtility, "fisher-matched": MatchedFisherUtility,
@@ -472,7 +473,7 @@ def make_utility(name: str, imap: InformationMap, seed: int = 0, floor_m: float 
     COLMAP's initial pair."""
     if name not in UTILITIES:
         raise InputError(f"unknown metric {name!r}; choose from {', '.join(UTILITIES)}")
-    if floor_m and name not in ("fisher-matched", "fisher-matched-pairs"):
+    if floor_m and name not in MATCHED_METRICS:
         raise InputError(f"a bound floor needs a matched utility (fisher-matched, fisher-matched-pairs), not {name!r}")
     if name == "fisher-matched":
         return MatchedFisherUtility(imap, floor_m=floor_m, initial_pair=initial_pair)
