@@ -113,6 +113,10 @@ def parse_latlon(text: str, what: str) -> tuple[float, float]:
     return lat, lon
 
 
+#: the shortest interval photos may be apart, seconds (DJI's Mavic 3E and P1 trigger every 0.7 s at best)
+MIN_PHOTO_INTERVAL_S = 0.7
+
+
 def _default_safety():
     from .config import SafetyConfig
     return SafetyConfig(clearance_m=30.0, max_agl_m=120.0, geofence_margin_m=100.0)
@@ -183,6 +187,11 @@ class TourConfig(Config):
     """Fisher planner (matched metrics): a view's gain counts each cell's bound only down to
     this, metres (:class:`~fisherview.matching.MatchedFisherUtility`'s ``floor_m``); 0: the
     paper's gain."""
+    photo_interval_s: float | None = None
+    """Interval photos: the camera's timer also takes a photo every this many seconds along
+    each leg between views (:func:`~fisherview.multirotor.interval_photos`; at least
+    :data:`MIN_PHOTO_INTERVAL_S`); the nearest selection commits them with each view. None:
+    photos at the views only."""
     density_range_m: float | None = None
     """Fisher planner's feature-density distance (``InformationMap(density_range_m=)``: a view
     from farther carries (d_ref / d)² of its information), metres; None: the paper's model."""
@@ -209,7 +218,7 @@ class TourConfig(Config):
         d = super().to_dict()
         d["command"] = "tour"
         for k in ("max_views", "vertical_datum", "geoid_undulation_m", "replan_every", "complete_bound_m",
-                  "density_range_m", "agl_range_m"):
+                  "density_range_m", "agl_range_m", "photo_interval_s"):
             if d[k] is None:
                 del d[k]
         if not d["receding"]:      # one-shot tours keep the config.yaml they had
@@ -238,6 +247,11 @@ class TourConfig(Config):
             v = getattr(self, name)
             if v is not None and (not (v > 0) or not math.isfinite(v)):
                 raise InputError(f"{name} must be a positive number of metres, got {v}")
+        v = self.photo_interval_s
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                              or v < MIN_PHOTO_INTERVAL_S):
+            raise InputError(f"--photo-interval must be at least {MIN_PHOTO_INTERVAL_S:g} s (the fastest trigger of "
+                             f"the survey cameras), got {v!r}")
         if self.agl_range_m is not None:
             r = self.agl_range_m
             if (isinstance(r, (str, bytes)) or len(r) != 2 or

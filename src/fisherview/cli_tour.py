@@ -60,6 +60,9 @@ TOUR = [
     Opt("--density-range", "density_range_m", dict(type=float, help="Fisher: a view from farther than this many "
                                                                     "metres carries (d_ref/d)² of its information "
                                                                     "(default: the paper's model)")),
+    Opt("--photo-interval", "photo_interval_s", dict(type=float, help="interval photos: also take a photo every S "
+                                                                       "seconds along the legs between views "
+                                                                       "(at least 0.7)")),
     Opt("--side-overlap", "side_overlap", dict(type=float, help="baselines: lane overlap")),
     Opt("--forward-overlap", "forward_overlap", dict(type=float, help="baselines: photo overlap along a lane")),
     Opt("--oblique-pitch", "oblique_pitch_deg", dict(type=float, help="baseline oblique: gimbal pitch, degrees")),

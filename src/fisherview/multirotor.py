@@ -17,6 +17,14 @@ the yaw rate, all at the same time, so the leg takes the longest of the three:
 
 A view's capture time (hover: settle and photo; fly-through: the photo) is added per view
 by the tour, not by the leg.
+
+*Interval photos* (:func:`interval_photos`, the tour's ``--photo-interval``): the camera's
+interval timer also fires along a view-to-view leg, every S seconds after leaving a view,
+the last one at least S before the next view's photo (a camera cannot trigger faster).
+The three motions are spread evenly over the leg, so a photo at time t of a leg of
+duration T is at the fraction f = t / T of the straight line, its heading turned by f of
+the short way between the two views' headings and its gimbal pitch f of the way. Taking
+them adds no time: the aircraft does not slow down for them.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ from ._config_tour import MultirotorConfig
 from .errors import InputError
 
 __all__ = ["Multirotor", "leg_time_s", "travel_time_matrix", "heading_from_world_from_camera",
-           "gimbal_view", "world_from_camera_gimbal"]
+           "gimbal_view", "world_from_camera_gimbal", "interval_photos"]
 
 
 @dataclass(frozen=True)
@@ -120,3 +128,20 @@ def gimbal_view(position, heading_deg: float, pitch_deg: float):
     """The :class:`~fisherview.camera.Viewpoint` of a gimbal camera at ``position``."""
     from .camera import Viewpoint
     return Viewpoint(position, world_from_camera_gimbal(heading_deg, pitch_deg))
+
+
+def interval_photos(vehicle: Multirotor, a, b, heading_a_deg: float, heading_b_deg: float, pitch_a_deg: float,
+                    pitch_b_deg: float, interval_s: float):
+    """The interval photos of the leg from view ``a`` to view ``b`` (positions (3,), world
+    frame; module docstring): positions (k, 3), compass headings (k,), gimbal pitches (k,)
+    and seconds after leaving ``a`` (k,). None of them when ``interval_s`` is None."""
+    if interval_s is None:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0)
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    T = float(leg_time_s(vehicle, a, b, heading_a_deg, heading_b_deg))
+    k = int(math.floor(T / interval_s + 1e-9)) - 1        # the last at least one interval before b's photo
+    t = interval_s * np.arange(1, k + 1, dtype=np.float64) if k > 0 else np.zeros(0)
+    f = t / T if T > 0 else t
+    dh = (heading_b_deg - heading_a_deg + 180.0) % 360.0 - 180.0
+    return (a[None, :] + f[:, None] * (b - a)[None, :], (heading_a_deg + f * dh) % 360.0,
+            pitch_a_deg + f * (pitch_b_deg - pitch_a_deg), t)

@@ -33,6 +33,7 @@ from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
 from ..planners.grid import five_direction_grids, nadir_grid
 from ..planners.insertion import insert_views
+from ..planners.interval import IntervalPhotos, flight_images
 from ..planners.receding import receding_tour
 from ..planners.tour import TourLegs, TourSelection, gimbal_candidates, order_batteries, select_views, split_sequence
 from ..requirement import height_for_accuracy
@@ -42,7 +43,7 @@ from ..utilities import make_utility
 
 FLIGHT_COLUMNS = ["image", "battery", "t_s", "complete", "uncertainty"]
 VIEW_COLUMNS = ["order", "battery", "x", "y", "z", "qw", "qx", "qy", "qz", "heading_deg", "gimbal_pitch_deg", "agl",
-                "t", "candidate", "transit_out_z", "transit_back_z"]
+                "t", "candidate", "kind", "transit_out_z", "transit_back_z"]
 PROGRESS_COLUMNS = ["n_views", "battery", "candidate", "gain", "cost_s", "gain_per_s", "battery_s", "uncertainty",
                     "complete"]
 REPLAN_COLUMNS = ["replan", "views_flown", "battery", "battery_s_used", "complete", "uncertainty", "planned_views",
@@ -160,11 +161,15 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
             routes, times, solver, replans = rt.routes, rt.times, rt.solver, rt.replans
             sel = TourSelection(batteries=rt.first, rows=rt.rows, stop=rt.stop)
         else:
-            select = insert_views if cfg.selection == "insertion" else select_views
             # tours keep the model their defaults were calibrated with (session 18's): COLMAP's
             # initial pair was chosen for NBV and is a small share of a tour (README)
             u = make_utility(cfg.metric, imap, sc.seed, cfg.bound_floor_m, False)
-            sel = select(u, obs, legs, cfg.batteries, bound, cfg.complete_fraction, cfg.max_views, on_step)
+            if cfg.selection == "insertion":
+                sel = insert_views(u, obs, legs, cfg.batteries, bound, cfg.complete_fraction, cfg.max_views, on_step)
+            else:       # the interval photos of each leg flown are committed with its view
+                photos = _photos(cfg, imap, legs, heading, pitch)
+                sel = select_views(u, obs, legs, cfg.batteries, bound, cfg.complete_fraction, cfg.max_views,
+                                   on_step, photos=photos)
             routes, times, solver = order_batteries(legs, sel.batteries, cfg.batteries, cfg.solver)
             if cfg.metric != "fisher":      # its utility keeps its own map: the summary reports the paper's too
                 imap.add_observed(obs, [c for r in routes for c in r])
@@ -184,10 +189,25 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         routes, times, skipped = split_sequence(legs, range(len(P)))
         sel, solver = TourSelection(batteries=routes, stop="grid"), "grid order"
         imap.add((P[[c for r in routes for c in r]], R[[c for r in routes for c in r]]))
+    images, xP, xR, xh, xp = flight_images(legs, routes, vehicle.capture_s, _photos(cfg, imap, legs, heading, pitch))
+    if len(xP):     # every image's pose; the summary's map is that of every image taken
+        P, R = np.vstack([P, xP]), np.concatenate([R, xR])
+        heading, pitch = np.concatenate([heading, xh]), np.concatenate([pitch, xp])
+        agl_c = np.concatenate([agl_c, xP[:, 2] - terrain.height_at(xP[:, 0], xP[:, 1])])
+        imap = tour_map(cfg, terrain, camera)
+        taken = [c for b in images for c, _, _ in b]
+        imap.add((P[taken], R[taken]))
     return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
                 heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
                 solver=solver, imap=imap, agl_range=agl, fence=fence_polygon(terrain, checker.fence), skipped=skipped,
-                replans=replans)
+                replans=replans, images=images)
+
+
+def _photos(cfg: TourConfig, imap, legs, heading, pitch):
+    """The tour's :class:`IntervalPhotos` (None without ``--photo-interval``)."""
+    if cfg.photo_interval_s is None:
+        return None
+    return IntervalPhotos(imap, legs, heading, pitch, cfg.photo_interval_s)
 
 
 def tour_map(cfg: TourConfig, terrain, camera) -> InformationMap:
@@ -209,20 +229,20 @@ def flight_progress(cfg: TourConfig, plan) -> list[dict]:
     the ROI fraction with a bound below the completion bound and the mean bound."""
     imap = tour_map(cfg, plan["terrain"], plan["camera"])
     bound = complete_bound(cfg)
-    legs, cap = plan["legs"], plan["vehicle"].capture_s
-    used = [c for r in plan["routes"] for c in r]
+    cap = plan["vehicle"].capture_s
+    used = [c for b in plan["images"] for c, _, _ in b]
     obs = imap.observations((plan["P"][used], plan["R"][used]))
     # the Fisher planner's own measure (fisher-matched: the matched information); the baselines' the paper's
     own = cfg.planner == "fisher" and cfg.metric != "fisher"
     m = make_utility(cfg.metric, imap, initial_pair=False) if own else imap
     add = m.commit if own else m.add_observed
     rows, k, before = [], 0, 0.0
-    for b, (route, ft) in enumerate(zip(plan["routes"], plan["times"]), start=1):
-        for t in _arrivals(legs, route, cap):
+    for b, (images, ft) in enumerate(zip(plan["images"], plan["times"]), start=1):
+        for _, t, kind in images:       # a view's photo once its capture time is over
             add(obs, [k])
             k += 1
-            rows.append({"image": k, "battery": b, "t_s": before + t + cap, "complete": m.fraction_below(bound),
-                         "uncertainty": m.uncertainty()})
+            rows.append({"image": k, "battery": b, "t_s": before + t + (cap if kind == "view" else 0.0),
+                         "complete": m.fraction_below(bound), "uncertainty": m.uncertainty()})
         before += ft
     return rows
 
@@ -234,19 +254,9 @@ def _judge(cfg: TourConfig, plan) -> dict:
     from .common import make_fast_evaluator, metrics_row
     flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": 1.0}}   # the judges' default grid (1 m)
     ev = make_fast_evaluator(flat, plan["camera"])
-    used = [c for r in plan["routes"] for c in r]
+    used = [c for b in plan["images"] for c, _, _ in b]
     row, _ = metrics_row(ev, plan["P"][used], plan["R"][used], len(used), (cfg.accuracy_m,))
     return {"fast_precision": row["precision"], "fast_completeness": row["completeness"]}
-
-
-def _arrivals(legs: TourLegs, route, cap) -> list[float]:
-    t, out = float(legs.out_s[route[0]]), []
-    for k, c in enumerate(route):
-        if k:
-            t += float(legs.from_view(route[k - 1])[c])
-        out.append(t)
-        t += cap
-    return out
 
 
 def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Path:
@@ -268,15 +278,16 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
     prepare_run_dir(out, d, overwrite)
     legs, vehicle, terrain = plan["legs"], plan["vehicle"], plan["terrain"]
     rows, order = [], 0
-    for b, route in enumerate(plan["routes"], start=1):
-        for c, t in zip(route, _arrivals(legs, route, vehicle.capture_s)):
+    for b, (route, images) in enumerate(zip(plan["routes"], plan["images"]), start=1):
+        for c, t, kind in images:
             q = quaternion_from_matrix(plan["R"][c])
+            view = kind == "view"
             rows.append({"order": order, "battery": b, "x": plan["P"][c, 0], "y": plan["P"][c, 1],
                          "z": plan["P"][c, 2], "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
                          "heading_deg": plan["heading"][c], "gimbal_pitch_deg": plan["pitch"][c],
-                         "agl": plan["agl"][c], "t": t, "candidate": c,
-                         "transit_out_z": legs.z_transit[c] if c == route[0] else None,
-                         "transit_back_z": legs.z_transit[c] if c == route[-1] else None})
+                         "agl": plan["agl"][c], "t": t, "candidate": c if view else -1, "kind": kind,
+                         "transit_out_z": legs.z_transit[c] if view and c == route[0] else None,
+                         "transit_back_z": legs.z_transit[c] if view and c == route[-1] else None})
             order += 1
     flight = flight_progress(cfg, plan)
     bound = complete_bound(cfg)
@@ -296,7 +307,9 @@ def run_tour(cfg: TourConfig, out, overwrite: bool = False, on_step=None) -> Pat
     used = [c for r in plan["routes"] for c in r]
     safe = [plan["legs"].safe(legs.P[a][None], legs.P[b][None])[1][0] for r in plan["routes"]
             for a, b in zip(r[:-1], r[1:])]
-    summary = {"views": len(used), "batteries_used": len(plan["routes"]), "batteries": cfg.batteries,
+    summary = {"views": len(used), "images": len(rows), "interval_photos": len(rows) - len(used),
+               "photo_interval_s": cfg.photo_interval_s, "batteries_used": len(plan["routes"]),
+               "batteries": cfg.batteries,
                "flight_s": [float(t) for t in plan["times"]], "total_flight_s": float(sum(plan["times"])),
                "solver": plan["solver"], "stop": plan["selection"].stop, "crs": terrain.crs,
                "takeoff_xyz": [float(v) for v in home], "takeoff_latlon": [float(lat), float(lon)],

@@ -282,8 +282,11 @@ def log_step(sel: TourSelection, row: dict, measure, bound_m: float, complete_fr
 
 
 def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float, complete_fraction: float,
-                 max_views: int | None = None, on_step=None, start=None, exclude=None) -> TourSelection:
+                 max_views: int | None = None, on_step=None, start=None, exclude=None, photos=None) -> TourSelection:
     """Greedy selection by gain per second of flight (module docstring, step 3).
+
+    ``photos`` (:class:`~fisherview.planners.interval.IntervalPhotos`, optional): the interval photos of each leg flown
+    from view to view are committed with the view, so later gains and the stop know them.
 
     A replanning (:mod:`fisherview.planners.receding`) continues a battery in flight:
     ``start`` = (seconds since its take-off, candidate it is at), the first of the
@@ -329,10 +332,12 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
             t, cur = 0.0, None
             continue
         t += float(cost[best])
-        cur = best
+        prev, cur = cur, best
         avail[best] = False
         sel.batteries[-1].append(best)
         gains.commit(best, avail)
+        if photos is not None and prev is not None:
+            photos.commit(utility, gains, prev, best, avail)
         row = {"n_views": sum(map(len, sel.batteries)), "battery": len(sel.batteries), "candidate": best,
                "gain": float(g[best]), "cost_s": float(cost[best]), "gain_per_s": float(rate[best]),
                "battery_s": t + float(legs.back_s[best])}
