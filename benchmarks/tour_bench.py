@@ -19,8 +19,9 @@ checked equal to the cached gains), reference = set-up + ordering + steps x from
 step; and every step's gains of all candidates from the cached visibility (the selection
 before it recomputed only the changed ones), set-up + ordering + steps x cached step.
 
-Two more lines time one run each of ``--metric fisher-matched`` (the matched
-information, :mod:`fisherview.matching`) and of ``--selection insertion``
+Three more lines time one run each of ``--metric fisher-matched`` (the matched
+information, :mod:`fisherview.matching`), of the same with 1 s interval photos committed
+with each view (``--photo-interval 1``, :mod:`fisherview.planners.interval`) and of ``--selection insertion``
 (:mod:`fisherview.planners.insertion`) on the same case, against every step's gains of all
 candidates at the final map.
 
@@ -60,9 +61,11 @@ def _case(terrain):
     return camera, vehicle, checker, home, imap, agl
 
 
-def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0, metric="fisher", selection="nearest"):
+def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0, metric="fisher", selection="nearest",
+              photo_interval_s=None):
     """One timed planning: returns (stage times in s, the planning's objects)."""
     from fisherview.planners.insertion import insert_views
+    from fisherview.planners.interval import IntervalPhotos
     from fisherview.planners.tour import TourLegs, gimbal_candidates, order_batteries, select_views
     from fisherview.utilities import make_utility
     camera, vehicle, checker, home, imap, agl = _case(terrain)
@@ -80,7 +83,11 @@ def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0, metric="fishe
     obs = imap.observations((P, R))
     legs = TourLegs(vehicle, checker, home, P, heading)
     t1 = time.perf_counter()
-    sel = select_views_(utility, obs, legs, batteries, ACCURACY_M, 1.0, n_views)
+    if photo_interval_s is None:
+        sel = select_views_(utility, obs, legs, batteries, ACCURACY_M, 1.0, n_views)
+    else:       # the interval photos of each leg committed with its view
+        sel = select_views(utility, obs, legs, batteries, ACCURACY_M, 1.0, n_views,
+                           photos=IntervalPhotos(imap, legs, heading, pitch, photo_interval_s))
     t2 = time.perf_counter()
     routes, times, solver = order_batteries(legs, sel.batteries, batteries, "auto")
     t3 = time.perf_counter()
@@ -89,10 +96,11 @@ def plan_once(terrain, n_candidates, n_views, batteries=4, seed=0, metric="fishe
                         steps=calls[0], gains=gains, utility=utility)
 
 
-def _variant_line(terrain, metric, selection, label):
+def _variant_line(terrain, metric, selection, label, photo_interval_s=None):
     """One timed run of a variant of the case; reference: every step's gains of all
     candidates (the variant's utility, cached visibility) at the final map."""
-    stages, last = plan_once(terrain, 2000, 200, metric=metric, selection=selection)
+    stages, last = plan_once(terrain, 2000, 200, metric=metric, selection=selection,
+                             photo_interval_s=photo_interval_s)
     obs, g, u = last["obs"], last["gains"], last["utility"]
     ts = []
     for _ in range(3):
@@ -153,9 +161,11 @@ def bench_tour(results: dict, repeats: int = 3, terrain_of_area=None, ref_steps:
                     "tour_ratio_vs_all_cached_gains": ref_all / med,
                     "tour_select_s": stages["select"], "tour_order_s": stages["order"],
                     "tour_setup_s": stages["setup"], "tour_views": n, "tour_solver": last["solver"]})
-    for metric, selection, key in (("fisher-matched", "nearest", "tour_matched"),
-                                   ("fisher", "insertion", "tour_insertion")):
-        t, ref = _variant_line(terrain, metric, selection, f"tour: {metric}, {selection} selection")
+    for metric, selection, key, pi in (("fisher-matched", "nearest", "tour_matched", None),
+                                       ("fisher-matched", "nearest", "tour_matched_photos_1s", 1.0),
+                                       ("fisher", "insertion", "tour_insertion", None)):
+        label = f"tour: {metric}, {selection} selection" + (f", {pi:g} s interval photos" if pi else "")
+        t, ref = _variant_line(terrain, metric, selection, label, pi)
         results.update({f"{key}_s": t, f"{key}_ratio_vs_all_gains": ref / t})
     return results
 
