@@ -169,29 +169,30 @@ def cmd_table(a):
                   f"{np.mean([r[-1]['completeness'] for _, _, r in res]):.3f} / "
                   f"{np.mean([r[-1]['precision'] for _, _, r in res]):.3f} | {reach(0.8)} | {reach(0.9)} | "
                   f"{reach(0.95)} ({imgs95}) | {f'{np.mean(p95):.3f}' if p95 else '–'} |")
-        if "fisher" in per:
-            for base in [p for p in per if p != "fisher"]:
+        ref = a.base
+        if ref in per:
+            for base in [p for p in per if p != ref]:
                 for L in LEVELS:
                     # unpaired: the flights are independent (a baseline's views do not depend on the seed)
-                    f = [first(rows, L) for _, _, rows in per["fisher"]]
+                    f = [first(rows, L) for _, _, rows in per[ref]]
                     o = [first(rows, L) for _, _, rows in per[base]]
                     fr, orr = [x[1] for x in f if x], [x[1] for x in o if x]
                     if fr and orr:
                         r = ratio_text(*bootstrap_ratio(orr, fr), len(orr) < len(o), len(fr) < len(f))
-                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: {r} ({len(o)} / {len(f)} "
+                        ratios.append(f"{tdir.name}: {base} / {ref} time to {L:.0%}: {r} ({len(o)} / {len(f)} "
                                       f"flights; reached by {len(orr)} / {len(fr)})")
                     else:
-                        ratios.append(f"{tdir.name}: {base} / fisher time to {L:.0%}: reached by {len(orr)} of "
+                        ratios.append(f"{tdir.name}: {base} / {ref} time to {L:.0%}: reached by {len(orr)} of "
                                       f"{len(o)} / {len(fr)} of {len(f)} flights")
-                # equal flight time: completeness at fisher's end
+                # equal flight time: completeness at the reference's end
                 eq = []
-                for nm, s, rows in per["fisher"]:
+                for nm, s, rows in per[ref]:
                     other = [x for x in per[base] if x[0] == nm]
                     if other:
                         eq.append((rows[-1]["completeness"], at_time(other[0][2], rows[-1]["t_s"])))
                 if eq:
                     d = np.array([f - b for f, b in eq])
-                    ratios.append(f"{tdir.name}: at fisher's end time, fisher - {base} completeness "
+                    ratios.append(f"{tdir.name}: at {ref}'s end time, {ref} - {base} completeness "
                                   f"{d.mean():+.3f} (min {d.min():+.3f}, max {d.max():+.3f})")
     print()
     for line in ratios:
@@ -206,6 +207,7 @@ def main(argv=None):
     for q in (r, t):
         q.add_argument("--out", required=True)
         q.add_argument("--name", default="base")
+    t.add_argument("--base", default="fisher", help="the label the others are compared with")
     r.add_argument("--terrains", default="valley,slope,hinwil")
     r.add_argument("--seeds", default="0,1,2,3,4")
     r.add_argument("--planners", default="fisher,nadir-grid,oblique")
