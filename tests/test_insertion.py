@@ -82,4 +82,7 @@ def test_insertion_tour_from_the_command_line(tmp_path):
     assert main([*TOUR, "--selection", "insertion", "--batteries", "2", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     cfg = (out / "config.yaml").read_text()
-    assert "selection: insertion" in cfg and s["views"] > 0 and all(t <= 1500.0 + 1e-6 for t in s["flight_s"])
+    assert "selection: insertion" in cfg and all(t <= 1500.0 + 1e-6 for t in s["flight_s"])
+    # with tracks of three (the default metric) no single view gains after the first: the
+    # insertion selection then scores pairs, as the nearest one does, instead of stopping
+    assert s["views"] > 5      # it stopped after the first view before

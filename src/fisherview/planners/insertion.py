@@ -22,7 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..multirotor import leg_time_s
-from .tour import GainCache, TourLegs, TourSelection, completion_measure, log_step, refuse_unreachable
+from .tour import (GainCache, TourLegs, TourSelection, completion_measure, log_step, plateau_gains, refuse_unreachable,
+                   unfinished_area)
 
 __all__ = ["insert_views"]
 
@@ -121,8 +122,6 @@ def insert_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
             sel.stop = "views"
             break
         g = gains.current()
-        if n_sel == 0 and imap.n_views == 0 and not (g[avail] > 0).any():
-            g = coverage
         cost, where_r, where_k = R.insertions()
         if len(R.routes) < batteries:         # a new battery where no open one has room
             fresh = R.new_route_cost()
@@ -130,6 +129,12 @@ def insert_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
             cost = np.where(use_new, fresh, cost)
             where_r = np.where(use_new, len(R.routes), where_r)
             where_k = np.where(use_new, 0, where_k)
+        if not (g[avail] > 0).any():
+            if n_sel == 0 and imap.n_views == 0:
+                g = coverage
+            else:       # no single view gains (tracks of 3): best pairs, as select_views scores them
+                rank = unfinished_area(measure, obs, accuracy_m) / np.maximum(cost, 1e-9)
+                g = plateau_gains(utility, obs, avail & np.isfinite(cost), avail, np.where(np.isfinite(rank), rank, 0))
         ok = avail & (g > 0) & np.isfinite(cost)
         if not ok.any():
             sel.stop = "batteries" if (avail & (g > 0)).any() else "no gain"
