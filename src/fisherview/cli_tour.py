@@ -133,13 +133,15 @@ def cmd_tour(args):
     s = json.loads((out / "summary.json").read_text())
     flights = ", ".join(f"{t:.0f} s" for t in s["flight_s"])
     rh = f"; receding horizon, {s['replans']} replans" if s.get("receding") else ""
-    print(f"done: {s['planner']}, {s['views']} views on {s['batteries_used']} batteries ({flights}; "
+    photos = f" and {s['interval_photos']} interval photos" if s.get("interval_photos") else ""
+    print(f"done: {s['planner']}, {s['views']} views{photos} on {s['batteries_used']} batteries ({flights}; "
           f"ordered by {s['solver']}{rh}) -> {args.out}")
     print(f"area with a bound below {s['accuracy_m']:g} m: {s['complete_at_accuracy']:.1%}; mean bound "
           f"{s['uncertainty_m']:.3f} m; min clearance {s['min_clearance_m']:.1f} m")
     t = s.get("time_to_complete_s")
-    print(f"{s['complete_fraction']:.0%} predicted complete after " + (f"{t:.0f} s of flight, {s['images_to_complete']} "
-          "images" if t is not None else "no image of this tour")
+    print((f"{s['complete_fraction']:.0%} predicted complete after {t:.0f} s of flight, {s['images_to_complete']} images"
+           if t is not None else f"{s['complete_fraction']:.0%} predicted complete: not reached in this tour "
+           f"(it stopped: {s['stop']})")
           + (f"; fast judge: precision {s['fast_precision']:.3f}, completeness {s['fast_completeness']:.3f}"
              if "fast_precision" in s else ""))
     return 0
