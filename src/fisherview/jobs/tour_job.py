@@ -33,7 +33,7 @@ from ..multirotor import Multirotor
 from ..multirotor import world_from_camera_gimbal
 from ..planners.grid import five_direction_grids, nadir_grid
 from ..planners.insertion import insert_views
-from ..planners.interval import IntervalPhotos, flight_images
+from ..planners.interval import IntervalPhotos, flight_images, image_indices
 from ..planners.receding import receding_tour
 from ..planners.tour import TourLegs, TourSelection, gimbal_candidates, order_batteries, select_views, split_sequence
 from ..requirement import height_for_accuracy
@@ -195,7 +195,7 @@ def plan_tour(cfg: TourConfig, on_step=None) -> dict:
         heading, pitch = np.concatenate([heading, xh]), np.concatenate([pitch, xp])
         agl_c = np.concatenate([agl_c, xP[:, 2] - terrain.height_at(xP[:, 0], xP[:, 1])])
         imap = tour_map(cfg, terrain, camera)
-        taken = [c for b in images for c, _, _ in b]
+        taken = image_indices(images)
         imap.add((P[taken], R[taken]))
     return dict(terrain=terrain, camera=camera, vehicle=vehicle, checker=checker, home=home, P=P, R=R,
                 heading=heading, pitch=pitch, agl=agl_c, legs=legs, selection=sel, routes=routes, times=times,
@@ -230,7 +230,7 @@ def flight_progress(cfg: TourConfig, plan) -> list[dict]:
     imap = tour_map(cfg, plan["terrain"], plan["camera"])
     bound = complete_bound(cfg)
     cap = plan["vehicle"].capture_s
-    used = [c for b in plan["images"] for c, _, _ in b]
+    used = image_indices(plan["images"])
     obs = imap.observations((plan["P"][used], plan["R"][used]))
     # the Fisher planner's own measure (fisher-matched: the matched information); the baselines' the paper's
     own = cfg.planner == "fisher" and cfg.metric != "fisher"
@@ -254,7 +254,7 @@ def _judge(cfg: TourConfig, plan) -> dict:
     from .common import make_fast_evaluator, metrics_row
     flat = {**cfg.scenario.to_dict(), "evaluation": {"resolution": 1.0}}   # the judges' default grid (1 m)
     ev = make_fast_evaluator(flat, plan["camera"])
-    used = [c for b in plan["images"] for c, _, _ in b]
+    used = image_indices(plan["images"])
     row, _ = metrics_row(ev, plan["P"][used], plan["R"][used], len(used), (cfg.accuracy_m,))
     return {"fast_precision": row["precision"], "fast_completeness": row["completeness"]}
 

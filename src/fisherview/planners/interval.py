@@ -13,7 +13,7 @@ import numpy as np
 
 from ..multirotor import interval_photos, world_from_camera_gimbal
 
-__all__ = ["IntervalPhotos", "flight_images"]
+__all__ = ["IntervalPhotos", "flight_images", "image_indices"]
 
 
 class IntervalPhotos:
@@ -40,10 +40,7 @@ class IntervalPhotos:
             return 0
         eo = self.imap.observations((P, R))
         utility.commit(eo, np.arange(len(t)))
-        if gains.local:
-            seen = np.zeros(len(gains.utility.imap.area_w.ravel()))
-            seen[eo.cells] = 1.0
-            gains.dirty |= (gains.obs.cell_sums(seen) > 0) & avail
+        gains.touched(eo.cells, avail)
         return len(t)
 
 
@@ -72,3 +69,8 @@ def flight_images(legs, routes, capture_s: float, photos: IntervalPhotos | None 
         images.append(out)
     return (images, np.array(xP).reshape(-1, 3), np.array(xR).reshape(-1, 3, 3), np.array(xh, dtype=np.float64),
             np.array(xp, dtype=np.float64))
+
+
+def image_indices(images) -> list[int]:
+    """The pose indices of :func:`flight_images`' ``images``, in flight order."""
+    return [c for battery in images for c, _, _ in battery]

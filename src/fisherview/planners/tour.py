@@ -239,6 +239,14 @@ class GainCache:
         if self.local:
             self.dirty |= self.obs.sharing(best) & avail
 
+    def touched(self, cells, avail):
+        """Mark for recomputing the ``avail`` candidates that observe any of ``cells`` (flat
+        window indices), after something else was committed there."""
+        if self.local:
+            seen = np.zeros(self.utility.imap.area_w.size)
+            seen[cells] = 1.0
+            self.dirty |= (self.obs.cell_sums(seen) > 0) & avail
+
 
 def completion_measure(utility):
     """The map the completion test and the logged bound read: the utility's own when it
