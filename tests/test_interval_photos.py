@@ -230,3 +230,101 @@ def test_an_impossible_interval_is_refused(tmp_path, capsys, value):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "--photo-interval must be at least 0.7 s" in err[0]
     assert not out.exists()
+
+
+def _world(crs, lat, lon):
+    from pyproj import Transformer
+    x, y = Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(np.asarray(lon), np.asarray(lat))
+    return np.column_stack([x, y])
+
+
+def _fly_timers(W, timer, views, S):
+    """The photos a camera timer takes on the exported waypoints ``W`` ((n, 3), world
+    frame; ``timer`` (n,) seconds or NaN) when the aircraft flies each view-to-view leg
+    as the tour's model does (evenly, in the planned leg time): a photo every S seconds
+    after the timer's waypoint until the next waypoint."""
+    vx = np.array([[float(r[q]) for q in "xyz"] for r in views])
+    out = []
+    for k in np.flatnonzero(~np.isnan(timer)):
+        a = int(np.argmin(np.linalg.norm(vx - W[k], axis=1)))           # the view starting the leg
+        assert np.linalg.norm(vx[a] - W[k]) < 0.05
+        b = next(j for j in range(a + 1, len(views)) if views[j]["kind"] == "view")
+        shots = views[a + 1:b]
+        T = float(views[b]["t"]) - (float(shots[0]["t"]) - S)
+        speed = np.linalg.norm(vx[b] - vx[a]) / T                          # along the straight leg
+        seg = np.linalg.norm(W[k + 1] - W[k])
+        j = 1
+        while j * S * speed < seg:
+            out.append(W[k] + (j * S * speed / seg) * (W[k + 1] - W[k]))
+            j += 1
+    return np.array(out).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("fmt", ["dji-wpml", "litchi"])
+def test_timer_exports_take_the_planned_interval_photos(photo_run, tmp_path, fmt):
+    """Exported as the camera's timer, the missions photograph every view at a waypoint,
+    and the timers, flown as planned, take the planned interval photos where the tour put
+    them, no more."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+    views = _rows(photo_run / "views.csv")
+    s = json.loads((photo_run / "summary.json").read_text())
+    z0 = s["takeoff_xyz"][2]
+    out = tmp_path / fmt
+    assert main(["export", str(photo_run), "--format", fmt, "--interval-photos", "timer", "--out", str(out)]) == 0
+    man = json.loads((out / "missions.json").read_text())
+    assert man["interval_photos"] == "timer" and man["photo_interval_s"] == 2.0
+    for b in sorted({r["battery"] for r in views}):
+        rs = [r for r in views if r["battery"] == b]
+        files = [f for f in man["files"] if f["battery"] == int(b)]
+        W, timer, photo = [], [], []
+        for f in files:
+            if fmt == "litchi":
+                with open(out / f["file"], newline="") as fh:
+                    rows = list(csv.DictReader(fh))
+                assert len(rows) <= 99
+                xy = _world(s["crs"], [float(r["latitude"]) for r in rows], [float(r["longitude"]) for r in rows])
+                z = [float(r["altitude(m)"]) + z0 for r in rows]
+                t = [float(r["photo_timeinterval"]) for r in rows]
+                ph = [r["actiontype1"] == "1" for r in rows]
+            else:
+                with zipfile.ZipFile(out / f["file"]) as zf:
+                    root = ET.fromstring(zf.read("wpmz/waylines.wpml"))
+                K, WP = "{http://www.opengis.net/kml/2.2}", "{http://www.dji.com/wpmz/1.0.2}"
+                marks = root.findall(f"{K}Document/{K}Folder/{K}Placemark")
+                ll = np.array([[float(v) for v in p.find(f"{K}Point/{K}coordinates").text.split(",")] for p in marks])
+                xy = _world(s["crs"], ll[:, 1], ll[:, 0])
+                z = [float(p.find(f"{WP}executeHeight").text) + z0 for p in marks]
+                t, ph = [], []
+                for p in marks:
+                    trig = {g.find(f"{WP}actionTrigger/{WP}actionTriggerType").text:
+                            g.find(f"{WP}actionTrigger/{WP}actionTriggerParam") for g in p.findall(f"{WP}actionGroup")}
+                    t.append(float(trig["multipleTiming"].text) if "multipleTiming" in trig else -1)
+                    ph.append("reachPoint" in trig)
+            Wf = np.column_stack([xy, z])
+            skip = 1 if W else 0                      # a part starts where the previous ended
+            W += list(Wf[skip:])
+            timer += [x if x > 0 else np.nan for x in t[skip:]]
+            photo += ph[skip:]
+        W, timer = np.array(W), np.array(timer)
+        vs = [r for r in rs if r["kind"] == "view"]
+        shot = W[np.array(photo)]
+        np.testing.assert_allclose(shot, [[float(r[q]) for q in "xyz"] for r in vs], atol=0.02)
+        planned = np.array([[float(r[q]) for q in "xyz"] for r in rs if r["kind"] == "interval"]).reshape(-1, 3)
+        flown = _fly_timers(W, timer, rs, 2.0)
+        assert len(flown) == len(planned) > 0
+        np.testing.assert_allclose(flown, planned, atol=0.05)
+    assert sum(f["photo_waypoints"] for f in man["files"]) == sum(r["kind"] == "view" for r in views)
+
+
+def test_a_plan_takes_no_timer_and_litchi_takes_timers_by_default(photo_run, tmp_path, capsys):
+    out = tmp_path / "qgc"
+    assert main(["export", str(photo_run), "--format", "qgc-plan", "--interval-photos", "timer",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "as waypoints, not as a camera timer" in err[0]
+    assert not out.exists()
+    assert main(["export", str(photo_run), "--format", "litchi", "--out", str(tmp_path / "l")]) == 0
+    man = json.loads((tmp_path / "l" / "missions.json").read_text())
+    assert man["interval_photos"] == "timer" and sum(f["timers"] for f in man["files"]) > 0
+    assert "stops at every waypoint with a photo action" in man["litchi_note"]

@@ -9,10 +9,13 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pyproj import Transformer
 
 from fisherview.errors import InputError
-from fisherview.io.missions import Mission, write_mission
+from fisherview.io.litchi import litchi_parts
+from fisherview.io.missions import Mission, qgc_plan_text, write_mission
 
 CRS = "EPSG:32632"
 KML = "{http://www.opengis.net/kml/2.2}"
@@ -265,3 +268,118 @@ def test_bad_missions_are_refused():
         mission(heading_deg=[0.0])
     with pytest.raises(InputError, match="speed"):
         mission(speed_mps=0)
+
+
+# ------------------------------------------------------------------ timers and Litchi's limits
+def walk(n, seed=0, step=(5.0, 30.0), timers_every=3):
+    """A mission of ``n`` waypoints a random 5-30 m apart, photos at most of them and a
+    camera timer on every ``timers_every``-th leg."""
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(*step, n - 1)
+    ang = rng.uniform(0, 2 * np.pi, n - 1)
+    xy = np.vstack([[0, 0], np.cumsum(np.column_stack([d * np.cos(ang), d * np.sin(ang)]), axis=0)])
+    P = np.column_stack([X0 + xy[:, 0], Y0 + xy[:, 1], 1700 + rng.uniform(-5, 5, n)])
+    timer = np.where(np.arange(n) % timers_every == 1, 1.5, np.nan)
+    timer[-1] = np.nan
+    return Mission(crs=CRS, takeoff_xyz=(X0, Y0, 1650.0), positions=P, heading_deg=rng.uniform(0, 360, n),
+                   gimbal_pitch_deg=rng.uniform(-90, -30, n), capture=rng.random(n) < 0.8, photo_interval_s=timer,
+                   vertical_datum="AMSL")
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 400), cap=st.integers(2, 120), seed=st.integers(0, 10_000))
+def test_litchi_parts_cut_a_mission_into_pieces_that_fly_the_same(n, cap, seed):
+    m = walk(n, seed)
+    parts = litchi_parts(m, cap)
+    assert all(2 <= len(p.positions) <= cap for p in parts) or (len(parts) == 1 and n <= cap)
+    # consecutive parts share their boundary waypoint; together they are the mission
+    for a, b in zip(parts, parts[1:]):
+        np.testing.assert_array_equal(a.positions[-1], b.positions[0])
+        assert not b.capture[0] and not a.timers[-1]
+    joined = np.vstack([parts[0].positions] + [p.positions[1:] for p in parts[1:]])
+    np.testing.assert_array_equal(joined, m.positions)
+    # every photo and every timer once, at the same waypoint
+    cap_j = np.concatenate([parts[0].capture] + [p.capture[1:] for p in parts[1:]])
+    np.testing.assert_array_equal(cap_j, m.capture)
+    starts = np.cumsum([0] + [len(p.positions) - 1 for p in parts[:-1]])
+    timers = np.zeros(n, bool)
+    for s0, p in zip(starts, parts):
+        idx = s0 + np.flatnonzero(p.timers)
+        assert not timers[idx].any()
+        timers[idx] = True
+        np.testing.assert_array_equal(p.photo_interval_s[p.timers], m.photo_interval_s[idx])
+    np.testing.assert_array_equal(timers, m.timers)
+
+
+def test_litchi_export_of_more_than_99_waypoints_is_refused_unless_cut(tmp_path):
+    m = walk(150)
+    with pytest.raises(InputError, match="at most 99 waypoints"):
+        write_mission(tmp_path / "m.csv", m, "litchi")
+    assert not list(tmp_path.iterdir())
+    parts = litchi_parts(m)
+    assert [len(p.positions) for p in parts] == [99, 52]
+    for k, p in enumerate(parts):
+        write_mission(tmp_path / f"m{k}.csv", p, "litchi")
+        with open(tmp_path / f"m{k}.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        timers = [float(r["photo_timeinterval"]) for r in rows]
+        np.testing.assert_allclose([t if t > 0 else np.nan for t in timers], p.photo_interval_s)
+        assert sum(r["actiontype1"] == "1" for r in rows) == p.capture.sum()
+
+
+def test_litchi_long_legs_get_transit_waypoints_and_close_ones_are_refused():
+    P = [[X0, Y0, 1700], [X0 + 4500, Y0, 1700], [X0 + 4500, Y0 + 100, 1720]]
+    m = Mission(crs=CRS, takeoff_xyz=(X0, Y0, 1650.0), positions=P, heading_deg=[350, 30, 90],
+                gimbal_pitch_deg=[-90, -60, -45], capture=[True, True, True], vertical_datum="AMSL")
+    (out,) = litchi_parts(m)
+    assert len(out.positions) == 5                                 # 4,500 m in three pieces of 1,500 m
+    d = np.linalg.norm(np.diff(out.positions, axis=0), axis=1)
+    assert d.max() <= 2000 and np.allclose(d[:3], 1500)
+    np.testing.assert_allclose(out.heading_deg[:4], [350, 3 + 1 / 3, 16 + 2 / 3, 30])   # the short way, evenly
+    np.testing.assert_allclose(out.gimbal_pitch_deg[:4], [-90, -80, -70, -60])
+    assert out.capture.tolist() == [True, False, False, True, True]
+    near = Mission(crs=CRS, takeoff_xyz=(X0, Y0, 1650.0), positions=[[X0, Y0, 1700], [X0 + 0.3, Y0, 1700]],
+                   heading_deg=[0, 90], gimbal_pitch_deg=[-90, -90], capture=[True, True], vertical_datum="AMSL")
+    with pytest.raises(InputError, match="0.5 m apart.*0.30 m"):
+        litchi_parts(near)
+
+
+def test_mission_timers_are_checked():
+    with pytest.raises(InputError, match="last waypoint"):
+        mission(photo_interval_s=[np.nan] * 6 + [2.0])
+    with pytest.raises(InputError, match="positive"):
+        mission(photo_interval_s=[np.nan, -1.0] + [np.nan] * 5)
+    with pytest.raises(InputError, match="photo_interval_s has 2 values"):
+        mission(photo_interval_s=[1.0, np.nan])
+    with pytest.raises(InputError, match="as waypoints, not as a camera timer"):
+        qgc_plan_text(mission(photo_interval_s=[np.nan, 2.0] + [np.nan] * 5))
+
+
+def test_dji_timers_are_equal_time_captures_over_their_leg_with_an_even_gimbal(tmp_path):
+    timer = [np.nan, 2.0, np.nan, np.nan, 1.0, np.nan, np.nan]
+    m = mission(photo_interval_s=timer)
+    write_mission(tmp_path / "m.kmz", m, "dji-wpml")
+    for root in read_kmz(tmp_path / "m.kmz"):
+        marks = root.findall(f"{KML}Document/{KML}Folder/{KML}Placemark")
+        ids, timed, evenly = [], {}, {}
+        for p in marks:
+            k = int(wp(p, "index").text)
+            for g in p.findall(f"{WPML}actionGroup"):
+                ids.append(int(wp(g, "actionGroupId").text))
+                start, end = int(wp(g, "actionGroupStartIndex").text), int(wp(g, "actionGroupEndIndex").text)
+                assert start == k
+                trig = wp(g, "actionTrigger")
+                kind = wp(trig, "actionTriggerType").text
+                funcs = [wp(a, "actionActuatorFunc").text for a in g.findall(f"{WPML}action")]
+                if kind == "multipleTiming":
+                    assert end == k + 1 and funcs == ["takePhoto"]
+                    timed[k] = float(wp(trig, "actionTriggerParam").text)
+                elif kind == "betweenAdjacentPoints":
+                    assert end == k + 1 and funcs == ["gimbalEvenlyRotate"]
+                    a = g.find(f"{WPML}action/{WPML}actionActuatorFuncParam")
+                    evenly[k] = float(wp(a, "gimbalPitchRotateAngle").text)
+                else:
+                    assert kind == "reachPoint" and end == k and m.capture[k]
+        assert len(ids) == len(set(ids))                       # unique in the file
+        assert timed == {1: 2.0, 4: 1.0}
+        assert evenly == {k: m.gimbal_pitch_deg[k + 1] for k in (1, 2, 4, 5)}   # timed legs and the legs after

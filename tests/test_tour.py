@@ -206,7 +206,7 @@ def test_tour_exports_read_back(tour_run, tmp_path):
         for f in man["files"]:
             wp = _waypoints(out / f["file"], fmt, z0)
             shot = [w for w in wp if w[3]]
-            assert len(shot) == f["views"]
+            assert len(shot) == f["photo_waypoints"] and f["timers"] == 0
             # transits: start and end above the take-off point, no lower than the first / last photo
             for end, photo in ((wp[0], shot[0]), (wp[-1], shot[-1])):
                 assert not end[3] and end[0] == pytest.approx(hlat, abs=1e-7) and end[1] == pytest.approx(hlon, abs=1e-7)

@@ -116,6 +116,9 @@ def add_tour_export_options(s):
     s.add_argument("--autopilot", default="px4", choices=["px4", "ardupilot"], help="qgc-plan: firmware type")
     s.add_argument("--drone", default=None, choices=["m3e", "m30"], help="dji-wpml: the aircraft (default: the "
                                                                          "camera preset's)")
+    s.add_argument("--interval-photos", default="auto", choices=["auto", "waypoints", "timer"],
+                   help="a tour's interval photos: a waypoint each (default for dji-wpml and qgc-plan) or the camera's "
+                        "timer (dji-wpml, litchi; default for litchi)")
 
 
 def cmd_tour(args):
@@ -150,6 +153,6 @@ def cmd_tour(args):
 def export_tour_run(args) -> int:
     from .io.tour_export import export_tour
     out = export_tour(Path(args.run_dir), args.format, Path(args.out), args.vertical_datum, args.geoid_undulation,
-                      args.dji_height_mode, args.autopilot, args.drone)
+                      args.dji_height_mode, args.autopilot, args.drone, args.interval_photos)
     print(f"wrote {out}")
     return 0
