@@ -154,5 +154,16 @@ def export_tour_run(args) -> int:
     from .io.tour_export import export_tour
     out = export_tour(Path(args.run_dir), args.format, Path(args.out), args.vertical_datum, args.geoid_undulation,
                       args.dji_height_mode, args.autopilot, args.drone, args.interval_photos)
-    print(f"wrote {out}")
+    import json
+    import sys
+    man = json.loads((out / "missions.json").read_text(encoding="utf-8"))
+    files = man["files"]
+    split = sorted({f["battery"] for f in files if "part" in f})
+    if split:
+        print(f"note: battery {', '.join(map(str, split))} in parts of at most 99 waypoints (Litchi's limit); start "
+              f"each part where the previous ended (missions.json)", file=sys.stderr)
+    timers = sum(f.get("timers", 0) for f in files)
+    print(f"wrote {out}: {len(files)} file{'s' if len(files) != 1 else ''}, "
+          f"{sum(f['photo_waypoints'] for f in files)} photo waypoints"
+          + (f", {timers} camera timers of {man['photo_interval_s']:g} s" if timers else ""))
     return 0
