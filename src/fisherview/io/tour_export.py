@@ -77,6 +77,8 @@ def timer_waypoints(rows, interval_s: float):
         b = rows[j]
         t_leave = float(shots[0]["t"]) - interval_s          # the first photo is one interval after leaving a
         T_leg = float(b["t"]) - t_leave
+        if not T_leg > 0:                                     # not a leg of the tour's model: no end point
+            continue
         f = (float(shots[-1]["t"]) + 0.5 * interval_s - t_leave) / T_leg
         x, h, g = _interp(a, b, f)
         A, B = np.array(P[-1]), np.array([float(b[k]) for k in ("x", "y", "z")])
