@@ -38,7 +38,7 @@ dji-mavic3e:
   sensor_width_mm: 17.3
   focal_mm: 12.3
   # gimbal pitch range of the aircraft (DJI WPML common elements: M3E [-90, 35]);
-  # dji_wpml: the WPML drone / payload enums to write (io/missions.py DJI_DRONES)
+  # dji_wpml: the WPML drone / payload enums to write (io/wpml.py DJI_DRONES)
   gimbal_pitch_min_deg: -90.0
   gimbal_pitch_max_deg: 35.0
   dji_wpml: m3e
