@@ -150,6 +150,35 @@ def test_evaluate_and_validate_cli(nbv_run):
     assert "Spearman" in v.stdout and (nbv_run / "validate_fast.csv").is_file()
 
 
+def test_the_fast_judge_takes_the_image_scale(nbv_run, tmp_path):
+    """--image-scale makes the fast judge model the camera at that resolution (what COLMAP
+    renders), recorded in the table; the default is the camera's own."""
+    import csv
+    import shutil
+
+    from fisherview.jobs.common import make_fast_evaluator
+    from fisherview.jobs.evaluate_job import judged_config, load_views
+    from fisherview.scenario import camera_from_config
+    d = tmp_path / "nbv"
+    shutil.copytree(nbv_run, d)
+    cfg, (P, R) = judged_config(d), load_views(d)
+    expect = {}
+    for scale in (1.0, 0.25):
+        cam = camera_from_config(cfg["camera"])
+        ev = make_fast_evaluator(cfg, cam.scaled(scale) if scale != 1 else cam)
+        m = ev.evaluate(P, R, e_max=(1.0,))[0][0]
+        expect[scale] = (m.completeness, m.n_reconstructed)
+        p = run_cli("evaluate", d, "--evaluator", "fast", "--every", "100", "--emax", "1.0", "--image-scale",
+                    str(scale), "--quiet")
+        assert p.returncode == 0, p.stderr
+        with open(d / "eval_fast.csv", newline="") as fh:
+            (row,) = list(csv.DictReader(fh))
+        assert float(row["image_scale"]) == scale
+        assert float(row["completeness"]) == pytest.approx(expect[scale][0], abs=1e-12)
+        assert int(row["n_reconstructed"]) == expect[scale][1]
+    assert expect[0.25][1] < expect[1.0][1]          # a quarter of the pixels reconstructs less
+
+
 def test_validate_a_prefix_of_the_flight(nbv_run):
     """--images N bounds and judges the first N images only, into files of their own:
     the whole flight's are untouched, and the prefix's judge equals evaluate --max-images N."""

@@ -23,7 +23,8 @@ class EvaluateConfig(Config):
     max_images: int | None = None
     """Only the first N images; None: all."""
     image_scale: float = 1.0
-    """Render at this fraction of the camera resolution, in (0, 1]."""
+    """Judge images at this fraction of the camera resolution, in (0, 1]: COLMAP renders
+    them so, the fast judge models that camera (to compare the two at one resolution)."""
     e_max: tuple[float, ...] = (1.0,)
     """Error thresholds, metres."""
     poses: str = "estimated"

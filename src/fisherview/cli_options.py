@@ -135,7 +135,9 @@ EVALUATE = [
     Opt("--evaluator", "evaluator", dict(choices=["fast", "colmap"], help="judge")),
     Opt("--every", "every", dict(type=int, help="evaluate every N images")),
     Opt("--max-images", "max_images", dict(type=int, help="only the first N images")),
-    Opt("--image-scale", "image_scale", dict(type=float, help="render at this fraction of the resolution")),
+    Opt("--image-scale", "image_scale", dict(type=float, help="judge images at this fraction of the camera's "
+                                                               "resolution (COLMAP renders them so; the fast judge "
+                                                               "models that camera)")),
     Opt("--emax", "e_max", dict(type=float, nargs="+", help="error thresholds, metres"), from_cfg=list),
     Opt("--poses", "poses", dict(choices=["estimated", "known"],
                                  help="COLMAP poses: estimated from the images + GNSS alignment, or the truth "

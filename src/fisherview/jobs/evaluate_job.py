@@ -84,7 +84,9 @@ def view_velocities(run_dir: Path, P):
 
 def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = True, suffix: str = "") -> Path:
     """Judge the views of the run folder ``run_dir`` with ``cfg_eval.evaluator`` every
-    ``cfg_eval.every`` images; writes ``eval_<evaluator><suffix>.csv`` (one row per image
+    ``cfg_eval.every`` images, both judges at ``cfg_eval.image_scale`` of the camera's
+    resolution (COLMAP renders the images at it; the fast judge models that camera);
+    writes ``eval_<evaluator><suffix>.csv`` (one row per image
     count and e_max), ``error_map_<evaluator><suffix>.png`` and ``error_<evaluator><suffix>.npy``
     (the final error map on the evaluation grid) into ``run_dir`` and returns it."""
     run_dir = Path(run_dir)
@@ -102,7 +104,8 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
     rows = []
     if evaluator == "fast":
         from .common import make_fast_evaluator
-        ev = make_fast_evaluator(cfg, camera)
+        # the same resolution as COLMAP would render: --image-scale predicts that judge
+        ev = make_fast_evaluator(cfg, camera.scaled(image_scale) if image_scale != 1 else camera)
         X, nobs, _ = ev.reconstruct(P, R)
         if nobs.max() == 0:
             raise InputError("the views see nothing of the region of interest")
@@ -134,7 +137,9 @@ def run_evaluate(cfg_eval: EvaluateConfig, run_dir: Path, show_progress: bool = 
                 adv()
     else:
         raise InputError(f"unknown evaluator {evaluator!r}; choose fast or colmap")
-    cols = ["n_images", "e_max", "precision", "completeness", "fscore", "n_reconstructed", "n_roi"]
+    for r in rows:
+        r["image_scale"] = image_scale
+    cols = ["n_images", "e_max", "precision", "completeness", "fscore", "n_reconstructed", "n_roi", "image_scale"]
     if evaluator == "colmap":
         cols += ["n_points", "poses", "registered_fraction", "align_rms_m", "camera_rms_m"]
     write_csv(run_dir / f"eval_{evaluator}{suffix}.csv", cols, rows)
