@@ -3,6 +3,7 @@ selection by gain per second, battery splitting, ordering, safety, bad input, mi
 
 import csv
 import json
+import math
 import zipfile
 from xml.etree import ElementTree as ET
 
@@ -54,10 +55,10 @@ class FixedGains:
         self.g[idx] = 0.0
 
 
-def flat_setup(P, battery_s=400.0, heading=None):
+def flat_setup(P, battery_s=400.0, heading=None, descent_rate_mps=5.0):
     terrain = Terrain.flat((0, 0, 2000, 2000), 10.0, 500.0, crs="EPSG:32632")
     checker = SafetyChecker(terrain, SafetyLimits(clearance_m=20.0, max_agl_m=200.0, geofence_margin_m=0.0))
-    v = Multirotor(cruise_speed_mps=10.0, acceleration_mps2=2.0, climb_rate_mps=5.0, descent_rate_mps=5.0,
+    v = Multirotor(cruise_speed_mps=10.0, acceleration_mps2=2.0, climb_rate_mps=5.0, descent_rate_mps=descent_rate_mps,
                    battery_s=battery_s, hover_s=2.0)
     P = np.asarray(P, float)
     h = np.zeros(len(P)) if heading is None else np.asarray(heading, float)
@@ -97,10 +98,10 @@ def test_two_opt_untangles_a_route():
     assert route == [0, 2, 1, 3]          # out along the line and back from its far end
 
 
-@pytest.mark.parametrize("solver", ["2-opt", "ortools"])
+@pytest.mark.parametrize("solver", ["2-opt", "ortools", "pyvrp", "auto"])
 def test_ordering_keeps_every_view_within_the_batteries(solver):
-    if solver == "ortools":
-        pytest.importorskip("ortools")
+    if solver in ("ortools", "pyvrp"):
+        pytest.importorskip(solver)
     rng = np.random.default_rng(1)
     P = np.column_stack([rng.uniform(600, 1400, 14), rng.uniform(600, 1400, 14), rng.uniform(580, 650, 14)])
     v, legs = flat_setup(P, battery_s=500.0, heading=rng.uniform(0, 360, 14))
@@ -112,7 +113,55 @@ def test_ordering_keeps_every_view_within_the_batteries(solver):
     greedy_t = sum(legs.out_s[b[0]] + legs.back_s[b[-1]] + v.hover_s * len(b) + sum(T[a, c] for a, c in
                                                                                      zip(b[:-1], b[1:]))
                    for b in greedy)
-    assert sum(times) <= greedy_t + 1e-6 and used in (solver, "greedy")
+    assert sum(times) <= greedy_t + 1e-6 and used in ((solver, "greedy") if solver != "auto" else ("pyvrp", "greedy"))
+
+
+def _brute_force(legs, n, cap, budget, batteries):
+    """The shortest total flight over every order of views 0..n-1 and every cut of it
+    into at most ``batteries`` flights within ``budget`` (the obvious reference)."""
+    import itertools
+    T = legs.between(np.arange(n))
+
+    def flight(r):
+        return legs.out_s[r[0]] + legs.back_s[r[-1]] + cap * len(r) + sum(T[a, b] for a, b in zip(r[:-1], r[1:]))
+    best = math.inf
+    for perm in itertools.permutations(range(n)):
+        for cuts in itertools.product((False, True), repeat=n - 1):
+            routes, cur = [], [perm[0]]
+            for c, k in zip(cuts, perm[1:]):
+                if c:
+                    routes.append(cur)
+                    cur = [k]
+                else:
+                    cur.append(k)
+            routes.append(cur)
+            ts = [flight(r) for r in routes]
+            if len(routes) <= batteries and max(ts) <= budget + 1e-9:
+                best = min(best, sum(ts))
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pyvrp_finds_the_shortest_flights_of_a_small_tour(seed):
+    """PyVRP's routes against every order and split of six views into two batteries
+    (headings, and climbs faster than descents: an asymmetric matrix from the multirotor
+    model): as short as the best, within the centisecond rounding, and the same on a
+    second run."""
+    pytest.importorskip("pyvrp")
+    from fisherview.planners.routing import pyvrp_routes
+    rng = np.random.default_rng(seed)
+    P = np.column_stack([rng.uniform(600, 1400, 6), rng.uniform(600, 1400, 6), rng.uniform(560, 700, 6)])
+    v, legs = flat_setup(P, battery_s=420.0, heading=rng.uniform(0, 360, 6), descent_rate_mps=1.5)
+    idx = np.arange(6)
+    T = legs.between(idx)
+    runs = [pyvrp_routes(idx, T, legs.out_s, legs.back_s, v.capture_s, v.battery_s, 2) for _ in range(2)]
+    assert runs[0] == runs[1]
+    routes = runs[0]
+    assert sorted(c for r in routes for c in r) == list(range(6)) and len(routes) <= 2
+    total = sum(legs.out_s[r[0]] + legs.back_s[r[-1]] + v.capture_s * len(r)
+                + sum(T[a, b] for a, b in zip(r[:-1], r[1:])) for r in routes)
+    best = _brute_force(legs, 6, v.capture_s, v.battery_s, 2)
+    assert math.isfinite(best) and total == pytest.approx(best, abs=0.01 * 8)
 
 
 def test_unsafe_legs_are_never_flown():

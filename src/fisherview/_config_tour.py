@@ -204,7 +204,8 @@ class TourConfig(Config):
     evaluator: str = "none"
     """``fast``: judge the views with the fast evaluator (precision / completeness at the accuracy)."""
     solver: str = "auto"
-    """Ordering: ``auto`` (OR-Tools when installed, else 2-opt), ``ortools``, ``2-opt``."""
+    """Ordering: ``auto`` (PyVRP, else OR-Tools when PyVRP is missing, else 2-opt), ``pyvrp``,
+    ``ortools``, ``2-opt``."""
     receding: bool = False
     """Receding horizon (:mod:`fisherview.planners.receding`): replan after each battery from the views flown."""
     replan_every: int | None = None
@@ -273,8 +274,8 @@ class TourConfig(Config):
                              "nearest); drop --receding / --replan-every or use --selection nearest")
         if self.evaluator not in ("none", "fast"):
             raise InputError(f"unknown evaluator {self.evaluator!r}; choose none or fast")
-        if self.solver not in ("auto", "ortools", "2-opt"):
-            raise InputError(f"unknown solver {self.solver!r}; choose auto, ortools or 2-opt")
+        if self.solver not in ("auto", "pyvrp", "ortools", "2-opt"):
+            raise InputError(f"unknown solver {self.solver!r}; choose auto, pyvrp, ortools or 2-opt")
         if not isinstance(self.receding, bool):
             raise InputError(f"receding must be true or false, got {self.receding!r}")
         if self.replan_every is not None and (isinstance(self.replan_every, bool) or

@@ -15,7 +15,7 @@ ordering). Then, repeatedly:
    where it is with the time it has left, then the remaining batteries) on a copy of the
    map, and ordered again: the rest of the battery in flight by a 2-opt that keeps its
    start at the aircraft's position (the first leg safety-checked), the later batteries
-   by :func:`~fisherview.planners.tour.order_batteries` (OR-Tools or 2-opt).
+   by :func:`~fisherview.planners.tour.order_batteries` (PyVRP, OR-Tools or 2-opt).
 
 A utility with its own map (``fisher-matched``) gathers into that map too, and it is the
 completion test's. It stops when the gathered map reaches the completion fraction, at

@@ -32,10 +32,11 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
 4. **Ordering** (:func:`order_batteries`): the selected views are routed again as a
    vehicle-routing problem (one vehicle per battery, a time dimension whose capacity is
    the battery's flight time, the take-off point as depot, unsafe legs forbidden) with
-   Google OR-Tools' routing solver (deterministic: cheapest-arc start, greedy-descent
-   local search, no time limit). Without OR-Tools each battery's greedy order is improved
-   by an asymmetric 2-opt over the travel-time matrix instead. The result replaces the
-   greedy batteries only when it visits every view and is not longer.
+   PyVRP (a fixed number of iterations from a fixed seed: the same routes everywhere),
+   or Google OR-Tools' routing solver when PyVRP is missing (:mod:`.routing`, where the
+   choice was measured). Without either, each battery's greedy order is improved by an
+   asymmetric 2-opt over the travel-time matrix instead. The result replaces the greedy
+   batteries only when it visits every view and is not longer.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from ..errors import InputError
 from ..multirotor import Multirotor, leg_time_s, travel_time_matrix, world_from_camera_gimbal
 from ..nbv import PLATEAU_SHORTLIST, best_pair_gains, nbv_candidates
 from ..safety import SafetyChecker, _path_ok
+from .routing import ortools_routes, pyvrp_routes, two_opt
 
 __all__ = ["gimbal_candidates", "TourLegs", "select_views", "order_batteries", "two_opt", "TourSelection",
            "GainCache", "completion_measure", "log_step", "refuse_unreachable", "split_sequence"]
@@ -356,74 +358,11 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
     return sel
 
 
-def two_opt(route, T, out_s, back_s, pos) -> list:
-    """Asymmetric 2-opt of one battery's route (candidate indices): reverse segments while
-    the flight time (take-off leg, legs ``T[pos[a], pos[b]]``, return leg) decreases."""
-    route = np.asarray(route, dtype=np.int64)
-    if len(route) < 2:
-        return [int(c) for c in route]
-    k = np.array([pos[int(c)] for c in route])
-
-    def cost(kk, rr):
-        return out_s[rr[0]] + back_s[rr[-1]] + T[kk[:-1], kk[1:]].sum()
-    best = cost(k, route)
-    improved = True
-    while improved:
-        improved = False
-        for i in range(len(route) - 1):
-            for j in range(i + 1, len(route)):
-                kk = np.concatenate([k[:i], k[i:j + 1][::-1], k[j + 1:]])
-                rr = np.concatenate([route[:i], route[i:j + 1][::-1], route[j + 1:]])
-                c = cost(kk, rr)
-                if c < best - 1e-9:
-                    k, route, best, improved = kk, rr, c, True
-    return [int(c) for c in route]
-
-
-def _ortools_routes(idx, T, out_s, back_s, cap, budget, vehicles):
-    """OR-Tools VRP over views ``idx`` (or None when OR-Tools is missing or finds nothing)."""
-    try:
-        from ortools.constraint_solver import pywrapcp, routing_enums_pb2
-    except ImportError:
-        return None
-    m = len(idx)
-    scale = 100.0                                    # centiseconds: integer arc costs
-    big = int(budget * scale) * 10 + 1
-    node_t = np.zeros((m + 1, m + 1))
-    node_t[0, 1:] = out_s[idx] + cap
-    node_t[1:, 0] = back_s[idx]
-    node_t[1:, 1:] = T + cap
-    cost = np.where(np.isfinite(node_t), np.round(node_t * scale), big).astype(np.int64)
-    np.fill_diagonal(cost, 0)
-    manager = pywrapcp.RoutingIndexManager(m + 1, vehicles, 0)
-    routing = pywrapcp.RoutingModel(manager)
-    cb = routing.RegisterTransitMatrix(cost.tolist())      # node-indexed, evaluated in C++
-    routing.SetArcCostEvaluatorOfAllVehicles(cb)
-    routing.AddDimension(cb, 0, int(math.floor(budget * scale)), True, "time")
-    for k in range(1, m + 1):      # a view may be dropped, at a price no route saving beats
-        routing.AddDisjunction([manager.NodeToIndex(k)], big * (m + 1))
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
-    sol = routing.SolveWithParameters(params)
-    if sol is None:
-        return None
-    routes = []
-    for v in range(vehicles):
-        i, r = routing.Start(v), []
-        while not routing.IsEnd(i):
-            node = manager.IndexToNode(i)
-            if node:
-                r.append(int(idx[node - 1]))
-            i = sol.Value(routing.NextVar(i))
-        if r:
-            routes.append(r)
-    return routes
-
-
 def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "auto"):
     """Reorder (and re-split) the selected views (module docstring, step 4). Returns
-    (routes, flight times (s), solver used: ``ortools`` | ``2-opt`` | ``greedy``)."""
+    (routes, flight times (s), solver used: ``pyvrp`` | ``ortools`` | ``2-opt`` | ``greedy``);
+    ``solver`` ``auto`` tries PyVRP, then OR-Tools when PyVRP is missing
+    (:mod:`fisherview.planners.routing`)."""
     v = legs.vehicle
     cap, budget = v.capture_s, v.battery_s
     idx = np.array([i for b in batteries for i in b], dtype=np.int64)
@@ -432,15 +371,20 @@ def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "
     times = lambda rs: [_flight_s(legs, r, cap, T, pos) for r in rs]
     greedy = [list(b) for b in batteries]
     best, best_t, used = greedy, times(greedy), "greedy"
-    if solver in ("auto", "ortools"):
-        routes = _ortools_routes(idx, T, legs.out_s, legs.back_s, cap, budget, n_batteries)
-        if routes and sum(map(len, routes)) == len(idx):
+    tried = {"pyvrp": pyvrp_routes, "ortools": ortools_routes}
+    names = {"pyvrp": "PyVRP", "ortools": "the OR-Tools routing solver"}
+    for name in ([solver] if solver in tried else ["pyvrp", "ortools"] if solver == "auto" else []):
+        routes = tried[name](idx, T, legs.out_s, legs.back_s, cap, budget, n_batteries)
+        if routes is None and solver == name:
+            raise InputError(f"{names[name]} is not installed or found no tour; use --solver 2-opt")
+        if routes is None:
+            continue                       # auto: the next solver
+        if sum(map(len, routes)) == len(idx):
             rt = times(routes)
             if max(rt) <= budget + 1e-6 and sum(rt) <= sum(best_t) + 1e-6:
-                best, best_t, used = routes, rt, "ortools"
-        elif solver == "ortools" and routes is None:
-            raise InputError("the OR-Tools routing solver is not installed or found no tour; use --solver 2-opt")
-    if used == "greedy" and solver != "ortools":
+                best, best_t, used = routes, rt, name
+        break
+    if used == "greedy" and solver not in tried:
         routes = [two_opt(b, T, legs.out_s, legs.back_s, pos) for b in greedy]
         rt = times(routes)
         if sum(rt) <= sum(best_t) + 1e-6:
