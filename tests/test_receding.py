@@ -109,8 +109,11 @@ def test_lost_images_are_flown_again_where_they_were_lost(case):
         j0, i0, wny, wnx = m.window
         b = m.bounds()[j0:j0 + wny, i0:i0 + wnx].reshape(-1)[lost_cells]
         return float(np.mean(b[np.isfinite(b)] < ACC))
-    assert imap.fraction_below(ACC) > one.fraction_below(ACC)
-    assert below(imap) > below(one)
+    # where they were lost the replanned tour gathers more; over the whole map it need not
+    # (it spends its batteries there: with PyVRP's ordering of this case 0.437 against the
+    # one-shot's 0.444 overall, 0.82 against 0.36 at the lost views' cells)
+    assert below(imap) > below(one) + 0.2
+    assert sum(map(len, rt.routes[1:])) >= sum(map(len, routes[1:]))   # and flies no fewer images after
     # and the gathered map is what the captured images give
     assert np.allclose(flown_map(case, rt.routes, captured).uncertainty(), imap.uncertainty())
 
