@@ -48,10 +48,14 @@ INTERVAL_EXPORTS = ("auto", "waypoints", "timer")
 _MIN_SPACING_M = 0.5
 
 
+def _xyz(row) -> np.ndarray:
+    """A ``views.csv`` row's position (3,), world frame."""
+    return np.array([float(row[k]) for k in ("x", "y", "z")])
+
+
 def _interp(a, b, f):
     """Position, compass heading (the short way) and pitch a fraction ``f`` from row a to b."""
-    A = np.array([float(a[k]) for k in ("x", "y", "z")])
-    B = np.array([float(b[k]) for k in ("x", "y", "z")])
+    A, B = _xyz(a), _xyz(b)
     ha, hb = float(a["heading_deg"]), float(b["heading_deg"])
     turn = (hb - ha + 180.0) % 360.0 - 180.0
     pa, pb = float(a["gimbal_pitch_deg"]), float(b["gimbal_pitch_deg"])
@@ -66,7 +70,7 @@ def timer_waypoints(rows, interval_s: float):
     views = [k for k, r in enumerate(rows) if r.get("kind", "view") == "view"]
     for i, j in zip(views, views[1:] + [None]):
         a = rows[i]
-        P.append([float(a[k]) for k in ("x", "y", "z")])
+        P.append(list(_xyz(a)))
         H.append(float(a["heading_deg"]))
         G.append(float(a["gimbal_pitch_deg"]))
         C.append(True)
@@ -81,7 +85,7 @@ def timer_waypoints(rows, interval_s: float):
             continue
         f = (float(shots[-1]["t"]) + 0.5 * interval_s - t_leave) / T_leg
         x, h, g = _interp(a, b, f)
-        A, B = np.array(P[-1]), np.array([float(b[k]) for k in ("x", "y", "z")])
+        A, B = _xyz(a), _xyz(b)
         if np.linalg.norm(x - A) >= _MIN_SPACING_M and np.linalg.norm(B - x) >= _MIN_SPACING_M:
             P.append(list(x))
             H.append(h)
@@ -144,7 +148,7 @@ def tour_missions(run_dir, vertical_datum=None, geoid_undulation_m=None, interva
         if interval_photos == "timer" and S:
             P, H, G, C, T = timer_waypoints(rs, float(S))
         else:
-            P = [[float(r[k]) for k in ("x", "y", "z")] for r in rs]
+            P = [list(_xyz(r)) for r in rs]
             H = [float(r["heading_deg"]) for r in rs]
             G = [float(r["gimbal_pitch_deg"]) for r in rs]
             C = [True] * len(rs)

@@ -109,13 +109,12 @@ def ortools_routes(idx, T, out_s, back_s, cap, budget, vehicles):
     except ImportError:
         return None
     m = len(idx)
-    scale = _SCALE
     cost, big = _node_costs(idx, T, out_s, back_s, cap, budget)
     manager = pywrapcp.RoutingIndexManager(m + 1, vehicles, 0)
     routing = pywrapcp.RoutingModel(manager)
     cb = routing.RegisterTransitMatrix(cost.tolist())      # node-indexed, evaluated in C++
     routing.SetArcCostEvaluatorOfAllVehicles(cb)
-    routing.AddDimension(cb, 0, int(math.floor(budget * scale)), True, "time")
+    routing.AddDimension(cb, 0, int(math.floor(budget * _SCALE)), True, "time")
     for k in range(1, m + 1):      # a view may be dropped, at a price no route saving beats
         routing.AddDisjunction([manager.NodeToIndex(k)], big * (m + 1))
     params = pywrapcp.DefaultRoutingSearchParameters()
