@@ -113,7 +113,7 @@ def test_ordering_keeps_every_view_within_the_batteries(solver):
     greedy_t = sum(legs.out_s[b[0]] + legs.back_s[b[-1]] + v.hover_s * len(b) + sum(T[a, c] for a, c in
                                                                                      zip(b[:-1], b[1:]))
                    for b in greedy)
-    assert sum(times) <= greedy_t + 1e-6 and used in ((solver, "greedy") if solver != "auto" else ("pyvrp", "greedy"))
+    assert sum(times) <= greedy_t + 1e-6 and used in ((solver, "greedy") if solver != "auto" else ("ortools", "greedy"))
 
 
 def _brute_force(legs, n, cap, budget, batteries):

@@ -204,8 +204,8 @@ class TourConfig(Config):
     evaluator: str = "none"
     """``fast``: judge the views with the fast evaluator (precision / completeness at the accuracy)."""
     solver: str = "auto"
-    """Ordering: ``auto`` (PyVRP, else OR-Tools when PyVRP is missing, else 2-opt), ``pyvrp``,
-    ``ortools``, ``2-opt``."""
+    """Ordering: ``auto`` (OR-Tools, else PyVRP when OR-Tools is missing, else 2-opt),
+    ``ortools``, ``pyvrp``, ``2-opt``."""
     receding: bool = False
     """Receding horizon (:mod:`fisherview.planners.receding`): replan after each battery from the views flown."""
     replan_every: int | None = None

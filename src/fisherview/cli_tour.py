@@ -68,7 +68,7 @@ TOUR = [
     Opt("--oblique-pitch", "oblique_pitch_deg", dict(type=float, help="baseline oblique: gimbal pitch, degrees")),
     Opt("--evaluator", "evaluator", dict(choices=["none", "fast"], help="judge the views with the fast evaluator")),
     Opt("--solver", "solver", dict(choices=["auto", "pyvrp", "ortools", "2-opt"],
-                                   help="tour ordering (auto: PyVRP, else OR-Tools)")),
+                                   help="tour ordering (auto: OR-Tools, else PyVRP)")),
     Opt("--receding", "receding", dict(action="store_true", help="receding horizon: replan after each battery from "
                                                                  "the information gathered so far")),
     Opt("--replan-every", "replan_every", dict(type=int, help="receding horizon: replan after every N views too "

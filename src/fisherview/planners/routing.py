@@ -4,9 +4,11 @@ The problem: views ``idx`` (candidate indices), the leg times between them ``T``
 asymmetric: climbing and descending differ; inf where a leg is unsafe), the take-off and
 return legs ``out_s`` / ``back_s`` per candidate, a capture time per view, one vehicle per
 battery whose flight may last ``budget`` seconds, the take-off point as depot. All times go
-to the solvers in centiseconds (integers). Solvers, chosen by measurement (docs/tours.md,
-session 21: on three tours PyVRP's 500 iterations found flights 0.2-6 % shorter than
-OR-Tools' cheapest arc + greedy descent, in about the same time):
+to the solvers in centiseconds (integers). Measured (docs/tours.md, session 21): on three
+tours PyVRP's 500 iterations found flights 0.2-6 % shorter than OR-Tools' cheapest arc +
+greedy descent, but the tours it ordered reached 95 % later on the valley's result seeds
+(a shorter flight may fly its most informative views later), so OR-Tools stays the
+default (``auto``) and PyVRP is ``--solver pyvrp``:
 
 * :func:`pyvrp_routes`: PyVRP's hybrid genetic search, ``PYVRP_ITERATIONS`` iterations from
   seed 0 (an iteration count, not a time limit, so the routes are the same on every

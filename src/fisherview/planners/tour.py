@@ -32,9 +32,8 @@ World frame (working projected CRS, metres, z up); headings are compass degrees
 4. **Ordering** (:func:`order_batteries`): the selected views are routed again as a
    vehicle-routing problem (one vehicle per battery, a time dimension whose capacity is
    the battery's flight time, the take-off point as depot, unsafe legs forbidden) with
-   PyVRP (a fixed number of iterations from a fixed seed: the same routes everywhere),
-   or Google OR-Tools' routing solver when PyVRP is missing (:mod:`.routing`, where the
-   choice was measured). Without either, each battery's greedy order is improved by an
+   Google OR-Tools' routing solver, or PyVRP when OR-Tools is missing (``--solver pyvrp``:
+   shorter flights, but later to 95 % on the result seeds measured; :mod:`.routing`). Without either, each battery's greedy order is improved by an
    asymmetric 2-opt over the travel-time matrix instead. The result replaces the greedy
    batteries only when it visits every view and is not longer.
 """
@@ -361,7 +360,7 @@ def select_views(utility, obs, legs: TourLegs, batteries: int, accuracy_m: float
 def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "auto"):
     """Reorder (and re-split) the selected views (module docstring, step 4). Returns
     (routes, flight times (s), solver used: ``pyvrp`` | ``ortools`` | ``2-opt`` | ``greedy``);
-    ``solver`` ``auto`` tries PyVRP, then OR-Tools when PyVRP is missing
+    ``solver`` ``auto`` tries OR-Tools, then PyVRP when OR-Tools is missing
     (:mod:`fisherview.planners.routing`)."""
     v = legs.vehicle
     cap, budget = v.capture_s, v.battery_s
@@ -373,7 +372,7 @@ def order_batteries(legs: TourLegs, batteries, n_batteries: int, solver: str = "
     best, best_t, used = greedy, times(greedy), "greedy"
     tried = {"pyvrp": pyvrp_routes, "ortools": ortools_routes}
     names = {"pyvrp": "PyVRP", "ortools": "the OR-Tools routing solver"}
-    for name in ([solver] if solver in tried else ["pyvrp", "ortools"] if solver == "auto" else []):
+    for name in ([solver] if solver in tried else ["ortools", "pyvrp"] if solver == "auto" else []):
         routes = tried[name](idx, T, legs.out_s, legs.back_s, cap, budget, n_batteries)
         if routes is None and solver == name:
             raise InputError(f"{names[name]} is not installed or found no tour; use --solver 2-opt")
