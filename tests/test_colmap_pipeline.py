@@ -208,6 +208,40 @@ def test_validate_a_prefix_of_the_flight(nbv_run):
         assert b.returncode == 2 and b.stderr.startswith("error:") and words in b.stderr, b.stderr
 
 
+def test_validate_bounds_the_images_the_error_map_judged(nbv_run, tmp_path):
+    """After ``evaluate --max-images N`` the error map is of N images: validate compares it
+    with the bound of those N (as ``--images N`` does), not with the whole flight's."""
+    import json
+    import shutil
+    d = tmp_path / "nbv"
+    shutil.copytree(nbv_run, d)
+    p = run_cli("evaluate", d, "--evaluator", "fast", "--max-images", "4", "--every", "4", "--quiet")
+    assert p.returncode == 0, p.stderr
+    v = run_cli("validate", d, "--evaluator", "fast", "--quiet")
+    assert v.returncode == 0, v.stderr
+    assert "first 4 images" in v.stdout
+    plain = json.loads((d / "validate_fast.json").read_text())
+    run_cli("validate", d, "--evaluator", "fast", "--images", "4", "--quiet")
+    prefix = json.loads((d / "validate_fast_n4.json").read_text())
+    assert plain["n_images"] == prefix["n_images"] == 4
+    for k in ("spearman", "n_cells", "calibration", "complete_fraction_reconstructed"):
+        np.testing.assert_equal(plain[k], prefix[k])
+
+
+def test_ideal_spearman_is_a_ceiling_that_grows_with_the_bounds_spread():
+    from fisherview.jobs.evaluate_job import ideal_spearman
+    rng = np.random.default_rng(1)
+    wide, narrow = rng.uniform(0.05, 1.0, 4000), rng.uniform(0.45, 0.55, 4000)
+    one, many = np.ones(4000, int), np.full(4000, 25)
+    assert ideal_spearman(wide, many) > 0.9                      # 25 samples per cell pin its RMS down
+    assert ideal_spearman(wide, one) < ideal_spearman(wide, many)  # one sample per cell: a half-normal draw
+    flat = 0.3 + 1e-6 * rng.uniform(size=4000)
+    assert abs(ideal_spearman(flat, many)) < 0.06                # a bound that hardly varies ranks nothing
+    assert ideal_spearman(narrow, one) < 0.2
+    assert ideal_spearman(wide, many, seed=3) == ideal_spearman(wide, many, seed=3)
+    assert np.isnan(ideal_spearman(wide[:5], many[:5]))
+
+
 def test_evaluate_colmap_cli_small(nbv_run):
     p = run_cli("evaluate", nbv_run, "--evaluator", "colmap", "--max-images", "6", "--every", "6",
                 "--poses", "known", "--quiet")

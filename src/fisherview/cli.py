@@ -141,7 +141,7 @@ def cmd_validate(args):
     r = json.loads((run_dir / f"validate_{cfg.evaluator}{validate_suffix(cfg)}.json").read_text())
     print(f"{cfg.evaluator}, first {r['n_images']} images: Spearman correlation of bound and RMS error over "
           f"{r['n_cells']} cells: "
-          f"{r['spearman']:.3f}")
+          f"{r['spearman']:.3f} (if every error were as the bound says: {r['spearman_ideal']:.3f})")
     print(f"cells the bound calls complete (< {cfg.complete_bound:g} m) reconstructed within {cfg.e_max:g} m: "
           f"{r['complete_fraction_reconstructed']:.1%}")
     for c in r["calibration"]:

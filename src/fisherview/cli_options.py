@@ -104,6 +104,8 @@ SURVEY = [
         dict(type=float, help="active planner: an image every ... seconds (default 2, the paper; at most one "
                               "segment; set it to the camera's fastest trigger)")),
     Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "7", "5"], help="primitive set")),
+    Opt("--vertical", "active.vertical", dict(choices=["rate", "agl"], help="the primitives' climb: a constant rate "
+                                              "(the paper's) or a change of height above the terrain (follows it)")),
     Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
     Opt("--side-overlap", "coverage.side_overlap", dict(type=float, help="coverage lanes' side overlap")),
     Opt("--forward-overlap", "coverage.forward_overlap", dict(type=float, help="coverage images' forward overlap")),

@@ -157,11 +157,15 @@ class ActiveConfig(Config):
     max_agl_m: float | None = None
     """The planner's own ceiling above ground, metres (below the safety limit; a
     requirement sets it, :mod:`fisherview.requirement`); None: the safety limit."""
+    vertical: str = "rate"
+    """Primitives' climb: ``rate`` (the paper's constant rates) or ``agl`` (a change of height
+    above the terrain, half a segment's climb up or down or 0: it follows the terrain)."""
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
-        if d["max_agl_m"] is None:
-            del d["max_agl_m"]
+        for k, off in (("max_agl_m", None), ("vertical", "rate")):
+            if d[k] == off:
+                del d[k]
         return d
 
     def validate(self):
@@ -169,6 +173,8 @@ class ActiveConfig(Config):
             raise InputError("the active planner's ceiling above ground must be positive")
         if not (self.segment_s > 0):
             raise InputError("segment duration must be positive")
+        if self.vertical not in ("rate", "agl"):
+            raise InputError(f"the primitives' vertical motion must be 'rate' or 'agl', got {self.vertical!r}")
         if not (1 <= self.depth <= 5):
             raise InputError("planning depth must be between 1 and 5")
         if not (0 < self.view_interval_s <= self.segment_s):

@@ -256,6 +256,12 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
                                     image_scale=cfg_val.image_scale), run_dir, show_progress=show_progress,
                      suffix=suffix)
     err = np.load(err_file)
+    judged = run_dir / f"eval_{evaluator}{suffix}.csv"
+    if cfg_val.images is None and judged.is_file():
+        # the error map is the judgement of the table's last row (``evaluate --max-images``
+        # may have judged fewer than all the images): the bound of the same images
+        n_judged = max((int(r["n_images"]) for r in read_csv(judged)), default=len(P))
+        P, R = P[:n_judged], R[:n_judged]
     camera = camera_from_config(cfg["camera"])
     terrain = terrain_from_spec(cfg["terrain"], cfg["resolution"], cfg.get("roi"), cfg.get("terrain_seed", 0),
                           cfg.get("origin"))
@@ -280,6 +286,7 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
     b = bound
     sel = terrain.roi_mask & np.isfinite(rms) & (b < imap.sigma_max)
     rho = float(spearmanr(b[sel], rms[sel]).statistic) if sel.sum() > 10 else float("nan")
+    rho_ideal = ideal_spearman(b[sel], cnt.reshape(terrain.shape)[sel])
     called = terrain.roi_mask & (b < complete_bound)
     frac = float(np.nanmean(np.where(np.isfinite(recon[called]), recon[called], 0.0))) if called.any() else float("nan")
     edges = np.quantile(b[sel], np.linspace(0, 1, 11)) if sel.sum() > 10 else np.array([])
@@ -293,10 +300,26 @@ def run_validate(cfg_val: ValidateConfig, run_dir: Path, show_progress: bool = T
                                                                "cells"], calib)
     from ..viz import plot_calibration
     plot_calibration(calib, run_dir / f"validate_{evaluator}{suffix}.png", rho, frac, evaluator)
-    summary = {"spearman": rho, "complete_fraction_reconstructed": frac, "n_cells": int(sel.sum()),
+    summary = {"spearman": rho, "spearman_ideal": rho_ideal, "complete_fraction_reconstructed": frac,
+               "n_cells": int(sel.sum()),
                "n_images": len(P), "calibration": calib}
     atomic_write_text(run_dir / f"validate_{evaluator}{suffix}.json", json.dumps(summary, indent=2))
     return run_dir
+
+
+def ideal_spearman(bound, count, seed: int = 0) -> float:
+    """What the Spearman of :func:`run_validate` would be if every evaluation cell's
+    error were exactly as the bound says: N(0, bound²), independent, ``count`` of them per
+    planning cell (their RMS), drawn with ``seed``. A ceiling for the bound's ranking
+    (neighbouring errors of one sparse surface are correlated, which lowers it further):
+    a bound that varies little between cells cannot rank their errors, however right it is."""
+    from scipy.stats import spearmanr
+    bound, count = np.asarray(bound, float), np.asarray(count, np.int64)
+    if bound.size <= 10:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    rms = bound * np.sqrt(rng.chisquare(np.maximum(count, 1)) / np.maximum(count, 1))
+    return float(spearmanr(bound, rms).statistic)
 
 
 def validate_suffix(cfg_val: ValidateConfig) -> str:

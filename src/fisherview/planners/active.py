@@ -54,12 +54,39 @@ def _camera_R(roll, pitch, yaw, BC):
     return Rz @ Ry @ Rx @ BC
 
 
+@nb.njit(cache=True)
+def _grid_at(g, x, y, x0, y0, res):
+    """The value of the cell holding (x, y) (the border cell outside the grid)."""
+    ny, nx = g.shape
+    i = min(max(int(math.floor((x - x0) / res)), 0), nx - 1)
+    j = min(max(int(math.floor((y - y0) / res)), 0), ny - 1)
+    return g[j, i]
+
+
+@nb.njit(cache=True)
+def segment_climb(sx, sy, sz, sp, omega, climb, agl_mode, v, wx, wy, seg_s, upper, x0, y0, res, climb_lo, climb_hi):
+    """The climb rate (m/s) a primitive flies from (sx, sy, sz, heading sp). Rate mode:
+    its own ``climb``. Height-above-ground mode (``agl_mode``): ``climb`` is the change of
+    height above the local terrain envelope ``upper`` (m) the segment aims for, so the
+    rate ends it at the start's height above ``upper`` plus ``climb`` (0 follows the
+    terrain), clipped to [``climb_lo``, ``climb_hi``]; the end point is the level one."""
+    if not agl_mode:
+        return climb
+    ex, ey, _, _ = _propagate(sx, sy, sz, sp, omega, 0.0, v, wx, wy, seg_s)
+    above = sz - _grid_at(upper, sx, sy, x0, y0, res)
+    target = _grid_at(upper, ex, ey, x0, y0, res) + above + climb
+    return min(max((target - sz) / seg_s, climb_lo), climb_hi)
+
+
 @nb.njit(cache=True, parallel=True)
 def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, step_m, upper, elev, fence, x0, y0,
-               res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb, loiter_max_agl):
+               res, clearance, max_agl, gimbal, BC, loiter_omega, loiter_climb, loiter_max_agl, agl_mode=False,
+               climb_lo=0.0, climb_hi=0.0):
     """All segments of the tree: view poses, feasibility (under ``max_agl``, the planner's
-    ceiling), end states; leaf terminal safety (a loiter under ``loiter_max_agl``, the
-    safety limit)."""
+    ceiling), end states and the climb rate flown (``ends``: x, y, z, heading, climb);
+    leaf terminal safety (a loiter under ``loiter_max_agl``, the safety limit). With
+    ``agl_mode`` the primitives' ``climbs`` are changes of height above ground
+    (:func:`segment_climb`)."""
     M = omegas.shape[0]
     n_seg = 0
     p = 1
@@ -75,7 +102,7 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
             SR[s, k, 1, 1] = 1.0
             SR[s, k, 2, 2] = 1.0
     feas = np.zeros(n_seg, dtype=np.bool_)
-    ends = np.zeros((n_seg, 4))
+    ends = np.zeros((n_seg, 5))
     worst = np.full(n_seg, -np.inf)
     off = 0
     prev_off = 0
@@ -94,7 +121,10 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
                 sx, sy, sz, sp = ends[pid, 0], ends[pid, 1], ends[pid, 2], ends[pid, 3]
             if not pf:
                 continue
-            path = sample_segment(sx, sy, sz, sp, omegas[m], climbs[m], v, wx, wy, seg_s, step_m)
+            c = segment_climb(sx, sy, sz, sp, omegas[m], climbs[m], agl_mode, v, wx, wy, seg_s, upper, x0, y0, res,
+                              climb_lo, climb_hi)
+            ends[sid, 4] = c
+            path = sample_segment(sx, sy, sz, sp, omegas[m], c, v, wx, wy, seg_s, step_m)
             ok, wc = _path_ok(np.ascontiguousarray(path[:, 0]), np.ascontiguousarray(path[:, 1]),
                               np.ascontiguousarray(path[:, 2]), upper, elev, fence, x0, y0, res, clearance, max_agl)
             worst[sid] = wc
@@ -111,12 +141,12 @@ def build_tree(x, y, z, psi, omegas, climbs, v, wx, wy, D, seg_s, view_times, st
                 pitch = 0.0
             else:
                 roll = -math.atan(v * omegas[m] / 9.80665)
-                pitch = math.asin(climbs[m] / v)
+                pitch = math.asin(c / v)
             for k in range(V):
-                a, b, c, d = _propagate(sx, sy, sz, sp, omegas[m], climbs[m], v, wx, wy, view_times[k])
+                a, b, cz, d = _propagate(sx, sy, sz, sp, omegas[m], c, v, wx, wy, view_times[k])
                 SP[sid, k, 0] = a
                 SP[sid, k, 1] = b
-                SP[sid, k, 2] = c
+                SP[sid, k, 2] = cz
                 SR[sid, k] = _camera_R(roll, pitch, d, BC)
         prev_off = off
         off += count * M
@@ -165,6 +195,11 @@ class ActivePlanner:
         self.maneuvers = maneuver_set(vehicle, self.config.maneuvers)
         self._om = np.array([m.omega for m in self.maneuvers])
         self._cl = np.array([m.climb for m in self.maneuvers])
+        self.agl_mode = self.config.vertical == "agl"
+        if self.agl_mode:
+            # a primitive's climb rate becomes a change of height above ground: half of
+            # what the rate reaches in one segment (segment_climb)
+            self._cl = self._cl * (0.5 * self.config.segment_s)
         n = int(round(self.config.segment_s / self.config.view_interval_s))
         self.view_times = self.config.view_interval_s * np.arange(1, n + 1)
         self.previous: list[Maneuver] = []
@@ -190,7 +225,8 @@ class ActivePlanner:
                           self.config.segment_s, self.view_times, s.step_m, s.upper, s.elev, s.fence_check, t.x0, t.y0,
                           t.resolution, lim.clearance_m, self.max_agl_m if max_agl_m is None else max_agl_m,
                           self.config.gimbal, BODY_FROM_CAMERA,
-                          self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps), lim.max_agl_m)
+                          self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps), lim.max_agl_m,
+                          self.agl_mode, min(self.vehicle.climb_rates_mps), max(self.vehicle.climb_rates_mps))
 
     def leaf_gains(self, SP, SR, feas):
         """Gains of every leaf sequence of the tree (-inf where infeasible)."""
@@ -210,6 +246,17 @@ class ActivePlanner:
                               s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, s.limits.max_agl_m,
                               self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps)))
 
+    def _sequence(self, leaf: int, ends) -> list[Maneuver]:
+        """The maneuvers of leaf sequence ``leaf`` with the climb rates the tree flew
+        (``ends[:, 4]``: the primitives' own in rate mode, the terrain's in AGL mode)."""
+        M, D = len(self.maneuvers), self.config.depth
+        seq, off = [], 0
+        for level in range(D):
+            prefix = leaf // M ** (D - 1 - level)       # the segment's index within its level
+            seq.append(Maneuver(self.maneuvers[prefix % M].omega, float(ends[off + prefix, 4])))
+            off += M ** (level + 1)
+        return seq
+
     def plan(self, state) -> PlanResult:
         M, D = len(self.maneuvers), self.config.depth
         SP, SR, feas, ends, worst, safe = self.tree(state)
@@ -222,8 +269,7 @@ class ActivePlanner:
         n_ok = int(np.isfinite(gains).sum())
         if n_ok:
             best = int(np.argmax(gains))
-            digits = [(best // M ** (D - 1 - l)) % M for l in range(D)]
-            seq = [self.maneuvers[d] for d in digits]
+            seq = self._sequence(best, ends)
             self.previous = seq[1:]
             return PlanResult(seq, float(gains[best]), M ** D, n_ok, "plan", gains)
         if self.previous:
