@@ -122,6 +122,9 @@ def test_options_the_user_gives_win():
     cfg = survey_cfg("--accuracy", "0.25", "--complete-bound", "0.5", "--emax", "1", "0.25", "--agl", "80")
     assert cfg.complete.bound_m == 0.5 and cfg.evaluation.e_max == (1.0, 0.25) and cfg.coverage.agl_m == 80.0
     assert cfg.information.sigma_max == pytest.approx(0.5)      # no option: from the requirement
+    assert cfg.active.max_agl_m == pytest.approx(1.5 * 54.0) and cfg.active.vertical == "rate"
+    cfg = survey_cfg("--accuracy", "0.25", "--active-ceiling", "108", "--vertical", "agl")
+    assert cfg.active.max_agl_m == 108.0 and cfg.active.vertical == "agl"
     # an option given at its default value still counts as given
     cfg = survey_cfg("--accuracy", "0.25", "--complete-bound", "0.5")
     assert cfg.complete.bound_m == 0.5

@@ -104,6 +104,9 @@ SURVEY = [
         dict(type=float, help="active planner: an image every ... seconds (default 2, the paper; at most one "
                               "segment; set it to the camera's fastest trigger)")),
     Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "7", "5"], help="primitive set")),
+    Opt("--active-ceiling", "active.max_agl_m", dict(type=float, help="active planner's own ceiling above ground, m "
+                                                    "(its planned segments stay below; none: the --max-agl limit)"),
+        derived="1.5x the requirement's height"),
     Opt("--vertical", "active.vertical", dict(choices=["rate", "agl"], help="the primitives' climb: a constant rate "
                                               "(the paper's) or a change of height above the terrain (follows it)")),
     Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
@@ -189,7 +192,8 @@ def add_options(parser, cls, opts):
         d = o.from_cfg(d) if o.from_cfg else d
         if o.derived:    # remember that the user gave it: the requirement must not replace it
             kw["action"] = _Given
-            kw["help"] = kw.get("help", "") + f" (default %(default)s; with a requirement {o.derived})"
+            shown = "%(default)s" if d is not None else "none"
+            kw["help"] = kw.get("help", "") + f" (default {shown}; with a requirement {o.derived})"
         if kw.get("action") != "store_true":
             kw["default"] = d
             if d is not None and "(default" not in kw.get("help", ""):
