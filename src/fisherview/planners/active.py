@@ -6,6 +6,11 @@ every leaf sequence by the utility of all its views together (for the Fisher uti
 with work shared along common prefixes), keep only sequences that end where a level
 loiter circle is safe, fly the first segment of the best one, replan.
 
+A primitive climbs at its own constant rate (``active.vertical: rate``, the paper's) or,
+with ``agl``, at the constant rate that ends the segment at the start's height above the
+terrain plus a step (:func:`segment_climb`): terrain following, which keeps a narrow band
+between the clearance and the planner's ceiling feasible (at 0.25 m: 30-81 m above ground).
+
 Safety invariant (constant known wind): every executed segment belongs to a sequence
 that is safe to its end and ends in a safe loiter. When no sequence qualifies the
 aircraft continues the previous sequence, and when that is used up it flies the safe
