@@ -106,7 +106,6 @@ def test_agl_mode_leaves_more_of_a_narrow_band_feasible():
     # 3 m/s on the valley's walls; the terrain-following primitives keep far more of the
     # tree inside the band (measured along a flight in session 23: 18 % against 2 %)
     t = fv.Terrain.synthetic("valley", resolution=10.0)
-    rng = np.random.default_rng(0)
     x0, y0, x1, y1 = t.roi_bounds
     share = {}
     for vertical in ("rate", "agl"):
