@@ -277,13 +277,13 @@ def test_a_start_below_the_plan_climbs_in_circles_and_keeps_the_clearance():
 @settings(max_examples=14, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(kind=st.sampled_from(["valley", "slope"]), order=st.sampled_from(["boustrophedon", "alternate", "shortest"]),
        direction=st.sampled_from(["long-side", "contour", "fastest"]), turn_images=st.booleans(),
-       crosshatch=st.booleans(), corner=st.sampled_from([None, "sw", "se", "ne", "nw"]), agl=st.floats(70, 160),
+       crosshatch=st.booleans(), corner=st.sampled_from([None, "sw", "se", "ne", "nw"]), agl=st.floats(30, 160),
        start_agl=st.floats(40, 250), angle=st.one_of(st.none(), st.floats(0, 180)), wind=st.floats(0, 5))
 def test_planned_height_never_below_agl_nor_the_clearance(kind, order, direction, turn_images, crosshatch, corner,
                                                            agl, start_agl, angle, wind):
     t = terrain(kind)
     cfg = CoverageConfig(agl_m=agl, lane_order=order, lane_direction=direction, turn_images=turn_images,
-                         crosshatch=crosshatch, grid_angle_deg=angle)
+                         crosshatch=crosshatch, grid_angle_deg=angle, clearance_m=SafetyLimits().clearance_m)
     kw = {}
     if corner:
         s = start_state(t, corner, start_agl)
@@ -293,7 +293,7 @@ def test_planned_height_never_below_agl_nor_the_clearance(kind, order, direction
     assert np.all(plan.z - ground >= agl - 1e-6)
     upper = SafetyChecker(t, SafetyLimits()).upper      # the terrain's maximum within a cell of each sample
     j, i = t.cell_index(plan.xy[:, 0], plan.xy[:, 1])
-    assert np.all(plan.z - upper[j, i] >= SafetyLimits().clearance_m)
+    assert np.all(plan.z - upper[j, i] >= SafetyLimits().clearance_m - 1e-6)
     assert np.all(np.abs(np.diff(plan.z)) <= 0.9 * 3.0 / (15.0 + wind) * np.diff(plan.s) + 1e-7)   # climb limit
     if corner:
         assert plan.z[0] >= kw["start_z"] - 1e-9 and plan.xy[0] == pytest.approx(kw["start"][:2])

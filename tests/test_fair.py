@@ -158,3 +158,24 @@ def test_colmap_is_shown_beside_the_fast_judge_at_its_own_image_scale(tmp_path):
     assert colmap_row(old, 0.5) is None                       # unknown: no work folder
     (old / "colmap" / "scale0.5").mkdir(parents=True)
     assert colmap_row(old, 0.5)["colmap"] == "20 s: C 0.500 P 0.900" and colmap_row(old, 1.0) is None
+
+
+def test_the_sweep_never_chooses_a_configuration_that_broke_the_clearance(tmp_path):
+    import json
+
+    from fisherview.errors import InputError
+    from fisherview.jobs.fair_job import _best
+
+    def variant(name, t95s, violations):
+        d = tmp_path / name
+        for k, (t, v) in enumerate(zip(t95s, violations)):
+            (d / f"s{100 + k}").mkdir(parents=True)
+            (d / f"s{100 + k}" / "summary.json").write_text(json.dumps(
+                {"time_to_95_s": t, "distance_m": 1000.0, "final_completeness": 0.97, "clearance_violations": v}))
+        return ({"agl_m": name}, d)
+    fast_unsafe = variant("low", [100.0, 110.0], [0, 3])     # fastest, but one seed went below the clearance
+    slow_safe = variant("high", [200.0, 210.0], [0, 0])
+    assert _best([fast_unsafe, slow_safe], 600.0)[1] == slow_safe[1]
+    assert _best([variant("low2", [100.0, 110.0], [0, 0]), slow_safe], 600.0)[1].name == "low2"
+    with pytest.raises(InputError, match="below the terrain clearance"):
+        _best([fast_unsafe], 600.0)

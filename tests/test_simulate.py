@@ -14,7 +14,7 @@ import fisherview as fv
 from fisherview.camera import BODY_FROM_CAMERA, attitude_from_world_from_camera, world_from_body, \
     world_from_camera_from_attitude
 from fisherview.planners.active import ActivePlanner, ActivePlannerConfig
-from fisherview.planners.coverage import plan_coverage
+from fisherview.planners.coverage import CoverageConfig, plan_coverage
 from fisherview.safety import SafetyChecker, SafetyLimits
 from fisherview.simulate import ActiveFlight, fly_coverage, safe_start
 from fisherview.utilities import make_utility
@@ -72,6 +72,28 @@ def test_coverage_flight_takes_images_on_the_lanes_and_reports_them():
     assert f.traj[-1][0] <= 60.0 + 1e-9
     agl = f.P[:, 2] - t.height_at(f.P[:, 0], f.P[:, 1])   # terrain following, slope-limited, tracked with lag
     assert 85.0 < agl.min() and agl.max() < 140.0
+
+
+@pytest.mark.parametrize("res", [5.0, 10.0])
+def test_coverage_flight_keeps_the_clearance_on_a_steep_face_at_the_clearance(res):
+    """Lanes up and down the slope's 27° face at a height above ground equal to the
+    clearance: the plan keeps the safety check's clearance and the flown altitude tracks
+    the climbing plan (the climb rate fed forward), so the flight never goes below it."""
+    t = fv.Terrain.synthetic("slope", resolution=res)
+    cam = fv.Camera(160, 120, 90.0)
+    vehicle = FixedWing()
+    clearance = SafetyLimits().clearance_m
+    plan = plan_coverage(t, cam, vehicle, CoverageConfig(agl_m=clearance, clearance_m=clearance))
+    assert np.ptp(plan.z[plan.on_lane]) > 150.0          # the lanes do climb the face
+    f = fly_coverage(plan, vehicle, fv.InformationMap(t, cam), (0.0, 0.0), 400.0)
+    T = np.array(f.traj)
+    assert np.min(T[:, 3] - t.height_at(T[:, 1], T[:, 2])) >= clearance
+    d = np.hypot(plan.xy[:, None, 0] - T[None, :, 1], plan.xy[:, None, 1] - T[None, :, 2])
+    idx = np.argmin(d, axis=0)
+    lane = plan.on_lane[idx] & (d[idx, np.arange(len(T))] < 5.0)     # on a lane, near its line
+    climbing = lane & (np.abs(T[:, 5]) > math.radians(5.0))
+    assert climbing.sum() > 50
+    assert np.max(np.abs(T[lane, 3] - plan.z[idx[lane]])) < 1.0     # tracks the plan's altitude, no climb lag
 
 
 CORE = ["config.py", "_config_base.py", "plausibility.py", "simulate.py", "camera.py", "vehicle.py", "safety.py"]

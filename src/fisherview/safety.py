@@ -18,13 +18,23 @@ from scipy.ndimage import distance_transform_edt, maximum_filter
 from .config import SafetyConfig
 from .terrain import Terrain
 
-__all__ = ["SafetyLimits", "SafetyChecker"]
+__all__ = ["SafetyLimits", "SafetyChecker", "terrain_upper"]
 
 
 @dataclass(frozen=True)
 class SafetyLimits(SafetyConfig):
     """Clearance, height and geofence limits (metres): the fields, their defaults and
     their validation are :class:`~fisherview.config.SafetyConfig`'s."""
+
+
+def terrain_upper(terrain: Terrain) -> np.ndarray:
+    """Per cell (ny, nx), the highest terrain a path sample in that cell can be above or
+    beside within the clearance check's tolerance (m; -1e9 where there is no data): a
+    sample lies within one cell of its cell centre's neighbours, so the 3x3 maximum,
+    twice (bilinear patches reach one cell beyond the centre, plus half a cell of travel)."""
+    h = np.where(np.isfinite(terrain.elevation), terrain.elevation, -np.inf)
+    up = maximum_filter(maximum_filter(h, size=3, mode="nearest"), size=3, mode="nearest")
+    return np.ascontiguousarray(np.where(np.isfinite(up), up, -1e9))
 
 
 @nb.njit(cache=True)
@@ -60,11 +70,7 @@ class SafetyChecker:
     def __init__(self, terrain: Terrain, limits: SafetyLimits):
         self.terrain = terrain
         self.limits = limits
-        h = np.where(np.isfinite(terrain.elevation), terrain.elevation, -np.inf)
-        # a sample lies within one cell of its cell centre's neighbours: 3x3 max, twice
-        # (bilinear patches reach one cell beyond the centre, plus half a cell of travel)
-        up = maximum_filter(maximum_filter(h, size=3, mode="nearest"), size=3, mode="nearest")
-        self.upper = np.ascontiguousarray(np.where(np.isfinite(up), up, -1e9))
+        self.upper = terrain_upper(terrain)
         self.elev = np.ascontiguousarray(terrain.elevation)
         dist = distance_transform_edt(~terrain.roi_mask) * terrain.resolution
         self.fence = np.ascontiguousarray(dist <= limits.geofence_margin_m)

@@ -33,6 +33,8 @@ __all__ = ["seed_start", "start_state", "safe_start", "ActiveFlight", "Flight", 
 L1_DISTANCE_M = 40.0
 #: integration step of the coverage flight, seconds (trajectory rows every 5 steps)
 GUIDANCE_STEP_S = 0.1
+#: proportional gain of the coverage flight's altitude hold, 1/s (on top of the plan's climb rate)
+ALTITUDE_GAIN = 0.5
 
 
 @dataclass
@@ -246,7 +248,11 @@ def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) ->
         j = int(np.searchsorted(plan.s, plan.s[idx] + L1))
         j = min(j, n - 1)
         cx, cy = plan.xy[j]
-        climb = float(np.clip(0.5 * (plan.z[idx] - z), climb_min, climb_max))
+        # altitude: the plan's climb gradient here times the ground speed (feed-forward,
+        # as TECS-style autopilots track a height-rate demand) plus a proportional correction
+        gs = math.hypot(v * math.cos(psi) + wind[0], v * math.sin(psi) + wind[1])
+        grad = (plan.z[idx + 1] - plan.z[idx]) / max(plan.s[idx + 1] - plan.s[idx], 1e-9)
+        climb = float(np.clip(grad * gs + ALTITUDE_GAIN * (plan.z[idx] - z), climb_min, climb_max))
         vh = math.sqrt(v * v - climb * climb)
         gx, gy = vh * math.cos(psi) + wind[0], vh * math.sin(psi) + wind[1]
         gs = math.hypot(gx, gy)

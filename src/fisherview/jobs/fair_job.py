@@ -197,30 +197,39 @@ def _variant_slug(cov: dict) -> str:
 
 def _score(d: Path, budget: float):
     """(mean time to 95 % over the tuning seeds' runs in ``d``, each run that never got
-    there counted at the budget; mean flight distance; mean final completeness)."""
-    ts, dist, comp = [], [], []
+    there counted at the budget; mean flight distance; mean final completeness; whether
+    every run got there; the runs' trajectory samples below the terrain clearance)."""
+    ts, dist, comp, bad = [], [], [], 0
     for m in sorted(d.glob("s*/summary.json")):
         s = json.loads(m.read_text())
         ts.append(s.get("time_to_95_s"))
         dist.append(s.get("distance_m", math.inf))
         comp.append(s.get("final_completeness") or 0.0)
+        bad += int(s.get("clearance_violations") or 0)
     if not ts:
         return None
     mean, _ = censored_mean(ts, [budget] * len(ts))
-    return mean, float(np.mean(dist)), float(np.mean(comp)), all(t is not None for t in ts)
+    return mean, float(np.mean(dist)), float(np.mean(comp)), all(t is not None for t in ts), bad
 
 
 def _best(variants: list[tuple[dict, Path]], budget: float) -> tuple[dict, Path]:
     """The earliest to 95 % on average over the tuning seeds (runs that never get there at
-    the budget; ties: shorter flight); when none reaches it on any seed, the most complete."""
-    scored = []
+    the budget; ties: shorter flight); when none reaches it on any seed, the most complete.
+    A configuration whose flights went below the terrain clearance on any seed is never
+    chosen; when every one did, that is an error."""
+    scored, unsafe = [], []
     for cov, d in variants:
         sc = _score(d, budget)
         if sc is None:
             continue
-        mean, dist, comp, _ = sc
+        mean, dist, comp, _, bad = sc
+        if bad:
+            unsafe.append(d.name)
+            continue
         reached = mean < budget
         scored.append(((0, mean, dist) if reached else (1, -comp, dist), cov, d))
+    if not scored and unsafe:
+        raise InputError(f"every tuning configuration flew below the terrain clearance ({', '.join(unsafe)})")
     if not scored:
         raise RuntimeError("no tuning run finished")   # pragma: no cover - run_tasks raises first
     scored.sort(key=lambda s: s[0])

@@ -70,7 +70,8 @@ def _fly_coverage(cfg: SurveyConfig, terrain, camera, imap, vehicle, wind, show_
     from ..planners.coverage import CoverageConfig, plan_coverage
     start = (start_state(terrain, cfg.start.corner, cfg.start.agl_m, cfg.start.along_edge)
              if cfg.coverage.fly_from_start else None)
-    plan = plan_coverage(terrain, camera, vehicle, CoverageConfig(**cfg.coverage.to_dict()),
+    ccfg = CoverageConfig(**cfg.coverage.to_dict(), clearance_m=cfg.safety.clearance_m)
+    plan = plan_coverage(terrain, camera, vehicle, ccfg,
                          wind_speed=math.hypot(*wind), start=None if start is None else start[[0, 1, 3]],
                          start_z=None if start is None else float(start[2]))
     with progress("coverage survey", int(cfg.duration_s), show_progress) as advance:

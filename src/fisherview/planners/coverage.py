@@ -33,6 +33,7 @@ import shapely
 
 from .. import config
 from ..camera import Camera
+from ..safety import terrain_upper
 from ..terrain import Terrain
 from ..vehicle import FixedWing
 from .lanes import contour_angle, dubins_length, lane_grid, long_side_angle, order_lanes
@@ -49,10 +50,13 @@ MAX_LOITERS = 20
 @dataclass(frozen=True)
 class CoverageConfig(config.CoverageConfig):
     """The lawnmower's options: :class:`fisherview.config.CoverageConfig` (height above
-    ground, overlaps, lane direction) and ``lead_m``, metres each lane is extended by
-    beyond the ROI at both ends."""
+    ground, overlaps, lane direction), ``lead_m``, metres each lane is extended by
+    beyond the ROI at both ends, and ``clearance_m``, the terrain clearance (m) the
+    altitude profile keeps by the safety check's own rule (above the highest terrain
+    near each sample, :func:`fisherview.safety.terrain_upper`; 0: follow ``agl_m`` alone)."""
 
     lead_m: float = 0.0
+    clearance_m: float = 0.0
 
 
 @dataclass
@@ -215,13 +219,18 @@ def _path(route: _Route, radius: float, step: float, start, turn_images: bool, l
     return np.array(pts), np.array(on_lane), np.array(trigger), loiter_end
 
 
-def _altitude(terrain: Terrain, xy, s, agl_m: float, slope: float, start_z):
-    """Slope-limited terrain following: the lower cone envelope of terrain + agl (and, from
-    a start, of the start's altitude descending at ``slope``)."""
+def _altitude(terrain: Terrain, xy, s, agl_m: float, slope: float, start_z, upper=None, clearance_m: float = 0.0):
+    """Slope-limited terrain following: the lower cone envelope of terrain + agl, never
+    below ``upper`` (the safety check's per-cell terrain envelope) + ``clearance_m`` (and,
+    from a start, of the start's altitude descending at ``slope``)."""
     ground = terrain.height_at(xy[:, 0], xy[:, 1])
     if not np.all(np.isfinite(ground)):
         ground = np.where(np.isfinite(ground), ground, np.nanmax(terrain.elevation))
     z = ground + agl_m
+    if upper is not None:
+        j, i = terrain.cell_index(xy[:, 0], xy[:, 1])
+        inside = j >= 0
+        z[inside] = np.maximum(z[inside], upper[j[inside], i[inside]] + clearance_m)
     ds = np.diff(s)
     for i in range(1, len(z)):
         z[i] = max(z[i], z[i - 1] - slope * ds[i - 1])
@@ -275,12 +284,13 @@ def plan_coverage(terrain: Terrain, camera: Camera, vehicle: FixedWing, config: 
     slope = max(slope, 1e-3) * 0.9
 
     z0 = float(start_z) if start is not None and start_z is not None else None
+    upper = terrain_upper(terrain) if cfg.clearance_m > 0 else None
 
     def make(route, loiters=0, side="L"):
         P, on_lane, trigger, end = _path(route, R, step, start, cfg.turn_images, loiters, side)
         xy = P[:, :2]
         s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
-        z, ground = _altitude(terrain, xy, s, cfg.agl_m, slope, z0)
+        z, ground = _altitude(terrain, xy, s, cfg.agl_m, slope, z0, upper, cfg.clearance_m)
         lanes = tuple((g, v // 2, bool(v % 2)) for g, v in route.visits)
         return CoveragePlan(xy, z, P[:, 2], on_lane, s, spacing, trig, route.grids[0].angle_deg, len(lanes),
                             trigger, z0, lanes, loiters, end), float(np.mean(z - ground))
