@@ -96,6 +96,27 @@ def test_coverage_flight_keeps_the_clearance_on_a_steep_face_at_the_clearance(re
     assert np.max(np.abs(T[lane, 3] - plan.z[idx[lane]])) < 1.0     # tracks the plan's altitude, no climb lag
 
 
+def test_coverage_flight_flies_a_loop_that_comes_back_to_its_start():
+    """A transit that loops back through its own start (as an entry behind the aircraft
+    does) is flown round, not skipped to where the path passes the start again."""
+    from fisherview.planners.coverage import CoveragePlan
+    vehicle = FixedWing()
+    R = 1.2 * vehicle.min_turn_radius_m
+    th = np.linspace(0.0, 2 * np.pi, int(2 * np.pi * R / 2.5) + 1)    # samples 2.5 m apart, as plans have
+    loop = np.c_[R * np.sin(th), R - R * np.cos(th)]
+    line = np.c_[np.arange(1, 400) * 1.5, np.zeros(399)]         # passes the start again, samples 1.5 m apart
+    xy = np.r_[loop, line]
+    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    heading = np.r_[th, np.zeros(len(line))]
+    on_lane = np.r_[np.zeros(len(loop), bool), np.ones(len(line), bool)]
+    plan = CoveragePlan(xy, np.full(len(xy), 100.0), heading, on_lane, s, 50.0, 20.0, 0.0, 1)
+    t = fv.Terrain.flat((-400, -400, 800, 400), 10.0)
+    f = fly_coverage(plan, vehicle, fv.InformationMap(t, fv.Camera(160, 120, 90.0)), (0.0, 0.0), 60.0)
+    T = np.array(f.traj)
+    assert T[:, 2].max() > 1.8 * R                     # it went round the loop
+    assert f.t.min() > 0.9 * 2 * np.pi * R / vehicle.airspeed_mps   # the lane's images come after it
+
+
 CORE = ["config.py", "_config_base.py", "plausibility.py", "simulate.py", "camera.py", "vehicle.py", "safety.py"]
 
 

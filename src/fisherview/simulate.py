@@ -236,8 +236,10 @@ def fly_coverage(plan, vehicle, imap, wind, duration_s: float, on_image=None) ->
     n = len(plan.xy)
     steps = int(duration_s / dt)
     for step in range(steps):
-        # closest path sample ahead of the current index (monotone progress)
-        hi = min(n, idx + 200)
+        # closest path sample ahead of the current index (monotone progress), no farther
+        # than the L1 carrot: a path that comes back near itself (a transit's loop)
+        # must not be skipped
+        hi = min(n, idx + 200, int(np.searchsorted(plan.s, plan.s[idx] + L1)) + 1)
         if idx < plan.loiter_end:   # on the start's climbing circles, which overlap: at most half a circle ahead
             hi = min(hi, int(np.searchsorted(plan.s, plan.s[idx] + math.pi * vehicle.min_turn_radius_m)))
         d2 = (plan.xy[idx:hi, 0] - x) ** 2 + (plan.xy[idx:hi, 1] - y) ** 2
