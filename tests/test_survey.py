@@ -286,3 +286,26 @@ def test_sigterm_then_rerun_resumes_to_the_same_result(tmp_path):
     for f in ("views.csv", "trajectory.csv", "progress.csv", "summary.json"):
         assert (out / f).read_bytes() == (tmp_path / "ref" / f).read_bytes(), f
     assert not ck.exists()
+
+
+def test_survey_warns_on_stderr_when_the_flight_broke_the_clearance(tmp_path, monkeypatch, capsys):
+    """The summary's violations are not left to be noticed in a number: one warning line."""
+    import fisherview.jobs.survey_job as sj
+    from fisherview.cli import main
+
+    def fake_run(cfg, out, overwrite=False, show_progress=True):
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(
+            {"n_images": 3, "flight_time_s": 60.0, "min_clearance_m": 27.5, "clearance_violations": 4}))
+        return out
+    monkeypatch.setattr(sj, "run_survey", fake_run)
+    assert main(["survey", "--planner", "coverage", *SMALL, "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning:") and "below the terrain clearance 30 m" in err[0]
+    assert "4 trajectory samples, lowest 27.5 m" in err[0]
+    fake_ok = {"n_images": 3, "flight_time_s": 60.0, "min_clearance_m": 35.0, "clearance_violations": 0}
+    monkeypatch.setattr(sj, "run_survey", lambda cfg, out, *a, **k: (out.mkdir(parents=True, exist_ok=True),
+                                                                     (out / "summary.json").write_text(json.dumps(fake_ok)),
+                                                                     out)[2])
+    assert main(["survey", "--planner", "coverage", *SMALL, "--out", str(tmp_path / "q")]) == 0
+    assert "warning" not in capsys.readouterr().err

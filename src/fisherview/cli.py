@@ -104,6 +104,10 @@ def cmd_survey(args):
     t95 = res.get("time_to_95_s")
     print(f"time to 90% completeness: {res.get('time_to_90_s')}, to 95%: {t95}; "
           f"min clearance {res['min_clearance_m']:.1f} m, violations {res['clearance_violations']}")
+    if res["clearance_violations"]:
+        print(f"warning: the simulated flight went below the terrain clearance {cfg.safety.clearance_m:g} m "
+              f"({res['clearance_violations']} trajectory samples, lowest {res['min_clearance_m']:.1f} m "
+              "above ground): do not fly this plan as it is", file=sys.stderr)
     return 0
 
 
