@@ -112,7 +112,7 @@ SURVEY_OPTIONS = st.fixed_dictionaries({}, optional={
     "--climb-rate": st.sampled_from(["1", "2.5"]),
     "--clearance": st.sampled_from(["0", "45"]),
     "--depth": st.sampled_from(["1", "4"]),
-    "--maneuvers": st.sampled_from(["9", "7", "5"]),
+    "--maneuvers": st.sampled_from(["9", "15", "7", "5"]),
     "--grid-angle": st.sampled_from(["0", "33.3"]),
     "--start-corner": st.sampled_from(["sw", "ne"]),
     "--complete-fraction": st.sampled_from(["0.5", "2"]),

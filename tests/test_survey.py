@@ -32,7 +32,10 @@ def test_vehicle_validation_and_bank():
     with pytest.raises(InputError):
         FixedWing(climb_rates_mps=(-20.0, 0.0, 20.0))
     assert len(maneuver_set(v, "9")) == 9 and len(maneuver_set(v, "7")) == 7
-    for kind in ("9", "7", "5"):  # mirror-symmetric sets
+    fifteen = maneuver_set(v, "15")      # the 9 set plus turns at twice the minimum radius
+    assert len(fifteen) == 15 and {(m.omega, m.climb) for m in maneuver_set(v, "9")} <= {(m.omega, m.climb) for m in fifteen}
+    assert sorted({round(abs(m.omega) / v.max_turn_rate, 9) for m in fifteen}) == [0.0, 0.5, 1.0]
+    for kind in ("9", "15", "7", "5"):  # mirror-symmetric sets
         ms = {(round(m.omega, 9), m.climb) for m in maneuver_set(v, kind)}
         assert ms == {(round(-o, 9), c) for o, c in ms}
 

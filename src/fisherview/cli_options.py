@@ -103,7 +103,7 @@ SURVEY = [
     Opt("--view-interval", "active.view_interval_s",
         dict(type=float, help="active planner: an image every ... seconds (default 2, the paper; at most one "
                               "segment; set it to the camera's fastest trigger)")),
-    Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "7", "5"], help="primitive set")),
+    Opt("--maneuvers", "active.maneuvers", dict(choices=["9", "15", "7", "5"], help="primitive set")),
     Opt("--active-ceiling", "active.max_agl_m", dict(type=float, help="active planner's own ceiling above ground, m "
                                                     "(its planned segments stay below; none: the --max-agl limit)"),
         derived="1.5x the requirement's height"),

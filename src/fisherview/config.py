@@ -151,7 +151,7 @@ class ActiveConfig(Config):
     view_interval_s: float = 2.0
     """An image every ... seconds (5 per segment)."""
     maneuvers: str = "9"
-    """Primitive set: ``9``, ``7`` (the paper's count) or ``5`` (see vehicle.maneuver_set)."""
+    """Primitive set: ``9``, ``15``, ``7`` (the paper's count) or ``5`` (vehicle.maneuver_set)."""
     gimbal: bool = False
     """Keep the camera nadir (image top along the heading)."""
     max_agl_m: float | None = None

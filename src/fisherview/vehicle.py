@@ -65,6 +65,8 @@ def maneuver_set(vehicle: FixedWing, kind: str = "9") -> list[Maneuver]:
     * ``"7"``: the paper's count, symmetric: straight climbing/level/descending, and
       level left and right turns at the minimum radius and at twice it.
     * ``"5"``: straight climbing/level/descending, level left and right turns.
+    * ``"15"``: straight, left and right at the minimum radius and at twice it, each
+      climbing, level and descending (5 x 3 = 15).
     """
     w = vehicle.max_turn_rate
     rates = vehicle.climb_rates_mps
@@ -72,13 +74,15 @@ def maneuver_set(vehicle: FixedWing, kind: str = "9") -> list[Maneuver]:
     climb_lo = min(rates)
     if kind == "9":
         return [Maneuver(o, c) for o in (0.0, w, -w) for c in rates]
+    if kind == "15":
+        return [Maneuver(o, c) for o in (0.0, w / 2, -w / 2, w, -w) for c in rates]
     if kind == "7":
         return [Maneuver(0.0, climb_hi), Maneuver(0.0, 0.0), Maneuver(0.0, climb_lo), Maneuver(w, 0.0),
                 Maneuver(-w, 0.0), Maneuver(w / 2, 0.0), Maneuver(-w / 2, 0.0)]
     if kind == "5":
         return [Maneuver(0.0, climb_hi), Maneuver(0.0, 0.0), Maneuver(0.0, climb_lo), Maneuver(w, 0.0),
                 Maneuver(-w, 0.0)]
-    raise InputError(f"unknown maneuver set {kind!r}; choose 9, 7 or 5")
+    raise InputError(f"unknown maneuver set {kind!r}; choose 9, 15, 7 or 5")
 
 
 @nb.njit(cache=True)
