@@ -11,7 +11,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "fisherview"
 
 #: the pure math core: no I/O modules, no orchestration
 CORE = {"terrain", "camera", "information", "utilities", "nbv", "vehicle", "safety", "errors", "budget", "config",
-        "_config_base", "_config_jobs", "_config_tour", "multirotor", "plausibility", "requirement", "matching",
+        "_config_base", "_config_jobs", "_config_tour", "_config_planners", "multirotor", "plausibility", "requirement", "matching",
         "_matching_kernels", "stats"}
 #: what only the command line and the jobs may import
 TOP = {"cli", "cli_tour", "jobs", "demo", "report"}
