@@ -13,7 +13,9 @@ from hypothesis import strategies as st
 import fisherview as fv
 from fisherview.planners.active import ActivePlanner, ActivePlannerConfig, segment_climb
 from fisherview.safety import SafetyChecker, SafetyLimits
-from fisherview.simulate import ActiveFlight, safe_start
+from fisherview import config as C
+from fisherview.errors import InputError
+from fisherview.simulate import ActiveFlight, safe_start, start_state
 from fisherview.utilities import make_utility
 from fisherview.vehicle import FixedWing, maneuver_set, sample_segment
 
@@ -154,3 +156,67 @@ def test_sample_segment_of_the_chosen_climb_is_what_the_tree_checked():
     path = sample_segment(*st_, m.omega, m.climb, 15.0, 0.0, 0.0, 10.0, pl.safety.step_m)
     assert pl.safety.path_ok(path[:, :3])[0]
     assert m.climb not in [p.climb for p in maneuver_set(pl.vehicle, "9")]   # the terrain's rate, not a primitive's
+
+
+# ------------------------------------------------------------ the terminal value (issue 14)
+def _direct_field(imap, length_m):
+    """Straightforward reference: every coarse cell's sum over every coarse cell."""
+    t = imap.terrain
+    need = np.nan_to_num(imap.to_grid(imap.area_w * imap.state.bcache, fill=0.0))
+    k = max(1, int(length_m / (4.0 * t.resolution)))
+    ny, nx = -(-need.shape[0] // k), -(-need.shape[1] // k)
+    coarse = np.zeros((ny, nx))
+    for j in range(need.shape[0]):
+        for i in range(need.shape[1]):
+            coarse[j // k, i // k] += need[j, i] / imap.total_area
+    cell = k * t.resolution
+    out = np.zeros_like(coarse)
+    for j in range(ny):
+        for i in range(nx):
+            for jj in range(ny):
+                for ii in range(nx):
+                    out[j, i] += coarse[jj, ii] * np.exp(-((j - jj) ** 2 + (i - ii) ** 2) * cell ** 2 / (2 * length_m ** 2))
+    return out, cell
+
+
+def test_terminal_field_is_the_uncertainty_left_nearby():
+    from fisherview.planners.active import terminal_field
+    t = fv.Terrain.synthetic("valley", resolution=20.0)
+    imap = fv.InformationMap(t, fv.Camera(1440, 1080, 90.0), sigma_max=0.5)
+    jj, ii = np.nonzero(t.roi_mask)
+    cx, cy = t.x0 + t.resolution * (np.percentile(ii, 15) + 0.5), t.y0 + t.resolution * (np.median(jj) + 0.5)
+    far_x = t.x0 + t.resolution * (np.percentile(ii, 95) + 0.5)
+    P = np.array([[cx + dx, cy + dy, t.height_at(cx, cy) + 120.0] for dx in (-40, 0, 40) for dy in (-40, 40)])
+    before, _ = terminal_field(imap, 240.0)
+    imap.add((P, np.repeat(np.diag([1.0, -1.0, -1.0])[None], len(P), axis=0)))   # nadir views over one side
+    field, cell = terminal_field(imap, 240.0)
+    ref, rcell = _direct_field(imap, 240.0)
+    assert cell == rcell and field.shape == ref.shape
+    np.testing.assert_allclose(field, ref, rtol=0.03, atol=1e-4 * ref.max())
+    # the views took most off near where they looked, least on the ROI's far side
+    j = int((cy - t.y0) // cell)
+    i_seen = int((cx - t.x0) // cell)
+    i_far = int((far_x - t.x0) // cell)
+    drop = before - field
+    assert np.all(drop >= -1e-12) and drop[j, i_seen] > 2 * drop[j, i_far] > 0
+
+
+def test_terminal_weight_adds_the_field_at_each_leaf_end():
+    t = fv.Terrain.synthetic("valley", resolution=20.0)
+    cam = fv.Camera(160, 120, 90.0)
+    v = FixedWing()
+    state = start_state(t, "sw", 120.0)
+    out = {}
+    for w in (0.0, 0.5):
+        imap = fv.InformationMap(t, cam, sigma_max=0.5)
+        planner = ActivePlanner(make_utility("fisher", imap, 0), v, SafetyChecker(t, SafetyLimits()),
+                                C.ActiveConfig(depth=2, terminal_weight=w))
+        out[w] = (planner.plan(state), planner)
+    base, planner = out[0.0][0], out[0.5][1]
+    SP, SR, feas, ends, worst, safe = planner.tree(state)
+    expect = base.leaf_gains + 0.5 * planner.terminal_values(ends)
+    np.testing.assert_array_equal(out[0.5][0].leaf_gains, expect)
+    assert np.isfinite(expect).any() and np.ptp(planner.terminal_values(ends)[np.isfinite(expect)]) > 0
+    with pytest.raises(InputError, match="terminal value"):
+        C.ActiveConfig(terminal_weight=-1.0)
+    assert "terminal_weight" not in C.ActiveConfig().to_dict() and C.ActiveConfig(terminal_weight=0.2).to_dict()["terminal_weight"] == 0.2

@@ -3,6 +3,7 @@ the one configuration tree (:mod:`fisherview.config` re-exports them)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -32,10 +33,13 @@ class ActiveConfig(Config):
     vertical: str = "rate"
     """Primitives' climb: ``rate`` (the paper's constant rates) or ``agl`` (a change of height
     above the terrain, half a segment's climb up or down or 0: it follows the terrain)."""
+    terminal_weight: float = 0.0
+    """Weight of the terminal value added to every leaf's gain: the uncertainty left near
+    the leaf's end (:func:`fisherview.planners.active.terminal_field`); 0: none (the paper)."""
 
     def to_dict(self) -> dict:   # only when set: older config.yaml files unchanged
         d = super().to_dict()
-        for k, off in (("max_agl_m", None), ("vertical", "rate")):
+        for k, off in (("max_agl_m", None), ("vertical", "rate"), ("terminal_weight", 0.0)):
             if d[k] == off:
                 del d[k]
         return d
@@ -47,6 +51,8 @@ class ActiveConfig(Config):
             raise InputError("segment duration must be positive")
         if self.vertical not in ("rate", "agl"):
             raise InputError(f"the primitives' vertical motion must be 'rate' or 'agl', got {self.vertical!r}")
+        if not (self.terminal_weight >= 0 and math.isfinite(self.terminal_weight)):
+            raise InputError(f"the terminal value's weight must be zero or positive, got {self.terminal_weight}")
         if not (1 <= self.depth <= 5):
             raise InputError("planning depth must be between 1 and 5")
         if not (0 < self.view_interval_s <= self.segment_s):

@@ -109,6 +109,8 @@ SURVEY = [
         derived="1.5x the requirement's height"),
     Opt("--vertical", "active.vertical", dict(choices=["rate", "agl"], help="the primitives' climb: a constant rate "
                                               "(the paper's) or a change of height above the terrain (follows it)")),
+    Opt("--terminal-weight", "active.terminal_weight", dict(type=float, help="active planner: weight of the terminal "
+                                                        "value, the uncertainty left near each leaf's end (0: none)")),
     Opt("--gimbal", "active.gimbal", _store_true("keep the camera nadir")),
     Opt("--side-overlap", "coverage.side_overlap", dict(type=float, help="coverage lanes' side overlap")),
     Opt("--forward-overlap", "coverage.forward_overlap", dict(type=float, help="coverage images' forward overlap")),

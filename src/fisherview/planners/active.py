@@ -185,6 +185,29 @@ def loiter_ok(x, y, z, psi, v, wx, wy, step_m, upper, elev, fence, x0, y0, res, 
     return False
 
 
+def terminal_field(imap, length_m: float):
+    """The terminal value's field (issue 14): for coarse cells of about ``length_m`` / 4,
+    the map's eq.-19 uncertainty still left near each, Σ_c a_c σ_c / A exp(-d²/(2 L²))
+    with L = ``length_m`` (a_c the cell's surface area, σ_c its clamped bound, A the ROI's
+    area: the units of the fisher utility's gains). Returns (field, cell size in m); the
+    field's cell (0, 0) has the terrain's lower-left corner."""
+    from scipy.ndimage import gaussian_filter
+    t = imap.terrain
+    need = np.nan_to_num(imap.to_grid(imap.area_w * imap.state.bcache, fill=0.0))
+    k = max(1, int(length_m / (4.0 * t.resolution)))
+    need = np.pad(need, ((0, -need.shape[0] % k), (0, -need.shape[1] % k)))
+    coarse = need.reshape(need.shape[0] // k, k, need.shape[1] // k, k).sum(axis=(1, 3)) / imap.total_area
+    sig = length_m / (k * t.resolution)
+    return gaussian_filter(coarse, sig, mode="constant", truncate=3.0) * (2.0 * math.pi * sig * sig), k * t.resolution
+
+
+def terminal_values(field, cell_m: float, x0: float, y0: float, xy) -> np.ndarray:
+    """The field at points ``xy`` (n, 2), world metres (nearest coarse cell, clipped)."""
+    i = np.clip(np.floor((xy[:, 0] - x0) / cell_m).astype(np.int64), 0, field.shape[1] - 1)
+    j = np.clip(np.floor((xy[:, 1] - y0) / cell_m).astype(np.int64), 0, field.shape[0] - 1)
+    return field[j, i]
+
+
 class ActivePlanner:
     """Plans with any :class:`~fisherview.utilities.Utility` (it scores the tree's leaves:
     fisher with the prefix-sharing tree kernel, the others sequence by sequence)."""
@@ -251,6 +274,16 @@ class ActivePlanner:
                               s.fence_check, t.x0, t.y0, t.resolution, s.limits.clearance_m, s.limits.max_agl_m,
                               self.vehicle.max_turn_rate, max(self.vehicle.climb_rates_mps)))
 
+    def terminal_values(self, ends) -> np.ndarray:
+        """The terminal value of every leaf (:func:`terminal_field` at its end; L = half
+        the horizon's flown length, airspeed x segment x depth / 2)."""
+        M, D = len(self.maneuvers), self.config.depth
+        length = 0.5 * self.vehicle.airspeed_mps * self.config.segment_s * D
+        field, cell = terminal_field(self.imap, length)
+        off = sum(M ** (level + 1) for level in range(D - 1))
+        t = self.safety.terrain
+        return terminal_values(field, cell, t.x0, t.y0, ends[off:off + M ** D, :2])
+
     def _sequence(self, leaf: int, ends) -> list[Maneuver]:
         """The maneuvers of leaf sequence ``leaf`` with the climb rates the tree flew
         (``ends[:, 4]``: the primitives' own in rate mode, the terrain's in AGL mode)."""
@@ -271,6 +304,8 @@ class ActivePlanner:
             SP, SR, feas, ends, worst, safe = self.tree(state, self.safety.limits.max_agl_m)
         gains = self.leaf_gains(SP, SR, feas)
         gains = np.where(safe, gains, -np.inf)
+        if self.config.terminal_weight > 0:
+            gains = gains + self.config.terminal_weight * self.terminal_values(ends)
         n_ok = int(np.isfinite(gains).sum())
         if n_ok:
             best = int(np.argmax(gains))
