@@ -45,14 +45,15 @@ def fmt(name, med, lo, hi, unit="ms", extra=""):
     return f"{name:58s} {med * k:10.1f} {unit}  (min {lo * k:.1f}, max {hi * k:.1f}){extra}"
 
 
-def bench_cycle(results, res, repeats, naive=True, key=None, view_interval_s=2.0):
-    pl, state, imap = make_planner(res, view_interval_s=view_interval_s)
+def bench_cycle(results, res, repeats, naive=True, key=None, view_interval_s=2.0, maneuvers="7"):
+    pl, state, imap = make_planner(res, maneuvers=maneuvers, view_interval_s=view_interval_s)
     med, lo, hi = timed(lambda: cycle(pl, state), repeats)
     SP, SR, feas, ends, worst, safe = pl.tree(state)
     n_views = int(feas.sum()) * SP.shape[1]
     P, R = SP[feas].reshape(-1, 3), SR[feas].reshape(-1, 3, 3)
     updates = int(imap.observations((P, R)).n_cells().sum())
-    line = fmt(f"planning cycle, paper tree (7^3), valley {res:g} m, 100 m AGL"
+    tree = "paper tree (7^3)" if maneuvers == "7" else f"{len(pl.maneuvers)}^3 tree"
+    line = fmt(f"planning cycle, {tree}, valley {res:g} m, 100 m AGL"
                + ("" if view_interval_s == 2.0 else f", an image every {view_interval_s:g} s"), med, lo, hi)
     extra = {}
     if naive:
@@ -392,6 +393,8 @@ def run_all(a, out):
     bench_cycle(results, 1.0, max(3, a.repeats // 2), naive=not a.quick)
     # survey-fair's active planner: an image every second (the camera's fastest trigger), 10 per segment
     bench_cycle(results, 5.0, a.repeats, key="cycle_ms_5m_1s_images", view_interval_s=1.0)
+    # ... with the 15 primitives (turns at R and 2R; `--maneuvers 15`)
+    bench_cycle(results, 5.0, a.repeats, key="cycle_ms_5m_1s_images_m15", view_interval_s=1.0, maneuvers="15")
     bench_nbv_step(results, 5.0, a.repeats)
     bench_nbv_step(results, 1.0, max(3, a.repeats // 2))
     bench_nbv_variants(results, a.repeats)

@@ -365,6 +365,9 @@ def test_a_run_folder_of_the_earlier_version_is_recognised_as_complete(tmp_path)
     shutil.copy(DATA / "run_summary_survey.json", run / "summary.json")
     args = ["survey", "--planner", "active", "--terrain", "valley", "--resolution", "10", "--duration", "60",
             "--width", "360", "--height", "270", "--depth", "2", "--eval-resolution", "4", "--quiet"]
+    p = run_cli(*args, "--out", run)           # the default primitive set changed since: another run
+    assert p.returncode == 2 and "already holds another run" in p.stderr, p.stderr
+    args += ["--maneuvers", "9"]               # that version's default, spelled out
     p = run_cli(*args, "--out", run)
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith("complete: active survey, 30 images in 60 s"), p.stdout

@@ -106,10 +106,11 @@ def test_survey_job_estimate_matches_the_config():
 def test_survey_estimate_counts_setup_replay_and_pictures():
     """The parts besides planning and judging, fitted to the 400 s valley survey (process
     CPU time, median of 3): set-up 2.5 s, replay 0.2 s, pictures 2.6 s; the whole
-    estimate then reproduces that survey's 52.6 s (median of 3, the machine to itself)."""
+    estimate then reproduces that survey's 52.6 s (median of 3, the machine to itself; the
+    9 primitives, the default then)."""
     from fisherview.jobs.survey_job import survey_time_estimate
     from fisherview.scenario import terrain_from_spec
-    cfg = survey_cfg("--terrain", "valley", "--duration", "400")
+    cfg = survey_cfg("--terrain", "valley", "--duration", "400", "--maneuvers", "9")
     est = survey_time_estimate(cfg, terrain_from_spec("valley", 5.0), cfg.camera.camera())
     assert est.setup_s == pytest.approx(2.5, abs=0.2) and est.pictures_s == pytest.approx(2.6, abs=0.2)
     assert est.replay_s == pytest.approx(0.2, abs=0.05)

@@ -23,8 +23,10 @@ class ActiveConfig(Config):
     """Segments per candidate sequence (1-5)."""
     view_interval_s: float = 2.0
     """An image every ... seconds (5 per segment)."""
-    maneuvers: str = "9"
-    """Primitive set: ``9``, ``15``, ``7`` (the paper's count) or ``5`` (vehicle.maneuver_set)."""
+    maneuvers: str = "15"
+    """Primitive set (vehicle.maneuver_set): ``15`` (turns at the minimum radius and at twice
+    it; the default since session 25), ``9`` (minimum-radius turns only; the default before),
+    ``7`` (the paper's count) or ``5``."""
     gimbal: bool = False
     """Keep the camera nadir (image top along the heading)."""
     max_agl_m: float | None = None

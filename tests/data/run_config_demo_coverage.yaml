@@ -1,7 +1,7 @@
 active:
   depth: 2
   gimbal: false
-  maneuvers: '9'
+  maneuvers: '15'
   segment_s: 10.0
   view_interval_s: 2.0
 camera:
