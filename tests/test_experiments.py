@@ -160,3 +160,20 @@ def test_survey_fair_quick_protocol_end_to_end(tmp_path):
     again = run_cli("experiment", "survey-fair", "--preset", "quick", "--seeds", "1", "--out", out, "--quiet")
     assert again.returncode == 0, again.stderr
     assert {d: (d / "summary.json").stat().st_mtime_ns for d in root.glob("*/s0")} == stamp
+
+
+def test_survey_table_counts_a_never_reached_run_at_its_budget():
+    """A lawnmower that never reaches 95 % gives a lower bound on the ratio, not NaN."""
+    from fisherview.jobs.experiment_job import survey_table
+
+    def row(planner, seed, t95, duration=600.0):
+        return {"terrain": "slope", "planner": planner, "seed": seed, "duration_s": duration,
+                "time_to_95_s": t95, "precision_at_95": None if t95 is None else 0.99, "time_to_90_s": None,
+                "final_completeness": 0.9, "min_clearance_m": 40.0, "clearance_violations": 0}
+    rows = [row("active", 0, 200.0), row("active", 1, 300.0), row("coverage", 0, None), row("coverage", 1, None)]
+    t = survey_table(rows)
+    assert "nan" not in t
+    assert "| slope | coverage | 2 | never (2 of 2) | - | - |" in t
+    assert "= ≥2.4x (never-reached runs at their budget)" in t          # 600 / 250
+    rows[2]["time_to_95_s"], rows[3]["time_to_95_s"] = 500.0, 500.0
+    assert "= 2.0x (paper" in survey_table(rows)

@@ -182,6 +182,7 @@ def aggregate(kind, tasks, out: Path) -> dict:
             s = json.loads((d / "summary.json").read_text())
             cfg = _cfg_dict(t["cfg"])
             rows.append({"terrain": _slug(cfg["terrain"]), "planner": cfg["planner"], "seed": cfg["seed"],
+                         "duration_s": cfg.get("duration_s"),
                          **{k: s.get(k) for k in ("n_images", "time_to_90_s", "precision_at_90", "time_to_95_s",
                                                   "precision_at_95", "final_precision", "final_completeness",
                                                   "min_clearance_m", "clearance_violations")}})
@@ -284,6 +285,7 @@ def nbv_paired_table(rows, counts=(5, 10, 20, 30)):
 
 
 def survey_table(rows):
+    from ..stats import censored_mean
     groups = {}
     for r in rows:
         groups.setdefault((r["terrain"], r["planner"]), []).append(r)
@@ -295,16 +297,25 @@ def survey_table(rows):
         t90 = [_f(r["time_to_90_s"]) for r in rs]
         p95 = [_f(r["precision_at_95"]) for r in rs]
         ok = [x for x in t95 if not math.isnan(x)]
-        ratio.setdefault(terrain, {})[planner] = np.mean(ok) if len(ok) == len(t95) else math.nan
-        lines.append(f"| {terrain} | {planner} | {len(rs)} | {np.nanmean(t95):.0f} ({np.nanstd(t95):.0f})"
-                     f"{'' if len(ok) == len(t95) else f' [{len(t95) - len(ok)} never]'} | {np.nanmean(p95):.3f} | "
-                     f"{np.nanmean(t90):.0f} | {np.mean([_f(r['final_completeness']) for r in rs]):.3f} | "
+        # a run that never reached 95 % counts at its flight budget: the mean is then a lower bound
+        ratio.setdefault(terrain, {})[planner] = censored_mean(t95, [_f(r.get("duration_s")) for r in rs])
+        mean = lambda v: "-" if all(math.isnan(x) for x in v) else f"{np.nanmean(v):.0f}"  # noqa: E731
+        t95_text = (f"never ({len(rs)} of {len(rs)})" if not ok else
+                    f"{np.mean(ok):.0f} ({np.std(ok):.0f})" + ("" if len(ok) == len(t95) else
+                                                                f" [{len(t95) - len(ok)} never]"))
+        p95_ok = [x for x in p95 if not math.isnan(x)]
+        lines.append(f"| {terrain} | {planner} | {len(rs)} | {t95_text} | "
+                     f"{f'{np.mean(p95_ok):.3f}' if p95_ok else '-'} | "
+                     f"{mean(t90)} | {np.mean([_f(r['final_completeness']) for r in rs]):.3f} | "
                      f"{sum(int(r['clearance_violations']) for r in rs)} | "
                      f"{min(_f(r['min_clearance_m']) for r in rs):.1f} |")
     for terrain, d in ratio.items():
         if "active" in d and "coverage" in d:
+            (cov, cov_cens), (act, act_cens) = d["coverage"], d["active"]
+            sign = "?" if cov_cens and act_cens else "≥" if cov_cens else "≤" if act_cens else ""
             lines.append(f"\n{terrain}: coverage / active time to 95 % completeness = "
-                         f"{d['coverage'] / d['active']:.1f}x (paper, valley: 3.2x)")
+                         f"{sign}{cov / act:.1f}x{' (never-reached runs at their budget)' if sign else ''} "
+                         "(paper, valley: 3.2x)")
     return "\n".join(lines) + "\n"
 
 
