@@ -174,6 +174,8 @@ def test_survey_table_counts_a_never_reached_run_at_its_budget():
     t = survey_table(rows)
     assert "nan" not in t
     assert "| slope | coverage | 2 | never (2 of 2) | - | - |" in t
-    assert "= ≥2.4x (never-reached runs at their budget)" in t          # 600 / 250
+    assert "= ≥2.40x [2.00, 3.00] (never-reached runs at their budget)" in t   # 600 / 250; 600 / 300, 600 / 200
     rows[2]["time_to_95_s"], rows[3]["time_to_95_s"] = 500.0, 500.0
-    assert "= 2.0x (paper" in survey_table(rows)
+    assert "= 2.00x [1.67, 2.50] (paper" in survey_table(rows)
+    rows[0]["time_to_95_s"] = None                                       # both censored: no direction
+    assert "= ?" not in survey_table(rows) and "= ≤" in survey_table(rows)

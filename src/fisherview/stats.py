@@ -11,16 +11,25 @@ import math
 
 import numpy as np
 
-__all__ = ["censored_mean", "bootstrap_ratio", "bootstrap_mean", "ratio_text"]
+__all__ = ["censored_values", "censored_mean", "bootstrap_ratio", "bootstrap_mean", "ratio_text"]
+
+
+def censored_values(times, budgets) -> tuple[np.ndarray, bool]:
+    """(``times`` with each missing time (None / NaN) replaced by its budget, whether any was).
+
+    >>> censored_values([100.0, None], [600.0, 600.0])
+    (array([100., 600.]), True)
+    """
+    t = np.array([math.nan if v is None else float(v) for v in times], float)
+    cens = np.isnan(t)
+    return np.where(cens, np.asarray(budgets, float), t), bool(cens.any())
 
 
 def censored_mean(times, budgets) -> tuple[float, bool]:
     """(mean of ``times`` with each missing time (None / NaN) counted at its budget,
     whether any was censored)."""
-    t = np.array([math.nan if v is None else float(v) for v in times], float)
-    b = np.asarray(budgets, float)
-    cens = np.isnan(t)
-    return float(np.mean(np.where(cens, b, t))) if len(t) else math.nan, bool(cens.any())
+    v, cens = censored_values(times, budgets)
+    return float(np.mean(v)) if len(v) else math.nan, cens
 
 
 def bootstrap_ratio(num, den, n_boot: int = 4000, seed: int = 0, level: float = 0.95):

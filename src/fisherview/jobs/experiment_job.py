@@ -285,7 +285,7 @@ def nbv_paired_table(rows, counts=(5, 10, 20, 30)):
 
 
 def survey_table(rows):
-    from ..stats import censored_mean
+    from ..stats import bootstrap_ratio, censored_values, ratio_text
     groups = {}
     for r in rows:
         groups.setdefault((r["terrain"], r["planner"]), []).append(r)
@@ -298,7 +298,7 @@ def survey_table(rows):
         p95 = [_f(r["precision_at_95"]) for r in rs]
         ok = [x for x in t95 if not math.isnan(x)]
         # a run that never reached 95 % counts at its flight budget: the mean is then a lower bound
-        ratio.setdefault(terrain, {})[planner] = censored_mean(t95, [_f(r.get("duration_s")) for r in rs])
+        ratio.setdefault(terrain, {})[planner] = censored_values(t95, [_f(r.get("duration_s")) for r in rs])
         mean = lambda v: "-" if all(math.isnan(x) for x in v) else f"{np.nanmean(v):.0f}"  # noqa: E731
         t95_text = (f"never ({len(rs)} of {len(rs)})" if not ok else
                     f"{np.mean(ok):.0f} ({np.std(ok):.0f})" + ("" if len(ok) == len(t95) else
@@ -312,9 +312,9 @@ def survey_table(rows):
     for terrain, d in ratio.items():
         if "active" in d and "coverage" in d:
             (cov, cov_cens), (act, act_cens) = d["coverage"], d["active"]
-            sign = "?" if cov_cens and act_cens else "≥" if cov_cens else "≤" if act_cens else ""
-            lines.append(f"\n{terrain}: coverage / active time to 95 % completeness = "
-                         f"{sign}{cov / act:.1f}x{' (never-reached runs at their budget)' if sign else ''} "
+            lines.append(f"\n{terrain}: coverage / active time to 95 % completeness [95 % CI] = "
+                         f"{ratio_text(*bootstrap_ratio(cov, act), cov_cens, act_cens)}"
+                         f"{' (never-reached runs at their budget)' if cov_cens or act_cens else ''} "
                          "(paper, valley: 3.2x)")
     return "\n".join(lines) + "\n"
 
