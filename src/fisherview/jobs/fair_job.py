@@ -53,7 +53,7 @@ from ..config import ExperimentConfig, SurveyConfig, merge
 from ..errors import InputError
 from ..io.runs import atomic_write_text, read_csv, write_config, write_csv
 from ..simulate import seed_start
-from ..stats import bootstrap_ratio, censored_mean, ratio_text
+from ..stats import bootstrap_ratio, censored_mean, censored_values, ratio_text
 from .fair_colmap import colmap_row, colmap_table_lines, colmap_tasks
 from .survey_job import first_reaching, path_length
 
@@ -386,8 +386,9 @@ def _mean_sd(v):
 
 def _censored(rs, key):
     """(the runs' times ``key``, those that never got there at their budget; whether any did not)."""
-    t = [_num(r.get(key)) if r.get(key) not in (None, "") else float(r["budget_s"]) for r in rs]
-    return t, any(r.get(key) in (None, "") for r in rs)
+    t, cens = censored_values([None if r.get(key) in (None, "") else _num(r[key]) for r in rs],
+                              [float(r["budget_s"]) for r in rs])
+    return t.tolist(), cens
 
 
 def fair_table(rows) -> str:
